@@ -1,0 +1,145 @@
+//! The density grid: a pseudo-PDF kept as normalised cells plus its volume in f64, so that the volume
+//! Q_k can shrink by many orders of magnitude without the cells underflowing.
+
+use asn_world::GridGeometry;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct DensityGrid {
+    pub geom: GridGeometry,
+    /// Normalised: sums to 1 while `volume > 0`.
+    cells: Vec<f32>,
+    /// Mass of the pseudo-PDF (Q_k, the probability the target is still undetected).
+    volume: f64,
+}
+
+/// Sum of f32 cells in f64.
+pub fn sum_f64(cells: &[f32]) -> f64 {
+    cells.iter().map(|&v| v as f64).sum()
+}
+
+impl DensityGrid {
+    /// A grid from unnormalised non-negative weights; blocked cells must already be zero.
+    pub fn from_weights(geom: GridGeometry, weights: Vec<f32>) -> Self {
+        assert_eq!(weights.len(), geom.len());
+        let mut g = Self {
+            geom,
+            cells: weights,
+            volume: 1.0,
+        };
+        g.renormalise();
+        g
+    }
+
+    pub fn from_parts(geom: GridGeometry, cells: Vec<f32>, volume: f64) -> Self {
+        Self {
+            geom,
+            cells,
+            volume,
+        }
+    }
+
+    pub fn cells(&self) -> &[f32] {
+        &self.cells
+    }
+
+    /// Mutable cells: the caller must restore the invariant with `renormalise` or `set_volume`.
+    pub fn cells_mut(&mut self) -> &mut [f32] {
+        &mut self.cells
+    }
+
+    pub fn volume(&self) -> f64 {
+        self.volume
+    }
+
+    pub fn set_volume(&mut self, volume: f64) {
+        self.volume = volume;
+    }
+
+    /// Cumulative probability of detection P_k = 1 − Q_k.
+    pub fn pk(&self) -> f64 {
+        1.0 - self.volume
+    }
+
+    /// Rescales the cells to sum to one and moves their mass into the volume. Returns that mass.
+    pub fn renormalise(&mut self) -> f64 {
+        let s = sum_f64(&self.cells);
+        if s > 0.0 && s.is_finite() {
+            let inv = (1.0 / s) as f32;
+            self.cells.iter_mut().for_each(|v| *v *= inv);
+            self.volume *= s;
+        } else {
+            self.cells.iter_mut().for_each(|v| *v = 0.0);
+            self.volume = 0.0;
+        }
+        s
+    }
+
+    /// Copies another grid of the same geometry without allocating.
+    pub fn copy_from(&mut self, other: &DensityGrid) {
+        self.cells.copy_from_slice(&other.cells);
+        self.volume = other.volume;
+    }
+
+    /// Copies normalised cells and a volume (a received message) without allocating.
+    pub fn copy_from_slice(&mut self, cells: &[f32], volume: f64) {
+        self.cells.copy_from_slice(cells);
+        self.volume = volume;
+    }
+
+    /// Point value of the pseudo-PDF's mass in one cell.
+    pub fn mass_at(&self, index: usize) -> f64 {
+        self.cells[index] as f64 * self.volume
+    }
+}
+
+/// Hellinger affinity D(p‖q) = 2 ln Σ sqrt(p q) of two normalised grids (eq. 5): 0 when equal, ≤ 0,
+/// −∞ when disjoint.
+pub fn hellinger(p: &[f32], q: &[f32]) -> f64 {
+    debug_assert_eq!(p.len(), q.len());
+    let bc: f64 = p
+        .iter()
+        .zip(q)
+        .map(|(&a, &b)| ((a as f64) * (b as f64)).sqrt())
+        .sum();
+    if bc <= 0.0 {
+        f64::NEG_INFINITY
+    } else {
+        (2.0 * bc.ln()).min(0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn geom(n: usize) -> GridGeometry {
+        GridGeometry {
+            width: n,
+            height: 1,
+            resolution_m: 0.1,
+            origin_m: [0.0, 0.0],
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn hellinger_properties(a in prop::collection::vec(0.0f32..1.0, 16), b in prop::collection::vec(0.0f32..1.0, 16)) {
+            let pa = DensityGrid::from_weights(geom(16), a);
+            let pb = DensityGrid::from_weights(geom(16), b);
+            prop_assume!(pa.volume() > 0.0 && pb.volume() > 0.0);
+            let dab = hellinger(pa.cells(), pb.cells());
+            let dba = hellinger(pb.cells(), pa.cells());
+            prop_assert!(dab <= 0.0);
+            prop_assert!((dab - dba).abs() < 1e-9 || (dab.is_infinite() && dba.is_infinite()));
+            prop_assert!(hellinger(pa.cells(), pa.cells()).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn disjoint_is_minus_infinity() {
+        let a = DensityGrid::from_weights(geom(4), vec![1.0, 0.0, 0.0, 0.0]);
+        let b = DensityGrid::from_weights(geom(4), vec![0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(hellinger(a.cells(), b.cells()), f64::NEG_INFINITY);
+    }
+}

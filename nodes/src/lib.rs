@@ -1,0 +1,6 @@
+//! The search itself: density-grid filter, detection model, channel filters, heading planner and leg
+//! detector as plain structs, plus the node that runs them as four stages.
+
+pub mod filter_map;
+pub mod grid;
+pub mod motion;

@@ -1,0 +1,78 @@
+//! Message layouts that travel through iceoryx2 shared memory: `#[repr(C)]`, fixed size, no pointers.
+//! Grids and scans are `[f32]` slices whose header is one of these.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Header of a density grid (`[f32]` cells, row-major, row 0 at the bottom).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("asn::GridHeader")]
+pub struct GridHeader {
+    pub sender: u32,
+    pub width: u32,
+    pub cycle: u64,
+    pub stamp_ns: u64,
+    pub height: u32,
+    pub resolution_m: f32,
+    pub origin_m: [f32; 2],
+    /// Total mass of the pseudo-PDF the normalised cells stand for (Q_k).
+    pub volume: f64,
+}
+
+/// Header of a laser scan (`[f32]` ranges in metres, counter-clockwise from `angle_min_rad`).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("asn::ScanHeader")]
+pub struct ScanHeader {
+    pub robot: u32,
+    pub count: u32,
+    pub cycle: u64,
+    pub stamp_ns: u64,
+    pub angle_min_rad: f32,
+    pub angle_increment_rad: f32,
+    pub range_max_m: f32,
+    pub _pad: u32,
+}
+
+/// A robot's pose as its localisation gives it.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("asn::PoseMsg")]
+pub struct PoseMsg {
+    pub robot: u32,
+    pub _pad: u32,
+    pub cycle: u64,
+    pub stamp_ns: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+}
+
+/// Heading-rate command for one robot.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("asn::CmdMsg")]
+pub struct CmdMsg {
+    pub robot: u32,
+    pub _pad: u32,
+    pub cycle: u64,
+    pub heading_rate_rad_s: f64,
+}
+
+/// What a node saw and believes after a cycle: read by the monitor's centralized filter.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("asn::ObservationMsg")]
+pub struct ObservationMsg {
+    pub node: u32,
+    pub detected: u32,
+    pub cycle: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+    pub pk: f64,
+    /// Smallest Hellinger affinity between the nodal estimate and any channel estimate.
+    pub divergence_to_channel_min: f64,
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+}
