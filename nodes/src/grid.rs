@@ -18,7 +18,7 @@ pub fn sum_f64(cells: &[f32]) -> f64 {
 }
 
 impl DensityGrid {
-    /// A grid from unnormalised non-negative weights; blocked cells must already be zero.
+    /// A PDF of volume one from unnormalised non-negative weights; blocked cells must already be zero.
     pub fn from_weights(geom: GridGeometry, weights: Vec<f32>) -> Self {
         assert_eq!(weights.len(), geom.len());
         let mut g = Self {
@@ -27,6 +27,9 @@ impl DensityGrid {
             volume: 1.0,
         };
         g.renormalise();
+        if g.volume > 0.0 {
+            g.volume = 1.0;
+        }
         g
     }
 

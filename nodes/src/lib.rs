@@ -4,3 +4,7 @@
 pub mod filter_map;
 pub mod grid;
 pub mod motion;
+pub mod channel;
+pub mod detection;
+pub mod legs;
+pub mod planner;

@@ -1,0 +1,92 @@
+//! Channel filters: the common information a node shares with one tree neighbour (paper Sec. 2.3).
+//!
+//! Receiving p_i from neighbour i: p_j ← p_j · p_i / p_ij, then p_ij ← p_i; sending sets p_ij ← p_j.
+//! Pseudo-PDFs are divided as they are (volumes included), with 0/0 = 0. The two ends of an edge take
+//! turns (alternate cycles), so two messages never cross on a channel: a crossing pair would each
+//! divide by a common estimate the other end no longer holds.
+
+use crate::grid::{DensityGrid, hellinger};
+
+pub struct Channel {
+    pub peer: u32,
+    pub common: DensityGrid,
+    /// D(p_node ‖ p_channel) after the last check.
+    pub divergence: f64,
+    /// True on the cycles on which this end may send.
+    sends_on_even: bool,
+    pub messages_sent: u64,
+}
+
+impl Channel {
+    pub fn new(me: u32, peer: u32, prior: &DensityGrid) -> Self {
+        Self {
+            peer,
+            common: prior.clone(),
+            divergence: 0.0,
+            sends_on_even: me < peer,
+            messages_sent: 0,
+        }
+    }
+
+    pub fn my_turn(&self, cycle: u64) -> bool {
+        (cycle % 2 == 0) == self.sends_on_even
+    }
+
+    /// Channel manager rule: send when the node has drifted from the common estimate.
+    pub fn wants_to_send(&mut self, node: &DensityGrid, d_thresh: f64, cycle: u64) -> bool {
+        self.divergence = hellinger(node.cells(), self.common.cells());
+        self.my_turn(cycle) && self.divergence < d_thresh
+    }
+
+    /// Fuses an incoming estimate (already predicted to the node's time) into `node`.
+    pub fn receive(&mut self, node: &mut DensityGrid, incoming: &DensityGrid) {
+        fuse(node, incoming, &self.common);
+        self.common.copy_from(incoming);
+    }
+
+    /// Records that `node` was sent: both ends now hold it as common information.
+    pub fn sent(&mut self, node: &DensityGrid) {
+        self.common.copy_from(node);
+        self.messages_sent += 1;
+    }
+}
+
+/// p ← p · a / c for pseudo-PDFs stored as normalised cells and a volume; 0/0 = 0.
+pub fn fuse(p: &mut DensityGrid, a: &DensityGrid, c: &DensityGrid) {
+    let scale = p.volume() * a.volume() / c.volume();
+    for ((f, &x), &y) in p.cells_mut().iter_mut().zip(a.cells()).zip(c.cells()) {
+        *f = if y > 0.0 { *f * x / y } else { 0.0 };
+    }
+    if scale.is_finite() {
+        p.set_volume(scale);
+        p.renormalise();
+    } else {
+        p.set_volume(0.0);
+        p.renormalise();
+    }
+}
+
+/// A tree of nodes from edges; a cycle or an edge to an unknown node is an error.
+pub fn check_tree(nodes: usize, edges: &[(usize, usize)]) -> Result<(), String> {
+    let mut parent: Vec<usize> = (0..nodes).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for &(a, b) in edges {
+        if a >= nodes || b >= nodes || a == b {
+            return Err(format!("edge ({a}, {b}) does not join two different nodes of {nodes}"));
+        }
+        let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+        if ra == rb {
+            return Err(format!(
+                "edge ({a}, {b}) closes a cycle: channel filters need a tree (no loops), or information is counted twice"
+            ));
+        }
+        parent[ra] = rb;
+    }
+    Ok(())
+}

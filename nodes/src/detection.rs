@@ -1,0 +1,247 @@
+//! Detection likelihood p(D|x; pose) (paper Fig. 3): smooth in range and bearing, zero beyond the
+//! cut-offs and behind obstacles, evaluated only on the window around the sensor.
+
+use asn_world::Pose2;
+
+use crate::filter_map::FilterMap;
+use crate::grid::DensityGrid;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectionModel {
+    /// Highest probability of detection, reached near the sensor and straight ahead.
+    pub peak: f64,
+    /// Range up to which the likelihood stays at its peak, then falls smoothly to zero at `range_max_m`.
+    pub range_full_m: f64,
+    pub range_max_m: f64,
+    /// Half-angle with full likelihood, falling smoothly to zero at `bearing_max_rad`.
+    pub bearing_full_rad: f64,
+    pub bearing_max_rad: f64,
+}
+
+impl Default for DetectionModel {
+    fn default() -> Self {
+        Self {
+            peak: 0.9,
+            range_full_m: 1.0,
+            range_max_m: 2.0,
+            bearing_full_rad: 60f64.to_radians(),
+            bearing_max_rad: 90f64.to_radians(),
+        }
+    }
+}
+
+/// 1 up to `full`, a raised-cosine fall to 0 at `max`: continuous with a continuous slope.
+fn taper(x: f64, full: f64, max: f64) -> f64 {
+    if x <= full {
+        1.0
+    } else if x >= max {
+        0.0
+    } else {
+        0.5 * (1.0 + (std::f64::consts::PI * (x - full) / (max - full)).cos())
+    }
+}
+
+impl DetectionModel {
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !(ok(self.peak) && self.peak > 0.0 && self.peak < 1.0) {
+            return Err(format!("peak must be in (0, 1), got {}", self.peak));
+        }
+        if !(ok(self.range_full_m) && self.range_full_m < self.range_max_m && self.range_max_m.is_finite()) {
+            return Err(format!(
+                "need 0 <= range_full_m < range_max_m, got {} and {}",
+                self.range_full_m, self.range_max_m
+            ));
+        }
+        if !(ok(self.bearing_full_rad)
+            && self.bearing_full_rad < self.bearing_max_rad
+            && self.bearing_max_rad <= std::f64::consts::PI)
+        {
+            return Err("need 0 <= bearing_full < bearing_max <= 180 degrees".into());
+        }
+        Ok(())
+    }
+
+    /// Likelihood of detecting a target at `range_m`, `bearing_rad` (in the sensor frame), ignoring walls.
+    pub fn likelihood(&self, range_m: f64, bearing_rad: f64) -> f64 {
+        self.peak
+            * taper(range_m, self.range_full_m, self.range_max_m)
+            * taper(bearing_rad.abs(), self.bearing_full_rad, self.bearing_max_rad)
+    }
+}
+
+/// p(D|x) on the window of cells around one sensor pose; zero outside it.
+#[derive(Debug, Clone)]
+pub struct Footprint {
+    pub col0: usize,
+    pub row0: usize,
+    pub cols: usize,
+    pub rows: usize,
+    /// Row-major `rows x cols`, capacity for the largest window.
+    values: Vec<f32>,
+    /// Free range per visibility ray, from -bearing_max to +bearing_max.
+    visible_m: Vec<f64>,
+    ray_step_rad: f64,
+}
+
+impl Footprint {
+    /// Allocates for the largest window the model can touch on this map.
+    pub fn new(model: &DetectionModel, map: &FilterMap) -> Self {
+        let side = 2 * (model.range_max_m / map.geom.resolution_m).ceil() as usize + 3;
+        // Rays half a cell apart at the far edge, so no cell falls between two rays.
+        let ray_step_rad = (0.5 * map.geom.resolution_m / model.range_max_m).min(1f64.to_radians());
+        let rays = (2.0 * model.bearing_max_rad / ray_step_rad).ceil() as usize + 1;
+        Self {
+            col0: 0,
+            row0: 0,
+            cols: 0,
+            rows: 0,
+            values: vec![0.0; side * side],
+            visible_m: vec![0.0; rays],
+            ray_step_rad,
+        }
+    }
+
+    pub fn values(&self) -> &[f32] {
+        &self.values[..self.cols * self.rows]
+    }
+
+    /// Fills the window for a sensor at `pose`; cells hidden behind blocked cells get zero.
+    pub fn compute(&mut self, model: &DetectionModel, map: &FilterMap, pose: &Pose2) {
+        let g = map.geom;
+        let (x, y, th) = (pose.x_m, pose.y_m, pose.heading_rad);
+        for (i, v) in self.visible_m.iter_mut().enumerate() {
+            let bearing = -model.bearing_max_rad + i as f64 * self.ray_step_rad;
+            *v = map.cast(x, y, th + bearing, model.range_max_m);
+        }
+        let reach = model.range_max_m;
+        let to_col = |v: f64| ((v - g.origin_m[0]) / g.resolution_m).floor();
+        let to_row = |v: f64| ((v - g.origin_m[1]) / g.resolution_m).floor();
+        let c0 = to_col(x - reach).max(0.0) as usize;
+        let r0 = to_row(y - reach).max(0.0) as usize;
+        let c1 = (to_col(x + reach) as i64).clamp(-1, g.width as i64 - 1);
+        let r1 = (to_row(y + reach) as i64).clamp(-1, g.height as i64 - 1);
+        if c1 < c0 as i64 || r1 < r0 as i64 {
+            (self.cols, self.rows) = (0, 0);
+            return;
+        }
+        (self.col0, self.row0) = (c0, r0);
+        self.cols = c1 as usize - c0 + 1;
+        self.rows = r1 as usize - r0 + 1;
+        let (cols, rows) = (self.cols, self.rows);
+        for wr in 0..rows {
+            for wc in 0..cols {
+                let (col, row) = (c0 + wc, r0 + wr);
+                let [cx, cy] = g.cell_center(col, row);
+                let (dx, dy) = (cx - x, cy - y);
+                let range = dx.hypot(dy);
+                let bearing = asn_world::pose::wrap_angle(dy.atan2(dx) - th);
+                let mut p = 0.0;
+                if range < model.range_max_m && bearing.abs() < model.bearing_max_rad && !map.is_blocked(col, row) {
+                    let ray = ((bearing + model.bearing_max_rad) / self.ray_step_rad).round() as usize;
+                    let free = self.visible_m[ray.min(self.visible_m.len() - 1)];
+                    // The cell counts as seen when its centre lies before the first blocked cell on the ray.
+                    if range <= free + 0.5 * g.resolution_m {
+                        p = model.likelihood(range, bearing);
+                    }
+                }
+                self.values[wr * cols + wc] = p as f32;
+            }
+        }
+    }
+
+    /// Σ f(x) p(D|x): the probability of detecting the target with this look (eq. 11), in volume units.
+    pub fn expected_detection(&self, grid: &DensityGrid) -> f64 {
+        let w = grid.geom.width;
+        let cells = grid.cells();
+        let mut acc = 0.0f64;
+        for wr in 0..self.rows {
+            let base = (self.row0 + wr) * w + self.col0;
+            let row = &cells[base..base + self.cols];
+            let pd = &self.values[wr * self.cols..(wr + 1) * self.cols];
+            acc += row.iter().zip(pd).map(|(&f, &p)| f as f64 * p as f64).sum::<f64>();
+        }
+        acc * grid.volume()
+    }
+
+    /// No detection (eq. 7): f ← f (1 − p(D|x)). Returns p_k, the probability mass this look removed.
+    pub fn apply_no_detection(&self, grid: &mut DensityGrid) -> f64 {
+        let q_before = grid.volume();
+        let w = grid.geom.width;
+        let cells = grid.cells_mut();
+        for wr in 0..self.rows {
+            let base = (self.row0 + wr) * w + self.col0;
+            let row = &mut cells[base..base + self.cols];
+            let pd = &self.values[wr * self.cols..(wr + 1) * self.cols];
+            row.iter_mut().zip(pd).for_each(|(f, &p)| *f *= 1.0 - p);
+        }
+        grid.renormalise();
+        // Each cell only shrank, so Q cannot grow; clamp the rounding of the f64 sums.
+        if grid.volume() > q_before {
+            grid.set_volume(q_before);
+        }
+        q_before - grid.volume()
+    }
+
+    /// Detection: the normalised posterior f ∝ f p(D|x); zero outside the window. Q is kept.
+    pub fn apply_detection(&self, grid: &mut DensityGrid) {
+        let q = grid.volume();
+        let w = grid.geom.width;
+        let (rows, cols, row0, col0) = (self.rows, self.cols, self.row0, self.col0);
+        let cells = grid.cells_mut();
+        for (i, f) in cells.iter_mut().enumerate() {
+            let (r, c) = (i / w, i % w);
+            let inside = r >= row0 && r < row0 + rows && c >= col0 && c < col0 + cols;
+            *f = if inside {
+                *f * self.values[(r - row0) * cols + (c - col0)]
+            } else {
+                0.0
+            };
+        }
+        grid.renormalise();
+        grid.set_volume(q);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use asn_world::GridGeometry;
+
+    #[test]
+    fn smooth_and_bounded() {
+        let m = DetectionModel::default();
+        assert!(m.validate().is_ok());
+        assert!((m.likelihood(0.5, 0.0) - 0.9).abs() < 1e-12);
+        assert_eq!(m.likelihood(2.0, 0.0), 0.0);
+        assert_eq!(m.likelihood(1.0, 90f64.to_radians()), 0.0);
+        // No steps: neighbouring samples differ little everywhere.
+        let mut prev = m.likelihood(0.0, 0.0);
+        for i in 1..=2000 {
+            let v = m.likelihood(i as f64 * 0.001, 0.3);
+            assert!((v - prev).abs() < 0.003);
+            prev = v;
+        }
+    }
+
+    #[test]
+    fn cells_behind_a_wall_are_not_seen() {
+        let n = 60;
+        let mut blocked = vec![false; n * n];
+        for r in 0..n {
+            blocked[r * n + 35] = true;
+        }
+        let geom = GridGeometry { width: n, height: n, resolution_m: 0.1, origin_m: [0.0, 0.0] };
+        let map = FilterMap::from_mask(geom, blocked);
+        let m = DetectionModel::default();
+        let mut fp = Footprint::new(&m, &map);
+        fp.compute(&m, &map, &Pose2::new(3.0, 3.0, 0.0));
+        let at = |x: f64, y: f64| {
+            let (c, r) = geom.cell_of(x, y).unwrap_or((0, 0));
+            fp.values()[(r - fp.row0) * fp.cols + (c - fp.col0)]
+        };
+        assert!(at(3.3, 3.0) > 0.8);
+        assert_eq!(at(3.7, 3.0), 0.0, "behind the wall");
+        assert_eq!(at(2.5, 3.0), 0.0, "behind the sensor");
+    }
+}
