@@ -22,12 +22,12 @@ pub struct LegDetectorConfig {
 impl Default for LegDetectorConfig {
     fn default() -> Self {
         Self {
-            jump_m: 0.15,
+            jump_m: 0.1,
             min_points: 3,
             leg_radius_min_m: 0.025,
-            leg_radius_max_m: 0.11,
+            leg_radius_max_m: 0.09,
             leg_width_max_m: 0.25,
-            fit_rms_max_m: 0.012,
+            fit_rms_max_m: 0.015,
             pair_distance_max_m: 0.55,
             detection_range_m: 2.0,
         }
@@ -86,10 +86,15 @@ impl LegDetector {
             while end < n && valid(ranges[end]) && (ranges[end] - ranges[end - 1]).abs() as f64 <= cfg.jump_m {
                 end += 1;
             }
-            // Segment [start, end): it must stand in front of what lies on both sides of it.
-            let before_farther = start == 0 || !valid(ranges[start - 1]) || ranges[start - 1] > ranges[start] + cfg.jump_m as f32;
-            let after_farther = end == n || !valid(ranges[end]) || ranges[end] > ranges[end - 1] + cfg.jump_m as f32;
-            if end - start >= cfg.min_points && before_farther && after_farther {
+            // Segment [start, end): cut off from both neighbours by a jump, and in front of the background
+            // on at least one side (the other side may be the person's other, nearer leg).
+            let jump = cfg.jump_m as f32;
+            let cut = |k: usize, inner: usize| !valid(ranges[k]) || (ranges[k] - ranges[inner]).abs() > jump;
+            let farther = |k: usize, inner: usize| !valid(ranges[k]) || ranges[k] > ranges[inner] + jump;
+            // A segment cut by the edge of the field of view may be a slice of anything.
+            let inside = start > 0 && end < n;
+            let stands_out = inside && cut(start - 1, start) && cut(end, end - 1) && (farther(start - 1, start) || farther(end, end - 1));
+            if end - start >= cfg.min_points && stands_out {
                 if let Some(leg) = self.fit_leg(ranges, start, end, angle_min_rad, angle_increment_rad) {
                     self.legs.push(leg);
                 }
@@ -136,6 +141,28 @@ impl LegDetector {
         // A leg bulges toward the sensor: its centre lies behind the points.
         let mean_range = self.xs.iter().zip(&self.ys).map(|(x, y)| x.hypot(*y)).sum::<f64>() / m as f64;
         if cx.hypot(cy) <= mean_range {
+            return None;
+        }
+        // Semicircle: the chord spans about the diameter and the arc bulges about one radius toward
+        // the sensor. Slices of a larger body (a robot behind a door frame) and flat faces fail this.
+        let (ex, ey) = (self.xs[m - 1] - self.xs[0], self.ys[m - 1] - self.ys[0]);
+        let bulge = self
+            .xs
+            .iter()
+            .zip(&self.ys)
+            .map(|(x, y)| ((x - self.xs[0]) * ey - (y - self.ys[0]) * ex).abs() / width.max(1e-9))
+            .fold(0.0, f64::max);
+        if width < 1.0 * radius || bulge < 0.2 * radius {
+            return None;
+        }
+        // A leg faces the sensor: its nearest point lies inside the segment, not at an end.
+        let nearest = ranges[start..end].iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).unwrap_or(0);
+        if nearest == 0 || nearest + 1 == m {
+            return None;
+        }
+        // A whole leg at this range covers about 2r/(range·Δθ) beams; a sliver of a larger body fewer.
+        let expected = 2.0 * radius / (cx.hypot(cy) * da.abs()).max(1e-9);
+        if (m as f64) < 0.6 * expected {
             return None;
         }
         let rms = (self.xs.iter().zip(&self.ys).map(|(x, y)| ((x - cx).hypot(y - cy) - radius).powi(2)).sum::<f64>() / m as f64).sqrt();

@@ -8,3 +8,6 @@ pub mod channel;
 pub mod detection;
 pub mod legs;
 pub mod planner;
+pub mod setup;
+pub mod node;
+pub mod lookahead;

@@ -6,6 +6,7 @@ use asn_world::{GridGeometry, Pose2};
 use crate::detection::{DetectionModel, Footprint};
 use crate::filter_map::FilterMap;
 use crate::grid::DensityGrid;
+use crate::lookahead::{Lookahead, LookaheadConfig};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlatformModel {
@@ -34,6 +35,10 @@ pub struct Plan {
     pub feasible: bool,
 }
 
+/// Clearance beyond the robot's radius that planned arcs keep from obstacles, so the robot's own
+/// reactive avoidance rarely has to step in.
+pub const CLEARANCE_M: f64 = 0.1;
+
 pub struct HeadingPlanner {
     pub platform: PlatformModel,
     geom: GridGeometry,
@@ -45,6 +50,8 @@ pub struct HeadingPlanner {
     refine_steps: usize,
     /// How far past the one-step arc the path must stay clear (room to stop or turn away).
     lookahead_s: f64,
+    /// Progress toward the most valuable reachable region; None is the paper's pure one-step planner.
+    pub lookahead: Option<Lookahead>,
 }
 
 impl HeadingPlanner {
@@ -52,12 +59,20 @@ impl HeadingPlanner {
         Self {
             platform,
             geom: map.geom,
-            inflated: map.inflate(platform.radius_m),
+            inflated: map.inflate(platform.radius_m + CLEARANCE_M),
             footprint: Footprint::new(model, map),
             coarse: 11,
             refine_steps: 10,
             lookahead_s: 3.0,
+            lookahead: None,
         }
+    }
+
+    /// Adds the lookahead term to the utility (see `lookahead.rs`).
+    pub fn with_lookahead(mut self, config: LookaheadConfig) -> Self {
+        let passable = self.inflated.iter().map(|b| !b).collect();
+        self.lookahead = Some(Lookahead::new(config, self.geom, passable));
+        self
     }
 
     fn clear_at(&self, x: f64, y: f64) -> bool {
@@ -85,10 +100,28 @@ impl HeadingPlanner {
         let p = self.platform;
         let next = pose.advance_arc(p.speed_m_s, u, p.dt_s);
         self.footprint.compute(model, map, &next);
-        Some(self.footprint.expected_detection(predicted))
+        let j = self.footprint.expected_detection(predicted);
+        let Some(la) = &self.lookahead else { return Some(j) };
+        // Progress along the geodesic field, measured where the arc leads after the lookahead.
+        let far = pose.advance_arc(p.speed_m_s, u, p.dt_s * (1.0 + self.lookahead_s));
+        let progress = match (la.distance_at(pose.x_m, pose.y_m), la.distance_at(far.x_m, far.y_m)) {
+            (Some(d0), Some(d1)) => (d0 - d1) / (p.speed_m_s * p.dt_s * (1.0 + self.lookahead_s)),
+            _ => 0.0,
+        };
+        Some(j + la.config.weight * model.peak * la.target_mass * progress.clamp(-1.0, 1.0) * p.speed_m_s * p.dt_s / la.config.window_m)
+    }
+
+    /// The one-step detection probability alone (eq. 11), without any lookahead term.
+    pub fn detection_utility(&mut self, model: &DetectionModel, map: &FilterMap, predicted: &DensityGrid, pose: &Pose2, u: f64) -> f64 {
+        let p = self.platform;
+        self.footprint.compute(model, map, &pose.advance_arc(p.speed_m_s, u, p.dt_s));
+        self.footprint.expected_detection(predicted)
     }
 
     pub fn plan(&mut self, model: &DetectionModel, map: &FilterMap, predicted: &DensityGrid, pose: &Pose2) -> Plan {
+        if let Some(la) = &mut self.lookahead {
+            la.update(predicted, pose);
+        }
         let u_max = self.platform.max_rate_rad_s;
         let n = self.coarse;
         let step = 2.0 * u_max / (n - 1) as f64;

@@ -1,1 +1,31 @@
+//! The runtime of asn: fixed-rate cyclic execution with per-stage budgets, wall and lockstep clocks,
+//! latency histograms, iceoryx2 transport and the process launcher. It knows nothing about search.
 
+pub mod clock;
+pub mod latency;
+pub mod launcher;
+pub mod rt;
+pub mod signals;
+pub mod stage;
+pub mod transport;
+
+pub use clock::{CycleClock, LockstepDriver, LockstepFollower, WallClock, Wakeup};
+pub use latency::{LatencyHistogram, LatencySummary};
+pub use stage::{CycleInfo, Executor, Stage, StageError};
+pub use transport::{Limits, Transport, TransportError};
+
+use std::sync::atomic::AtomicBool;
+
+/// Runs `executor` on `clock` until the clock ends the run or a stop is requested.
+pub fn run_cycles<Ctx>(executor: &mut Executor<Ctx>, ctx: &mut Ctx, clock: &mut dyn CycleClock, stop: &AtomicBool) -> Result<(), StageError> {
+    while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+        let Some(w) = clock.next_cycle().map_err(|e| StageError(e.to_string()))? else {
+            break;
+        };
+        let took = executor.run_cycle(ctx, &w.info, w.lateness)?;
+        let over_period = u64::from(took > executor.period);
+        executor.count_misses(w.info.cycle, took, w.skipped.max(over_period));
+        clock.cycle_done(&w.info).map_err(|e| StageError(e.to_string()))?;
+    }
+    Ok(())
+}

@@ -6,6 +6,8 @@ pub mod map;
 pub mod msg;
 pub mod pose;
 pub mod raycast;
+pub mod scenario;
+pub mod tree;
 
 pub use map::{Cell, MapError, OccupancyMap};
 pub use pose::Pose2;

@@ -76,3 +76,26 @@ pub struct ObservationMsg {
     pub messages_sent: u64,
     pub bytes_sent: u64,
 }
+
+/// Service names below a run's prefix (see ARCHITECTURE.md).
+pub mod services {
+    pub fn scan(robot: &str) -> String {
+        format!("robot/{robot}/scan")
+    }
+    pub fn pose(robot: &str) -> String {
+        format!("robot/{robot}/pose")
+    }
+    pub fn cmd(robot: &str) -> String {
+        format!("robot/{robot}/cmd")
+    }
+    /// The directed tree edge `from` → `to`.
+    pub fn grid(from: &str, to: &str) -> String {
+        format!("grid/{from}/{to}")
+    }
+    pub fn observation(node: &str) -> String {
+        format!("node/{node}/obs")
+    }
+    pub fn estimate(node: &str) -> String {
+        format!("node/{node}/estimate")
+    }
+}

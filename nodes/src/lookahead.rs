@@ -1,0 +1,164 @@
+//! Beyond the one-step horizon: the paper notes robots "might get stuck circling inside a room instead
+//! of getting out and visiting another room with higher payoff". Each cycle this picks the region of the
+//! shared estimate with the most reachable mass (mass within sensor range, discounted by distance) and
+//! keeps a geodesic distance field to it; the planner adds progress along that field to eq. 11.
+
+use std::collections::VecDeque;
+
+use asn_world::{GridGeometry, Pose2};
+
+use crate::grid::DensityGrid;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LookaheadConfig {
+    /// Weight of one step of progress toward the target, relative to the target region's mass.
+    pub weight: f64,
+    /// Distance over which a region's value halves, in metres.
+    pub half_distance_m: f64,
+    /// Half-side of the square over which mass is summed (about the sensor range).
+    pub window_m: f64,
+}
+
+impl Default for LookaheadConfig {
+    fn default() -> Self {
+        Self { weight: 0.5, half_distance_m: 6.0, window_m: 2.0 }
+    }
+}
+
+pub struct Lookahead {
+    pub config: LookaheadConfig,
+    geom: GridGeometry,
+    passable: Vec<bool>,
+    integral: Vec<f64>,
+    /// Geodesic distance to the target in chamfer units (2 per straight cell, 3 per diagonal).
+    dist: Vec<u32>,
+    buckets: [VecDeque<usize>; 4],
+    pub target: Option<usize>,
+    pub target_mass: f64,
+}
+
+const FAR: u32 = u32::MAX;
+
+impl Lookahead {
+    /// `passable`: cells a robot centre may cross (obstacles grown by the robot radius).
+    pub fn new(config: LookaheadConfig, geom: GridGeometry, passable: Vec<bool>) -> Self {
+        let n = geom.len();
+        Self {
+            config,
+            geom,
+            passable,
+            integral: vec![0.0; (geom.width + 1) * (geom.height + 1)],
+            dist: vec![FAR; n],
+            buckets: std::array::from_fn(|_| VecDeque::with_capacity(n)),
+            target: None,
+            target_mass: 0.0,
+        }
+    }
+
+    /// Picks the target region for a robot at `pose` and rebuilds the distance field to it.
+    pub fn update(&mut self, grid: &DensityGrid, pose: &Pose2) {
+        let g = self.geom;
+        let (w, h) = (g.width, g.height);
+        let iw = w + 1;
+        for r in 0..h {
+            let mut row = 0.0;
+            for c in 0..w {
+                row += grid.cells()[r * w + c] as f64;
+                self.integral[(r + 1) * iw + c + 1] = self.integral[r * iw + c + 1] + row;
+            }
+        }
+        let k = (self.config.window_m / g.resolution_m).round() as usize;
+        let box_mass = |c: usize, r: usize| {
+            let (c0, r0, c1, r1) = (c.saturating_sub(k), r.saturating_sub(k), (c + k + 1).min(w), (r + k + 1).min(h));
+            self.integral[r1 * iw + c1] - self.integral[r0 * iw + c1] - self.integral[r1 * iw + c0] + self.integral[r0 * iw + c0]
+        };
+        let ln2 = std::f64::consts::LN_2;
+        let mut best = (0.0, None);
+        for r in 0..h {
+            for c in 0..w {
+                if !self.passable[r * w + c] {
+                    continue;
+                }
+                let [x, y] = g.cell_center(c, r);
+                let d = (x - pose.x_m).hypot(y - pose.y_m);
+                let mut score = box_mass(c, r) * (-ln2 * d / self.config.half_distance_m).exp();
+                // A little loyalty to the current target, so robots do not dither between two.
+                if self.target == Some(r * w + c) {
+                    score *= 1.2;
+                }
+                if score > best.0 {
+                    best = (score, Some(r * w + c));
+                }
+            }
+        }
+        self.target_mass = best.1.map(|t| box_mass(t % w, t / w)).unwrap_or(0.0) * grid.volume();
+        if best.1 != self.target {
+            self.target = best.1;
+            if let Some(t) = self.target {
+                self.distance_field(t);
+            }
+        }
+    }
+
+    /// Dial's algorithm with chamfer costs 2/3 over passable cells; never allocates.
+    fn distance_field(&mut self, target: usize) {
+        let (w, h) = (self.geom.width as i64, self.geom.height as i64);
+        self.dist.iter_mut().for_each(|d| *d = FAR);
+        self.buckets.iter_mut().for_each(|b| b.clear());
+        self.dist[target] = 0;
+        self.buckets[0].push_back(target);
+        let mut current = 0u32;
+        let mut empty_rounds = 0;
+        while empty_rounds < 4 {
+            let slot = (current % 4) as usize;
+            let Some(i) = self.buckets[slot].pop_front() else {
+                current += 1;
+                empty_rounds += 1;
+                continue;
+            };
+            empty_rounds = 0;
+            if self.dist[i] != current {
+                continue;
+            }
+            let (c, r) = ((i as i64) % w, (i as i64) / w);
+            for (dc, dr, cost) in [(1, 0, 2), (-1, 0, 2), (0, 1, 2), (0, -1, 2), (1, 1, 3), (1, -1, 3), (-1, 1, 3), (-1, -1, 3)] {
+                let (nc, nr) = (c + dc, r + dr);
+                if nc < 0 || nr < 0 || nc >= w || nr >= h {
+                    continue;
+                }
+                let j = (nr * w + nc) as usize;
+                let nd = current + cost;
+                if self.passable[j] && nd < self.dist[j] {
+                    self.dist[j] = nd;
+                    self.buckets[(nd % 4) as usize].push_back(j);
+                }
+            }
+        }
+    }
+
+    /// Geodesic distance to the target in metres at a point, bilinear between cell centres;
+    /// None off the passable field.
+    pub fn distance_at(&self, x_m: f64, y_m: f64) -> Option<f64> {
+        let g = self.geom;
+        let fx = (x_m - g.origin_m[0]) / g.resolution_m - 0.5;
+        let fy = (y_m - g.origin_m[1]) / g.resolution_m - 0.5;
+        if fx < 0.0 || fy < 0.0 {
+            return None;
+        }
+        let (c, r) = (fx as usize, fy as usize);
+        if c + 1 >= g.width || r + 1 >= g.height {
+            return None;
+        }
+        let (tx, ty) = (fx - c as f64, fy - r as f64);
+        let mut acc = 0.0;
+        let mut wsum = 0.0;
+        for (dc, dr, wgt) in [(0, 0, (1.0 - tx) * (1.0 - ty)), (1, 0, tx * (1.0 - ty)), (0, 1, (1.0 - tx) * ty), (1, 1, tx * ty)] {
+            let d = self.dist[(r + dr) * g.width + c + dc];
+            if d != FAR {
+                acc += wgt * d as f64;
+                wsum += wgt;
+            }
+        }
+        (wsum > 0.0).then(|| acc / wsum * 0.5 * g.resolution_m)
+    }
+}

@@ -1,0 +1,310 @@
+//! The search node: one process per robot, four stages per cycle. The stages only adapt the plain
+//! structs of this crate to the runtime; all per-cycle buffers are allocated before the first cycle.
+
+use std::time::Duration;
+
+use asn_runtime::transport::{Ipc, Limits};
+use asn_runtime::{CycleInfo, Stage, StageError, Transport};
+use asn_world::Pose2;
+use asn_world::msg::{CmdMsg, GridHeader, ObservationMsg, PoseMsg, ScanHeader, services};
+use asn_world::scenario::Scenario;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::sample::Sample;
+
+use crate::channel::Channel;
+use crate::detection::{DetectionModel, Footprint};
+use crate::filter_map::FilterMap;
+use crate::grid::DensityGrid;
+use crate::legs::{LegDetector, LegDetectorConfig};
+use crate::motion::MotionModel;
+use crate::planner::{HeadingPlanner, Plan};
+use crate::setup;
+
+pub type GridPublisher = Publisher<Ipc, [f32], GridHeader>;
+pub type GridSubscriber = Subscriber<Ipc, [f32], GridHeader>;
+
+/// Grid channels hold one sample in flight and one being read.
+pub const GRID_LIMITS: Limits = Limits::one_to_one(2);
+pub const ROBOT_LIMITS: Limits = Limits::one_to_one(2);
+
+fn io_err(what: &str, e: impl std::fmt::Debug) -> StageError {
+    StageError(format!("{what}: {e:?}"))
+}
+
+struct Link {
+    channel: Channel,
+    tx: GridPublisher,
+    rx: GridSubscriber,
+    /// A message from the current cycle or later, kept for the next cycle (lockstep determinism).
+    held: Option<Sample<Ipc, [f32], GridHeader>>,
+}
+
+pub struct NodeIo {
+    scan: Subscriber<Ipc, [f32], ScanHeader>,
+    pose: Subscriber<Ipc, PoseMsg, ()>,
+    cmd: Publisher<Ipc, CmdMsg, ()>,
+    observation: Option<Publisher<Ipc, ObservationMsg, ()>>,
+    estimate: Option<GridPublisher>,
+    links: Vec<Link>,
+}
+
+/// Everything a node knows and keeps between cycles.
+pub struct SearchNode {
+    pub me: u32,
+    pub name: String,
+    lockstep: bool,
+    d_thresh: f64,
+    map: FilterMap,
+    motion: MotionModel,
+    detection: DetectionModel,
+    footprint: Footprint,
+    planner: HeadingPlanner,
+    legs: LegDetector,
+    pub grid: DensityGrid,
+    /// The planner's one-step prediction of the estimate: next cycle's prior, so it is computed once.
+    next_prior: DensityGrid,
+    next_prior_valid: bool,
+    incoming: DensityGrid,
+    scratch: Vec<f32>,
+    pub pose: Pose2,
+    pub detected_now: bool,
+    pub first_detection_cycle: Option<u64>,
+    pub last_plan: Option<Plan>,
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+    pub bad_messages: u64,
+    io: NodeIo,
+}
+
+impl SearchNode {
+    pub fn new(s: &Scenario, robot: usize, transport: &Transport, with_monitor: bool) -> Result<Self, String> {
+        let (_, map) = setup::maps(s)?;
+        let prior = setup::prior(s, &map)?;
+        let detection = setup::detection_model(s)?;
+        let motion = MotionModel::new(&map, setup::random_walk(s)).map_err(|e| e.to_string())?;
+        let planner = setup::planner(s, robot, &detection, &map);
+        let name = s.robots[robot].name.clone();
+        let te = |e: asn_runtime::TransportError| e.to_string();
+        let n = map.geom.len();
+        let mut links = Vec::new();
+        for peer in s.neighbours(robot)? {
+            let pname = &s.robots[peer].name;
+            links.push(Link {
+                channel: Channel::new(robot as u32, peer as u32, &prior),
+                tx: transport.slice_publisher(&services::grid(&name, pname), n, GRID_LIMITS).map_err(te)?,
+                rx: transport.slice_subscriber(&services::grid(pname, &name), GRID_LIMITS).map_err(te)?,
+                held: None,
+            });
+        }
+        let io = NodeIo {
+            scan: transport.slice_subscriber(&services::scan(&name), ROBOT_LIMITS).map_err(te)?,
+            pose: transport.subscriber(&services::pose(&name), ROBOT_LIMITS).map_err(te)?,
+            cmd: transport.publisher(&services::cmd(&name), ROBOT_LIMITS).map_err(te)?,
+            observation: if with_monitor { Some(transport.publisher(&services::observation(&name), ROBOT_LIMITS).map_err(te)?) } else { None },
+            estimate: if with_monitor { Some(transport.slice_publisher(&services::estimate(&name), n, GRID_LIMITS).map_err(te)?) } else { None },
+            links,
+        };
+        let r = &s.robots[robot];
+        Ok(Self {
+            me: robot as u32,
+            name,
+            lockstep: s.clock == asn_world::scenario::ClockMode::Lockstep,
+            d_thresh: s.filter.d_thresh,
+            footprint: Footprint::new(&detection, &map),
+            legs: LegDetector::new(LegDetectorConfig { detection_range_m: s.detection.range_max_m, ..Default::default() }, s.laser.beams),
+            next_prior: prior.clone(),
+            next_prior_valid: false,
+            incoming: prior.clone(),
+            scratch: vec![0.0; n],
+            grid: prior,
+            pose: Pose2::new(r.start[0], r.start[1], r.start[2].to_radians()),
+            detected_now: false,
+            first_detection_cycle: None,
+            last_plan: None,
+            messages_sent: 0,
+            bytes_sent: 0,
+            bad_messages: 0,
+            map,
+            motion,
+            detection,
+            planner,
+            io,
+        })
+    }
+
+    pub fn divergence_to_channel_min(&self) -> f64 {
+        self.io.links.iter().map(|l| l.channel.divergence).fold(0.0, f64::min)
+    }
+}
+
+/// 1. Sensing: the robot's pose and scan; leg detection decides detection or not.
+pub struct Sensing;
+/// 2. Fusion: predict the estimate and every channel estimate, then update with the local likelihood.
+pub struct Fusion;
+/// 3. Communication: fuse what neighbours sent, send where the channel divergence says so.
+pub struct Communication;
+/// 4. Planning: the heading rate of eq. 11, published as the robot's command.
+pub struct Planning;
+
+impl Stage<SearchNode> for Sensing {
+    fn name(&self) -> &'static str {
+        "sensing"
+    }
+
+    fn process(&mut self, n: &mut SearchNode, _c: &CycleInfo) -> Result<(), StageError> {
+        while let Some(p) = n.io.pose.receive().map_err(|e| io_err("pose", e))? {
+            n.pose = Pose2::new(p.x_m, p.y_m, p.heading_rad);
+        }
+        let mut newest = None;
+        while let Some(s) = n.io.scan.receive().map_err(|e| io_err("scan", e))? {
+            newest = Some(s);
+        }
+        n.detected_now = false;
+        if let Some(scan) = newest {
+            let h = *scan.user_header();
+            let found = n.legs.detect(scan.payload(), h.angle_min_rad as f64, h.angle_increment_rad as f64, h.range_max_m as f64);
+            n.detected_now = found.is_some();
+        }
+        Ok(())
+    }
+}
+
+impl Stage<SearchNode> for Fusion {
+    fn name(&self) -> &'static str {
+        "fusion"
+    }
+
+    fn process(&mut self, n: &mut SearchNode, c: &CycleInfo) -> Result<(), StageError> {
+        if n.next_prior_valid {
+            std::mem::swap(&mut n.grid, &mut n.next_prior);
+            n.next_prior_valid = false;
+        } else {
+            n.motion.predict(&mut n.grid, &mut n.scratch);
+        }
+        for l in &mut n.io.links {
+            n.motion.predict(&mut l.channel.common, &mut n.scratch);
+        }
+        n.footprint.compute(&n.detection, &n.map, &n.pose);
+        if n.detected_now {
+            n.footprint.apply_detection(&mut n.grid);
+            n.first_detection_cycle.get_or_insert(c.cycle);
+        } else {
+            n.footprint.apply_no_detection(&mut n.grid);
+        }
+        Ok(())
+    }
+}
+
+impl Stage<SearchNode> for Communication {
+    fn name(&self) -> &'static str {
+        "communication"
+    }
+
+    fn process(&mut self, n: &mut SearchNode, c: &CycleInfo) -> Result<(), StageError> {
+        let cells = n.grid.cells().len();
+        for l in &mut n.io.links {
+            loop {
+                let sample = match l.held.take() {
+                    Some(s) => s,
+                    None => match l.rx.receive().map_err(|e| io_err("grid", e))? {
+                        Some(s) => s,
+                        None => break,
+                    },
+                };
+                let h = *sample.user_header();
+                if n.lockstep && h.cycle >= c.cycle {
+                    l.held = Some(sample);
+                    break;
+                }
+                if sample.payload().len() != cells || h.cycle > c.cycle || !(h.volume >= 0.0) {
+                    n.bad_messages += 1;
+                    continue;
+                }
+                n.incoming.copy_from_slice(sample.payload(), h.volume);
+                drop(sample);
+                for _ in h.cycle..c.cycle {
+                    n.motion.predict(&mut n.incoming, &mut n.scratch);
+                }
+                l.channel.receive(&mut n.grid, &n.incoming);
+            }
+        }
+        let g = n.grid.geom;
+        for l in &mut n.io.links {
+            if !l.channel.wants_to_send(&n.grid, n.d_thresh, c.cycle) {
+                continue;
+            }
+            let sample = l.tx.loan_slice_uninit(cells).map_err(|e| io_err("loan", e))?;
+            let mut sample = sample.write_from_slice(n.grid.cells());
+            *sample.user_header_mut() = GridHeader {
+                sender: n.me,
+                width: g.width as u32,
+                cycle: c.cycle,
+                stamp_ns: c.stamp_ns,
+                height: g.height as u32,
+                resolution_m: g.resolution_m as f32,
+                origin_m: [g.origin_m[0] as f32, g.origin_m[1] as f32],
+                volume: n.grid.volume(),
+            };
+            sample.send().map_err(|e| io_err("send grid", e))?;
+            l.channel.sent(&n.grid);
+            n.messages_sent += 1;
+            n.bytes_sent += (cells * 4 + std::mem::size_of::<GridHeader>()) as u64;
+        }
+        Ok(())
+    }
+}
+
+impl Stage<SearchNode> for Planning {
+    fn name(&self) -> &'static str {
+        "planning"
+    }
+
+    fn process(&mut self, n: &mut SearchNode, c: &CycleInfo) -> Result<(), StageError> {
+        n.next_prior.copy_from(&n.grid);
+        n.motion.predict(&mut n.next_prior, &mut n.scratch);
+        n.next_prior_valid = true;
+        let plan = n.planner.plan(&n.detection, &n.map, &n.next_prior, &n.pose);
+        n.last_plan = Some(plan);
+        n.io
+            .cmd
+            .send_copy(CmdMsg { robot: n.me, _pad: 0, cycle: c.cycle, heading_rate_rad_s: plan.heading_rate_rad_s })
+            .map_err(|e| io_err("cmd", e))?;
+        let divergence = n.divergence_to_channel_min();
+        if let Some(obs) = &n.io.observation {
+            obs.send_copy(ObservationMsg {
+                node: n.me,
+                detected: n.detected_now as u32,
+                cycle: c.cycle,
+                x_m: n.pose.x_m,
+                y_m: n.pose.y_m,
+                heading_rad: n.pose.heading_rad,
+                pk: n.grid.pk(),
+                divergence_to_channel_min: divergence,
+                messages_sent: n.messages_sent,
+                bytes_sent: n.bytes_sent,
+            })
+            .map_err(|e| io_err("observation", e))?;
+        }
+        if let Some(est) = &n.io.estimate {
+            let g = n.grid.geom;
+            let sample = est.loan_slice_uninit(g.len()).map_err(|e| io_err("loan", e))?;
+            let mut sample = sample.write_from_slice(n.grid.cells());
+            *sample.user_header_mut() = GridHeader { sender: n.me, width: g.width as u32, cycle: c.cycle, stamp_ns: c.stamp_ns, height: g.height as u32, resolution_m: g.resolution_m as f32, origin_m: [g.origin_m[0] as f32, g.origin_m[1] as f32], volume: n.grid.volume() };
+            sample.send().map_err(|e| io_err("send estimate", e))?;
+        }
+        Ok(())
+    }
+}
+
+/// The four stages with their budgets from the scenario.
+pub fn executor(s: &Scenario) -> asn_runtime::Executor<SearchNode> {
+    let ms = |v: f64| Duration::from_secs_f64(v / 1000.0);
+    let b = &s.budgets_ms;
+    let mut ex = asn_runtime::Executor::new(Duration::from_secs_f64(s.period_s));
+    ex.add(Box::new(Sensing), ms(b.sensing));
+    ex.add(Box::new(Fusion), ms(b.fusion));
+    ex.add(Box::new(Communication), ms(b.communication));
+    ex.add(Box::new(Planning), ms(b.planning));
+    ex
+}

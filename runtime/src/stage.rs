@@ -1,0 +1,191 @@
+//! Stages and the executor that runs them in order each cycle, within per-stage budgets.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam::queue::ArrayQueue;
+use serde::Serialize;
+
+use crate::latency::{LatencyHistogram, LatencySummary};
+
+/// One cycle's identity: its index and its time stamp (simulated or wall, in ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CycleInfo {
+    pub cycle: u64,
+    pub stamp_ns: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct StageError(pub String);
+
+/// A step of the cycle. Only `process` must be written; it must not allocate once running.
+pub trait Stage<Ctx> {
+    fn name(&self) -> &'static str;
+    fn start(&mut self, _ctx: &mut Ctx) -> Result<(), StageError> {
+        Ok(())
+    }
+    fn process(&mut self, ctx: &mut Ctx, cycle: &CycleInfo) -> Result<(), StageError>;
+    fn stop(&mut self, _ctx: &mut Ctx) {}
+}
+
+/// What the cycle thread hands to the log thread, so that no formatting or I/O happens on it.
+#[derive(Debug, Clone, Copy)]
+pub enum CycleEvent {
+    StageOverrun { stage: &'static str, cycle: u64, took: Duration, budget: Duration },
+    DeadlineMiss { cycle: u64, took: Duration, skipped: u64 },
+}
+
+struct Slot<Ctx> {
+    stage: Box<dyn Stage<Ctx>>,
+    budget: Duration,
+    hist: LatencyHistogram,
+    overruns: u64,
+}
+
+pub struct Executor<Ctx> {
+    slots: Vec<Slot<Ctx>>,
+    pub period: Duration,
+    cycle_hist: LatencyHistogram,
+    lateness_hist: LatencyHistogram,
+    pub cycles: u64,
+    pub deadline_misses: u64,
+    events: Arc<ArrayQueue<CycleEvent>>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct StageReport {
+    pub name: &'static str,
+    pub budget_ms: f64,
+    pub overruns: u64,
+    pub compute: LatencySummary,
+    pub counts: Vec<(u64, u64)>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ExecutorReport {
+    pub period_ms: f64,
+    pub cycles: u64,
+    pub deadline_misses: u64,
+    pub stage_overruns: u64,
+    pub cycle: LatencySummary,
+    pub cycle_counts: Vec<(u64, u64)>,
+    pub wakeup_lateness: LatencySummary,
+    pub wakeup_counts: Vec<(u64, u64)>,
+    pub stages: Vec<StageReport>,
+}
+
+impl<Ctx> Executor<Ctx> {
+    pub fn new(period: Duration) -> Self {
+        Self {
+            slots: Vec::new(),
+            period,
+            cycle_hist: LatencyHistogram::new(),
+            lateness_hist: LatencyHistogram::new(),
+            cycles: 0,
+            deadline_misses: 0,
+            events: Arc::new(ArrayQueue::new(256)),
+        }
+    }
+
+    pub fn add(&mut self, stage: Box<dyn Stage<Ctx>>, budget: Duration) {
+        self.slots.push(Slot {
+            stage,
+            budget,
+            hist: LatencyHistogram::new(),
+            overruns: 0,
+        });
+    }
+
+    /// The queue of overruns and misses; drain it from another thread to log them.
+    pub fn events(&self) -> Arc<ArrayQueue<CycleEvent>> {
+        self.events.clone()
+    }
+
+    pub fn start(&mut self, ctx: &mut Ctx) -> Result<(), StageError> {
+        for s in &mut self.slots {
+            s.stage.start(ctx)?;
+        }
+        Ok(())
+    }
+
+    pub fn stop(&mut self, ctx: &mut Ctx) {
+        for s in &mut self.slots {
+            s.stage.stop(ctx);
+        }
+    }
+
+    /// Runs every stage once; `lateness` is how late the cycle woke against its deadline.
+    pub fn run_cycle(&mut self, ctx: &mut Ctx, info: &CycleInfo, lateness: Duration) -> Result<Duration, StageError> {
+        let t0 = Instant::now();
+        self.lateness_hist.record(lateness);
+        for s in &mut self.slots {
+            let ts = Instant::now();
+            s.stage.process(ctx, info)?;
+            let took = ts.elapsed();
+            s.hist.record(took);
+            if took > s.budget {
+                s.overruns += 1;
+                if s.overruns == 1 {
+                    let _ = self.events.push(CycleEvent::StageOverrun { stage: s.stage.name(), cycle: info.cycle, took, budget: s.budget });
+                }
+            }
+        }
+        let took = t0.elapsed();
+        self.cycle_hist.record(took);
+        self.cycles += 1;
+        Ok(took)
+    }
+
+    /// Counts missed deadlines (reported by the clock) so the report carries them.
+    pub fn count_misses(&mut self, cycle: u64, took: Duration, skipped: u64) {
+        if skipped > 0 {
+            self.deadline_misses += skipped;
+            if self.deadline_misses == skipped {
+                let _ = self.events.push(CycleEvent::DeadlineMiss { cycle, took, skipped });
+            }
+        }
+    }
+
+    pub fn report(&self) -> ExecutorReport {
+        ExecutorReport {
+            period_ms: self.period.as_secs_f64() * 1e3,
+            cycles: self.cycles,
+            deadline_misses: self.deadline_misses,
+            stage_overruns: self.slots.iter().map(|s| s.overruns).sum(),
+            cycle: self.cycle_hist.summary(),
+            cycle_counts: self.cycle_hist.counts(),
+            wakeup_lateness: self.lateness_hist.summary(),
+            wakeup_counts: self.lateness_hist.counts(),
+            stages: self
+                .slots
+                .iter()
+                .map(|s| StageReport {
+                    name: s.stage.name(),
+                    budget_ms: s.budget.as_secs_f64() * 1e3,
+                    overruns: s.overruns,
+                    compute: s.hist.summary(),
+                    counts: s.hist.counts(),
+                })
+                .collect(),
+        }
+    }
+}
+
+impl std::fmt::Display for CycleEvent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CycleEvent::StageOverrun { stage, cycle, took, budget } => write!(
+                f,
+                "stage {stage} ran over its budget in cycle {cycle}: {:.3} ms > {:.3} ms (logged once; all are counted)",
+                took.as_secs_f64() * 1e3,
+                budget.as_secs_f64() * 1e3
+            ),
+            CycleEvent::DeadlineMiss { cycle, took, skipped } => write!(
+                f,
+                "cycle {cycle} took {:.3} ms and missed {skipped} deadline(s); realigned to the next slot (logged once; all are counted)",
+                took.as_secs_f64() * 1e3
+            ),
+        }
+    }
+}

@@ -1,0 +1,222 @@
+//! Typed iceoryx2 services under one naming scheme: `asn/<run>/<what>`. Every process of a run shares
+//! the run's prefix, so runs (and parallel tests) never see each other's services.
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+pub type Ipc = ipc::Service;
+
+#[derive(Debug, thiserror::Error)]
+#[error("transport: {0}")]
+pub struct TransportError(pub String);
+
+fn err(what: &str, e: impl Debug) -> TransportError {
+    TransportError(format!("{what}: {e:?}"))
+}
+
+/// Capacity of a service, set from the scenario so that every process asks for the same figures.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub max_nodes: usize,
+    /// Samples queued per subscriber.
+    pub buffer: usize,
+}
+
+impl Limits {
+    pub const fn one_to_one(buffer: usize) -> Self {
+        Self {
+            max_publishers: 1,
+            max_subscribers: 2,
+            max_nodes: 4,
+            buffer,
+        }
+    }
+}
+
+/// Quiet iceoryx2 by default (its "no config file" notice is noise for users); `IOX2_LOG_LEVEL`
+/// still overrides.
+pub fn init_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// One process's iceoryx2 node and the run prefix it names services under.
+pub struct Transport {
+    node: Node<Ipc>,
+    prefix: String,
+}
+
+impl Transport {
+    pub fn new(run_prefix: &str, participant: &str) -> Result<Self, TransportError> {
+        init_logging();
+        let name = NodeName::new(&format!("{run_prefix}/{participant}"))
+            .map_err(|e| err("node name", e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            // The process decides how to stop; iceoryx2 should not swallow Ctrl-C for it.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| err("cannot create the iceoryx2 node", e))?;
+        Ok(Self {
+            node,
+            prefix: run_prefix.to_string(),
+        })
+    }
+
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    pub fn service_name(&self, what: &str) -> Result<ServiceName, TransportError> {
+        ServiceName::new(&format!("{}/{what}", self.prefix)).map_err(|e| err("service name", e))
+    }
+
+    pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static>(&self, what: &str, limits: Limits) -> Result<Publisher<Ipc, T, ()>, TransportError> {
+        let svc = self
+            .node
+            .service_builder(&self.service_name(what)?)
+            .publish_subscribe::<T>()
+            .max_publishers(limits.max_publishers)
+            .max_subscribers(limits.max_subscribers)
+            .max_nodes(limits.max_nodes)
+            .subscriber_max_buffer_size(limits.buffer)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|e| err(what, e))?;
+        svc.publisher_builder().create().map_err(|e| err(what, e))
+    }
+
+    pub fn subscriber<T: Debug + Copy + ZeroCopySend + 'static>(&self, what: &str, limits: Limits) -> Result<Subscriber<Ipc, T, ()>, TransportError> {
+        let svc = self
+            .node
+            .service_builder(&self.service_name(what)?)
+            .publish_subscribe::<T>()
+            .max_publishers(limits.max_publishers)
+            .max_subscribers(limits.max_subscribers)
+            .max_nodes(limits.max_nodes)
+            .subscriber_max_buffer_size(limits.buffer)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|e| err(what, e))?;
+        svc.subscriber_builder()
+            .buffer_size(limits.buffer)
+            .create()
+            .map_err(|e| err(what, e))
+    }
+
+    /// Publisher of `[f32]` slices with a `#[repr(C)]` header, for `len` elements per sample.
+    pub fn slice_publisher<H: Debug + Default + Copy + ZeroCopySend + 'static>(&self, what: &str, len: usize, limits: Limits) -> Result<Publisher<Ipc, [f32], H>, TransportError> {
+        let svc = self
+            .node
+            .service_builder(&self.service_name(what)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<H>()
+            .max_publishers(limits.max_publishers)
+            .max_subscribers(limits.max_subscribers)
+            .max_nodes(limits.max_nodes)
+            .subscriber_max_buffer_size(limits.buffer)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|e| err(what, e))?;
+        svc.publisher_builder()
+            .initial_max_slice_len(len)
+            .create()
+            .map_err(|e| err(what, e))
+    }
+
+    pub fn slice_subscriber<H: Debug + Default + Copy + ZeroCopySend + 'static>(&self, what: &str, limits: Limits) -> Result<Subscriber<Ipc, [f32], H>, TransportError> {
+        let svc = self
+            .node
+            .service_builder(&self.service_name(what)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<H>()
+            .max_publishers(limits.max_publishers)
+            .max_subscribers(limits.max_subscribers)
+            .max_nodes(limits.max_nodes)
+            .subscriber_max_buffer_size(limits.buffer)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|e| err(what, e))?;
+        svc.subscriber_builder()
+            .buffer_size(limits.buffer)
+            .create()
+            .map_err(|e| err(what, e))
+    }
+
+    fn event(&self, what: &str, limits: Limits) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, TransportError> {
+        self.node
+            .service_builder(&self.service_name(what)?)
+            .event()
+            .max_notifiers(limits.max_publishers)
+            .max_listeners(limits.max_subscribers)
+            .max_nodes(limits.max_nodes)
+            .open_or_create()
+            .map_err(|e| err(what, e))
+    }
+
+    pub fn notifier(&self, what: &str, limits: Limits) -> Result<Notifier<Ipc>, TransportError> {
+        self.event(what, limits)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| err(what, e))
+    }
+
+    pub fn listener(&self, what: &str, limits: Limits) -> Result<Listener<Ipc>, TransportError> {
+        self.event(what, limits)?
+            .listener_builder()
+            .create()
+            .map_err(|e| err(what, e))
+    }
+
+    /// Names (after the run prefix) of this run's participants whose process died.
+    pub fn dead_participants(&self) -> Vec<String> {
+        let mut dead = Vec::new();
+        let prefix = format!("{}/", self.prefix);
+        let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+            if let NodeState::Dead(view) = &state {
+                if let Some(name) = view.details().as_ref().map(|d| d.name().to_string()) {
+                    if let Some(rest) = name.strip_prefix(&prefix) {
+                        dead.push(rest.to_string());
+                    }
+                }
+            }
+            CallbackProgression::Continue
+        });
+        dead
+    }
+}
+
+/// Removes the shared-memory resources of every dead iceoryx2 node on this machine (a crashed run's
+/// leftovers). Returns how many nodes were cleaned.
+pub fn remove_stale_resources() -> usize {
+    init_logging();
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    let n = dead.len();
+    for view in dead {
+        let _ = view.blocking_remove_stale_resources(Duration::from_millis(500));
+    }
+    n
+}
+
+/// Waits on a listener for at most `timeout`; true when at least one notification came.
+pub fn wait_event(listener: &Listener<Ipc>, timeout: Duration) -> Result<bool, TransportError> {
+    let mut any = false;
+    listener
+        .timed_wait(|_| any = true, timeout)
+        .map_err(|e| err("wait", e))?;
+    Ok(any)
+}

@@ -1,0 +1,125 @@
+//! Unicycle robots (eq. 12–14) with reactive obstacle avoidance on the robot side, in the spirit of
+//! the paper's modified VFH: slow down near obstacles, steer toward the more open side.
+
+use asn_world::Pose2;
+use asn_world::raycast::ray_circle;
+
+use crate::laser::Circle;
+use crate::person::body_fits;
+
+#[derive(Debug, Clone)]
+pub struct SimRobot {
+    pub name: String,
+    pub pose: Pose2,
+    pub speed_m_s: f64,
+    pub radius_m: f64,
+    pub max_rate_rad_s: f64,
+    /// The heading rate in force and how many cycles it has been held without a fresh command.
+    pub command_rad_s: f64,
+    pub command_age: u32,
+    pub missed_commands: u64,
+    pub collisions: u64,
+    /// Turn direction of the avoidance manoeuvre in progress (+1 left, −1 right).
+    avoid_side: Option<f64>,
+}
+
+/// Rays the avoidance looks along: a half-circle ahead of the robot.
+const FAN_RAYS: usize = 37;
+/// Extra clearance kept around the body while driving.
+const MARGIN_M: f64 = 0.05;
+
+impl SimRobot {
+    pub fn new(name: &str, pose: Pose2, speed_m_s: f64, radius_m: f64, max_rate_rad_s: f64) -> Self {
+        Self { name: name.into(), pose, speed_m_s, radius_m, max_rate_rad_s, command_rad_s: 0.0, command_age: 0, missed_commands: 0, collisions: 0, avoid_side: None }
+    }
+
+    pub fn body(&self) -> Circle {
+        Circle { center: [self.pose.x_m, self.pose.y_m], radius_m: self.radius_m }
+    }
+
+    /// A fresh command for this cycle, or none: the last one is held one cycle, then the robot stops turning and waits.
+    pub fn command(&mut self, fresh: Option<f64>) {
+        match fresh {
+            Some(u) => {
+                self.command_rad_s = u.clamp(-self.max_rate_rad_s, self.max_rate_rad_s);
+                self.command_age = 0;
+            }
+            None => {
+                self.command_age += 1;
+                self.missed_commands += 1;
+            }
+        }
+    }
+
+    /// Clearance along a direction (robot frame angle) to the map and the other bodies.
+    fn clearance(&self, map: &asn_world::OccupancyMap, others: &[Circle], angle: f64, max: f64) -> f64 {
+        let a = self.pose.heading_rad + angle;
+        let geom = asn_world::GridGeometry { width: map.width, height: map.height, resolution_m: map.resolution_m, origin_m: map.origin_m };
+        let mut r = geom.cast(|c, row| map.cell(c, row) != asn_world::Cell::Free, self.pose.x_m, self.pose.y_m, a, max);
+        for o in others {
+            if let Some(t) = ray_circle([self.pose.x_m, self.pose.y_m], [a.cos(), a.sin()], o.center, o.radius_m + self.radius_m) {
+                r = r.min(t + self.radius_m);
+            }
+        }
+        r
+    }
+
+    /// How far the body can drive straight ahead before touching, and how open each side is.
+    fn free_travel(&self, map: &asn_world::OccupancyMap, others: &[Circle]) -> (f64, f64, f64) {
+        let r = self.radius_m + MARGIN_M;
+        let (mut ahead, mut left, mut right) = (f64::INFINITY, 0.0, 0.0);
+        for i in 0..FAN_RAYS {
+            let ang = -std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * i as f64 / (FAN_RAYS - 1) as f64;
+            let d = self.clearance(map, others, ang, 2.5);
+            let lateral = d * ang.sin();
+            if lateral.abs() < r && ang.cos() > 0.0 {
+                ahead = ahead.min((d * ang.cos() - (r * r - lateral * lateral).sqrt()).max(0.0));
+            }
+            if ang > 0.0 {
+                left += d;
+            } else if ang < 0.0 {
+                right += d;
+            }
+        }
+        (ahead, left, right)
+    }
+
+    /// Advances one cycle of `dt_s` in sub-steps. `others` are the other robots' bodies.
+    pub fn step(&mut self, map: &asn_world::OccupancyMap, others: &[Circle], dt_s: f64) {
+        if self.command_age > 1 {
+            // No command for more than one cycle: stand still until the node speaks again.
+            return;
+        }
+        let sub = 10;
+        let h = dt_s / sub as f64;
+        // Distances are free travel of the body's edge along the arc's chord.
+        let (slow_m, stop_m) = (0.45, 0.04);
+        for _ in 0..sub {
+            let (ahead, left, right) = self.free_travel(map, others);
+            let v = self.speed_m_s * ((ahead - stop_m) / (slow_m - stop_m)).clamp(0.0, 1.0);
+            let mut u = self.command_rad_s;
+            if ahead < slow_m {
+                // Keep the side chosen when the manoeuvre began: re-deciding each step dithers in corners.
+                let side = *self.avoid_side.get_or_insert(if left >= right { 1.0 } else { -1.0 });
+                let away = side * self.max_rate_rad_s;
+                let urgency = ((slow_m - ahead) / (slow_m - stop_m)).clamp(0.0, 1.0);
+                u = (1.0 - urgency) * u + urgency * away;
+            } else {
+                self.avoid_side = None;
+            }
+            let next = self.pose.advance_arc(v, u, h);
+            if self.fits(map, others, &next) {
+                self.pose = next;
+            } else {
+                // Would touch: turn in place instead and count the contact.
+                self.collisions += 1;
+                self.pose = self.pose.advance_arc(0.0, u, h);
+            }
+        }
+    }
+
+    fn fits(&self, map: &asn_world::OccupancyMap, others: &[Circle], p: &Pose2) -> bool {
+        body_fits(map, p.x_m, p.y_m, self.radius_m)
+            && others.iter().all(|o| (o.center[0] - p.x_m).hypot(o.center[1] - p.y_m) > o.radius_m + self.radius_m)
+    }
+}

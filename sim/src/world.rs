@@ -1,0 +1,175 @@
+//! The simulated world of a scenario: map, robots, person, laser, seeded randomness, ground truth.
+
+use asn_world::scenario::{PersonModel, Scenario};
+use asn_world::{OccupancyMap, Pose2};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+use crate::laser::{Circle, LaserSpec, scan};
+use crate::person::{Motion, Person, body_fits};
+use crate::robot::SimRobot;
+
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct WorldError(pub String);
+
+pub struct SimWorld {
+    pub map: OccupancyMap,
+    pub robots: Vec<SimRobot>,
+    pub person: Option<Person>,
+    pub laser: LaserSpec,
+    pub pose_noise_m: f64,
+    pub detection_range_m: f64,
+    rng: StdRng,
+    circles: Vec<Circle>,
+}
+
+/// One row of ground truth per body per tick.
+#[derive(Debug, Clone)]
+pub struct TruthRow {
+    pub t_s: f64,
+    pub body: String,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+    /// For the person: some robot could see it within the detection range this tick.
+    pub detectable: bool,
+}
+
+impl SimWorld {
+    /// `prior_sample` draws a person start from the scenario's prior when none is given.
+    pub fn new(scenario: &Scenario, map: OccupancyMap, prior_sample: impl FnOnce(&mut StdRng, &OccupancyMap) -> Option<[f64; 2]>) -> Result<Self, WorldError> {
+        let mut rng = StdRng::seed_from_u64(scenario.seed);
+        let p = &scenario.platform;
+        let mut robots: Vec<SimRobot> = Vec::new();
+        for (i, r) in scenario.robots.iter().enumerate() {
+            let pose = Pose2::new(r.start[0], r.start[1], r.start[2].to_radians());
+            let speed = r.speed_m_s.unwrap_or(p.speed_m_s);
+            if !body_fits(&map, pose.x_m, pose.y_m, p.radius_m) {
+                return Err(WorldError(format!("robots[{i}] `{}`: start ({}, {}) is inside or touching a wall or unknown space of the map", r.name, r.start[0], r.start[1])));
+            }
+            if let Some(o) = robots.iter().find(|o| (o.pose.x_m - pose.x_m).hypot(o.pose.y_m - pose.y_m) < 2.0 * p.radius_m) {
+                return Err(WorldError(format!("robots[{i}] `{}`: start overlaps robot `{}`", r.name, o.name)));
+            }
+            robots.push(SimRobot::new(&r.name, pose, speed, p.radius_m, p.max_rate_deg_s.to_radians()));
+        }
+        let person = match scenario.person.model {
+            PersonModel::None => None,
+            model => {
+                let start = match scenario.person.start {
+                    Some(s) => s,
+                    None => prior_sample(&mut rng, &map).ok_or_else(|| WorldError("person: the prior has no free cell to start from".into()))?,
+                };
+                if !Person::fits(&map, start[0], start[1]) {
+                    return Err(WorldError(format!("person.start ({}, {}) is inside or touching a wall or unknown space", start[0], start[1])));
+                }
+                let motion = match model {
+                    PersonModel::RandomWalk => Motion::RandomWalk { sigma_m_s: scenario.person.sigma_m_s },
+                    _ => Motion::Wanderer,
+                };
+                Some(Person::new(start[0], start[1], motion, scenario.person.speed_max_m_s))
+            }
+        };
+        let l = &scenario.laser;
+        Ok(Self {
+            map,
+            robots,
+            person,
+            laser: LaserSpec { beams: l.beams, fov_rad: l.fov_deg.to_radians(), range_max_m: l.range_max_m, noise_sigma_m: l.noise_sigma_m },
+            pose_noise_m: l.pose_noise_m,
+            detection_range_m: scenario.detection.range_max_m,
+            rng,
+            circles: Vec::new(),
+        })
+    }
+
+    /// Bodies other than robot `skip` (its own body does not block its beams).
+    fn bodies_except(&mut self, skip: Option<usize>, with_person: bool) {
+        self.circles.clear();
+        for (i, r) in self.robots.iter().enumerate() {
+            if Some(i) != skip {
+                self.circles.push(r.body());
+            }
+        }
+        if with_person {
+            if let Some(p) = &self.person {
+                self.circles.extend(p.legs());
+            }
+        }
+    }
+
+    /// Robot `i`'s scan into `out`.
+    pub fn scan(&mut self, i: usize, out: &mut [f32]) {
+        self.bodies_except(Some(i), true);
+        let pose = self.robots[i].pose;
+        scan(&self.map, &self.laser, &pose, &self.circles, &mut self.rng, out);
+    }
+
+    /// Robot `i`'s pose as its localisation reports it.
+    pub fn localised_pose(&mut self, i: usize) -> Pose2 {
+        let mut p = self.robots[i].pose;
+        if self.pose_noise_m > 0.0 {
+            if let Ok(n) = Normal::new(0.0, self.pose_noise_m) {
+                p.x_m += n.sample(&mut self.rng);
+                p.y_m += n.sample(&mut self.rng);
+            }
+        }
+        p
+    }
+
+    /// Moves everything by one cycle: robots with their commands in force, then the person.
+    pub fn step(&mut self, dt_s: f64) {
+        for i in 0..self.robots.len() {
+            // Robots move in order; each sees the others where they are now.
+            self.bodies_except(Some(i), true);
+            let circles = std::mem::take(&mut self.circles);
+            self.robots[i].step(&self.map, &circles, dt_s);
+            self.circles = circles;
+        }
+        if let Some(mut p) = self.person.take() {
+            p.step(&self.map, dt_s, &mut self.rng);
+            self.person = Some(p);
+        }
+    }
+
+    /// Whether any robot has the person within the detection range, in its field of view and in sight.
+    pub fn person_detectable(&mut self) -> bool {
+        let Some(p) = self.person.clone() else { return false };
+        let range = self.detection_range_m;
+        let half_fov = 0.5 * self.laser.fov_rad;
+        (0..self.robots.len()).any(|i| {
+            let r = &self.robots[i].pose;
+            let (dx, dy) = (p.x_m - r.x_m, p.y_m - r.y_m);
+            let d = dx.hypot(dy);
+            let bearing = asn_world::pose::wrap_angle(dy.atan2(dx) - r.heading_rad);
+            if d > range || bearing.abs() > half_fov {
+                return false;
+            }
+            let geom = asn_world::GridGeometry { width: self.map.width, height: self.map.height, resolution_m: self.map.resolution_m, origin_m: self.map.origin_m };
+            let free = geom.cast(|c, row| self.map.cell(c, row) != asn_world::Cell::Free, r.x_m, r.y_m, dy.atan2(dx), d);
+            free >= d - 1e-6
+        })
+    }
+
+    pub fn truth(&mut self, t_s: f64) -> Vec<TruthRow> {
+        let detectable = self.person_detectable();
+        let mut rows: Vec<TruthRow> = self
+            .robots
+            .iter()
+            .map(|r| TruthRow { t_s, body: r.name.clone(), x_m: r.pose.x_m, y_m: r.pose.y_m, heading_rad: r.pose.heading_rad, detectable: false })
+            .collect();
+        if let Some(p) = &self.person {
+            rows.push(TruthRow { t_s, body: "person".into(), x_m: p.x_m, y_m: p.y_m, heading_rad: p.heading_rad, detectable });
+        }
+        rows
+    }
+
+    pub fn collisions(&self) -> u64 {
+        self.robots.iter().map(|r| r.collisions).sum()
+    }
+
+    pub fn rng(&mut self) -> &mut impl Rng {
+        &mut self.rng
+    }
+}

@@ -1,0 +1,257 @@
+//! The monitor: reads every node's observation (pose and detection result) and estimate each cycle,
+//! runs the centralized filter they should approach, and writes P_k, divergences and pictures.
+//! In lockstep it processes cycle k−1 while the nodes run cycle k: everything of k−1 is published.
+
+use std::io::Write;
+
+use asn_nodes::detection::Footprint;
+use asn_nodes::grid::{DensityGrid, hellinger};
+use asn_nodes::motion::MotionModel;
+use asn_nodes::node::{GRID_LIMITS, GridSubscriber, ROBOT_LIMITS};
+use asn_nodes::setup;
+use asn_runtime::clock::CycleClock;
+use asn_runtime::transport::Ipc;
+use asn_runtime::{LockstepFollower, Transport};
+use asn_world::Pose2;
+use asn_world::msg::{GridHeader, ObservationMsg, services};
+use asn_world::scenario::Scenario;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::sample::Sample;
+use serde::Serialize;
+
+use crate::UserError;
+use crate::pictures::{self, Snapshot};
+use crate::roles::{RoleArgs, participants, write_json};
+
+struct Watched {
+    obs: Subscriber<Ipc, ObservationMsg, ()>,
+    est: GridSubscriber,
+    held_obs: Option<ObservationMsg>,
+    held_est: Option<Sample<Ipc, [f32], GridHeader>>,
+    last_obs: Option<ObservationMsg>,
+    estimate: DensityGrid,
+    trajectory: Vec<(f64, f64)>,
+    pk: Vec<(f64, f64)>,
+    divergence: Vec<(f64, f64)>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct MonitorReport {
+    pub cycles: u64,
+    pub pk_final_per_node: std::collections::BTreeMap<String, f64>,
+    pub pk_central_final: f64,
+    pub hellinger_to_central_min: f64,
+    pub detected: bool,
+    pub detection_time_s: Option<f64>,
+    pub detected_by: Option<String>,
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+    pub snapshots: Vec<String>,
+}
+
+pub fn run(a: RoleArgs) -> Result<u8, UserError> {
+    asn_runtime::signals::install_stop_handler();
+    let s = Scenario::load(&a.config)?;
+    let (_, map) = setup::maps(&s).map_err(UserError)?;
+    let prior = setup::prior(&s, &map).map_err(UserError)?;
+    let det = setup::detection_model(&s).map_err(UserError)?;
+    let motion = MotionModel::new(&map, setup::random_walk(&s))?;
+    let t = Transport::new(&a.run, "monitor")?;
+    let parts = participants(&s, &a.participants);
+    let me = parts.iter().position(|p| p == "monitor").ok_or_else(|| UserError("`monitor` is not among the participants".into()))?;
+    let mut watched = Vec::new();
+    for r in &s.robots {
+        watched.push(Watched {
+            obs: t.subscriber(&services::observation(&r.name), ROBOT_LIMITS)?,
+            est: t.slice_subscriber(&services::estimate(&r.name), GRID_LIMITS)?,
+            held_obs: None,
+            held_est: None,
+            last_obs: None,
+            estimate: prior.clone(),
+            trajectory: Vec::new(),
+            pk: Vec::new(),
+            divergence: Vec::new(),
+        });
+    }
+    let mut clock = LockstepFollower::new(&t, me as u32, parts.len())?;
+    let mut m = Monitor {
+        s: &s,
+        map: &map,
+        det,
+        motion,
+        footprint: Footprint::new(&det, &map),
+        central: prior.clone(),
+        scratch: vec![0.0; map.geom.len()],
+        watched,
+        names: s.robots.iter().map(|r| r.name.clone()).collect(),
+        links: s.tree_edges().map_err(UserError)?,
+        hub: s.hub().map_err(UserError)?,
+        out: a.out.clone(),
+        worst: 0.0,
+        detection: None,
+        snapshots: Vec::new(),
+        pending_snapshots: s.output.snapshots_s.clone(),
+        cycles: 0,
+        csv: std::io::BufWriter::new(std::fs::File::create(a.out.join("pk.csv")).map_err(|e| UserError(format!("{}: {e}", a.out.display())))?),
+    };
+    writeln!(m.csv, "t_s,node,pk,divergence_to_channel_min")?;
+    if s.output.pictures {
+        std::fs::create_dir_all(a.out.join("snapshots"))?;
+    }
+    clock.ready()?;
+    let mut last = None;
+    let total = (s.duration_s / s.period_s).round() as u64;
+    loop {
+        match clock.next_cycle()? {
+            Some(w) => {
+                if w.info.cycle > 0 {
+                    m.process(w.info.cycle - 1)?;
+                }
+                last = Some(w.info.cycle);
+                if total >= 10 && w.info.cycle > 0 && w.info.cycle % (total / 10).max(1) == 0 {
+                    let hub = &m.watched[m.hub];
+                    println!("t = {:>5.0} s  P_k(hub) = {:.4}  worst D(node, central) = {:.4}", w.info.cycle as f64 * s.period_s, hub.last_obs.map(|o| o.pk).unwrap_or(0.0), m.worst);
+                }
+                clock.cycle_done(&w.info)?;
+            }
+            None => {
+                if let Some(k) = last {
+                    m.process(k)?;
+                }
+                break;
+            }
+        }
+    }
+    m.csv.flush()?;
+    let report = m.finish()?;
+    write_json(&a.out.join("monitor.json"), &report)?;
+    Ok(0)
+}
+
+struct Monitor<'a> {
+    s: &'a Scenario,
+    map: &'a asn_nodes::filter_map::FilterMap,
+    det: asn_nodes::detection::DetectionModel,
+    motion: MotionModel,
+    footprint: Footprint,
+    central: DensityGrid,
+    scratch: Vec<f32>,
+    watched: Vec<Watched>,
+    names: Vec<String>,
+    links: Vec<(usize, usize)>,
+    hub: usize,
+    out: std::path::PathBuf,
+    worst: f64,
+    detection: Option<(f64, usize)>,
+    snapshots: Vec<String>,
+    pending_snapshots: Vec<f64>,
+    cycles: u64,
+    csv: std::io::BufWriter<std::fs::File>,
+}
+
+impl Monitor<'_> {
+    /// Everything the nodes published for cycle `j`; the centralized filter takes one step.
+    fn process(&mut self, j: u64) -> Result<(), UserError> {
+        let t_s = j as f64 * self.s.period_s;
+        self.motion.predict(&mut self.central, &mut self.scratch);
+        for (i, w) in self.watched.iter_mut().enumerate() {
+            let mut got = None;
+            loop {
+                let o = match w.held_obs.take() {
+                    Some(o) => o,
+                    None => match w.obs.receive()? {
+                        Some(o) => *o,
+                        None => break,
+                    },
+                };
+                if o.cycle > j {
+                    w.held_obs = Some(o);
+                    break;
+                }
+                if o.cycle == j {
+                    got = Some(o);
+                }
+            }
+            loop {
+                let e = match w.held_est.take() {
+                    Some(e) => e,
+                    None => match w.est.receive()? {
+                        Some(e) => e,
+                        None => break,
+                    },
+                };
+                let h = *e.user_header();
+                if h.cycle > j {
+                    w.held_est = Some(e);
+                    break;
+                }
+                if h.cycle == j && e.payload().len() == w.estimate.cells().len() {
+                    w.estimate.copy_from_slice(e.payload(), h.volume);
+                }
+            }
+            let Some(o) = got else { continue };
+            w.last_obs = Some(o);
+            let pose = Pose2::new(o.x_m, o.y_m, o.heading_rad);
+            self.footprint.compute(&self.det, self.map, &pose);
+            if o.detected != 0 {
+                self.footprint.apply_detection(&mut self.central);
+                if self.detection.is_none() {
+                    self.detection = Some((t_s, i));
+                }
+            } else {
+                self.footprint.apply_no_detection(&mut self.central);
+            }
+            w.trajectory.push((o.x_m, o.y_m));
+        }
+        for (i, w) in self.watched.iter_mut().enumerate() {
+            let Some(o) = w.last_obs.filter(|o| o.cycle == j) else { continue };
+            let d = hellinger(w.estimate.cells(), self.central.cells());
+            self.worst = self.worst.min(d);
+            w.pk.push((t_s, o.pk));
+            w.divergence.push((t_s, o.divergence_to_channel_min));
+            writeln!(self.csv, "{t_s:.1},{},{:.6},{:.6}", self.names[i], o.pk, o.divergence_to_channel_min)?;
+        }
+        self.cycles = j + 1;
+        let period = self.s.period_s;
+        if self.s.output.pictures {
+            let due: Vec<f64> = self.pending_snapshots.iter().cloned().filter(|&ts| (ts - t_s).abs() < 0.5 * period).collect();
+            for ts in due {
+                self.pending_snapshots.retain(|&x| x != ts);
+                self.snapshot(t_s)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn snapshot(&mut self, t_s: f64) -> Result<(), UserError> {
+        let path = self.out.join("snapshots").join(format!("t{t_s:.0}.png"));
+        let traj: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.trajectory.clone()).collect();
+        pictures::snapshot(&path, &Snapshot { t_s, map: self.map, grid: &self.watched[self.hub].estimate, names: &self.names, trajectories: &traj, links: &self.links, hub: self.hub })?;
+        self.snapshots.push(path.display().to_string());
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<MonitorReport, UserError> {
+        let t_end = self.cycles.saturating_sub(1) as f64 * self.s.period_s;
+        if self.s.output.pictures && self.cycles > 0 {
+            self.snapshot(t_end)?;
+            let pk: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.pk.clone()).collect();
+            let div: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.divergence.clone()).collect();
+            pictures::curves(&self.out.join("pk.png"), "Cumulative probability of detection P_k", "P_k", &self.names, &pk, Some(0.75 * t_end))?;
+            pictures::curves(&self.out.join("divergence.png"), "Hellinger divergence, node vs channel estimates", "D", &self.names, &div, None)?;
+        }
+        let last: Vec<Option<ObservationMsg>> = self.watched.iter().map(|w| w.last_obs).collect();
+        Ok(MonitorReport {
+            cycles: self.cycles,
+            pk_final_per_node: self.names.iter().zip(&last).map(|(n, o)| (n.clone(), o.map(|o| o.pk).unwrap_or(0.0))).collect(),
+            pk_central_final: self.central.pk(),
+            hellinger_to_central_min: self.worst,
+            detected: self.detection.is_some(),
+            detection_time_s: self.detection.map(|d| d.0),
+            detected_by: self.detection.map(|d| self.names[d.1].clone()),
+            messages_sent: last.iter().flatten().map(|o| o.messages_sent).sum(),
+            bytes_sent: last.iter().flatten().map(|o| o.bytes_sent).sum(),
+            snapshots: self.snapshots,
+        })
+    }
+}

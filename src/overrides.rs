@@ -1,0 +1,87 @@
+//! Command-line overrides of a scenario: seed, duration, clock, map, number of robots.
+
+use std::path::PathBuf;
+
+use asn_world::OccupancyMap;
+use asn_world::scenario::{PriorConfig, PriorKind, RobotConfig, Scenario};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+use crate::UserError;
+
+#[derive(Debug, Default, Clone)]
+pub struct Overrides {
+    pub seed: Option<u64>,
+    pub duration_s: Option<f64>,
+    pub realtime: bool,
+    pub map: Option<PathBuf>,
+    pub robots: Option<usize>,
+}
+
+const NAMES: [&str; 3] = ["hornet", "mozzy", "dragonfly"];
+
+pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
+    if let Some(seed) = o.seed {
+        s.seed = seed;
+    }
+    if let Some(d) = o.duration_s {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(UserError(format!("--duration must be a positive number of seconds, got {d}")));
+        }
+        s.duration_s = d;
+    }
+    if o.realtime {
+        s.clock = asn_world::scenario::ClockMode::Realtime;
+    }
+    if let Some(map) = &o.map {
+        s.map = map.clone();
+        // The scenario's prior was drawn for its own map.
+        s.prior = PriorConfig { kind: PriorKind::Uniform, components: Vec::new(), image: None };
+    }
+    if o.map.is_none() && o.robots.is_none() {
+        return Ok(());
+    }
+    let n = o.robots.unwrap_or(s.robots.len());
+    if n == 0 {
+        return Err(UserError("--robots must be at least 1".into()));
+    }
+    let map = OccupancyMap::load(&s.map)?;
+    let names: Vec<String> = (0..n)
+        .map(|i| s.robots.get(i).map(|r| r.name.clone()).or_else(|| NAMES.get(i).map(|n| n.to_string())).unwrap_or_else(|| format!("robot{i}")))
+        .collect();
+    s.robots = place_robots(&map, &names, s.platform.radius_m, s.seed)?;
+    s.network.hub = Some(names[0].clone());
+    if s.network.topology == "edges" {
+        s.network.topology = "star".into();
+        s.network.edges.clear();
+    }
+    s.validate().map_err(UserError)?;
+    Ok(())
+}
+
+/// Free start poses drawn from the seed: each robot fits with a margin and keeps 1 m from the others.
+fn place_robots(map: &OccupancyMap, names: &[String], radius_m: f64, seed: u64) -> Result<Vec<RobotConfig>, UserError> {
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0f_5747);
+    let mut out: Vec<RobotConfig> = Vec::new();
+    for name in names {
+        let mut placed = false;
+        for _ in 0..200_000 {
+            let x = map.origin_m[0] + rng.random_range(0.0..map.width_m());
+            let y = map.origin_m[1] + rng.random_range(0.0..map.height_m());
+            if !asn_sim::person::body_fits(map, x, y, radius_m + 0.3) {
+                continue;
+            }
+            if out.iter().any(|r| (r.start[0] - x).hypot(r.start[1] - y) < 1.0) {
+                continue;
+            }
+            let heading = rng.random_range(-180.0..180.0);
+            out.push(RobotConfig { name: name.clone(), start: [x, y, heading], speed_m_s: None });
+            placed = true;
+            break;
+        }
+        if !placed {
+            return Err(UserError(format!("{}: found no free start pose for robot `{name}` ({} robots may not fit)", map.source.display(), names.len())));
+        }
+    }
+    Ok(out)
+}

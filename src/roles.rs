@@ -1,0 +1,134 @@
+//! The child processes of a run: simulator and node (the monitor is in `monitor.rs`).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use asn_nodes::node::{SearchNode, executor};
+use asn_runtime::clock::CycleClock;
+use asn_runtime::stage::CycleEvent;
+use asn_runtime::{LockstepFollower, Transport};
+use asn_world::scenario::Scenario;
+use clap::Args;
+use crossbeam::queue::ArrayQueue;
+
+use crate::UserError;
+
+#[derive(Args, Clone)]
+pub struct RoleArgs {
+    /// The scenario as run (the run folder's config.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Service-name prefix shared by the processes of one run.
+    #[arg(long)]
+    pub run: String,
+    /// The run folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Lockstep followers in participant order (default: every robot, then `monitor`).
+    #[arg(long, value_delimiter = ',')]
+    pub participants: Option<Vec<String>>,
+}
+
+#[derive(Args, Clone)]
+pub struct NodeArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// The robot this node runs on.
+    #[arg(long)]
+    pub name: String,
+    /// Publish observations and estimates for the monitor.
+    #[arg(long)]
+    pub monitor: bool,
+}
+
+pub fn participants(s: &Scenario, given: &Option<Vec<String>>) -> Vec<String> {
+    given.clone().unwrap_or_else(|| s.robots.iter().map(|r| r.name.clone()).chain(["monitor".to_string()]).collect())
+}
+
+/// Drains a cycle thread's events on a named thread, so the cycle thread never formats or writes.
+pub fn spawn_event_logger(name: String, events: Arc<ArrayQueue<CycleEvent>>, done: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+    let run = move || {
+        loop {
+            while let Some(e) = events.pop() {
+                eprintln!("{name}: {e}");
+            }
+            if done.load(Ordering::SeqCst) && events.is_empty() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    };
+    std::thread::Builder::new().name("cycle-events".into()).spawn(run).unwrap_or_else(|_| std::thread::spawn(|| {}))
+}
+
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), UserError> {
+    let text = serde_json::to_string_pretty(value)?;
+    // Write then rename: a reader never sees half a file.
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text).map_err(|e| UserError(format!("{}: {e}", tmp.display())))?;
+    std::fs::rename(&tmp, path).map_err(|e| UserError(format!("{}: {e}", path.display())))?;
+    Ok(())
+}
+
+pub fn sim(a: RoleArgs) -> Result<u8, UserError> {
+    asn_runtime::signals::install_stop_handler();
+    let s = Scenario::load(&a.config)?;
+    let map = asn_world::OccupancyMap::load(&s.map)?;
+    let world = asn_sim::SimWorld::new(&s, map, asn_sim::process::prior_sampler(&s))?;
+    let proc = asn_sim::process::SimProcess { scenario: &s, world, run_prefix: a.run.clone(), participants: participants(&s, &a.participants), start_ns: None };
+    let report = proc.run(&a.out).map_err(UserError)?;
+    write_json(&a.out.join("sim.json"), &report)?;
+    Ok(0)
+}
+
+#[derive(serde::Serialize)]
+struct NodeReport {
+    name: String,
+    pk_final: f64,
+    detected: bool,
+    detection_cycle: Option<u64>,
+    messages_sent: u64,
+    bytes_sent: u64,
+    bad_messages: u64,
+    rt: asn_runtime::rt::RtReport,
+    executor: asn_runtime::stage::ExecutorReport,
+}
+
+pub fn node(a: NodeArgs) -> Result<u8, UserError> {
+    let stop = asn_runtime::signals::install_stop_handler();
+    let s = Scenario::load(&a.role.config)?;
+    let robot = s.robot_index(&a.name).ok_or_else(|| UserError(format!("{}: no robot named `{}`", a.role.config.display(), a.name)))?;
+    let parts = participants(&s, &a.role.participants);
+    let me = parts.iter().position(|p| *p == a.name).ok_or_else(|| UserError(format!("`{}` is not among the participants", a.name)))?;
+    let transport = Transport::new(&a.role.run, &a.name)?;
+    let mut node = SearchNode::new(&s, robot, &transport, a.monitor).map_err(UserError)?;
+    let mut clock = LockstepFollower::new(&transport, me as u32, parts.len())?;
+    let rt = asn_runtime::rt::apply(&asn_runtime::rt::RtSettings::default()).map_err(UserError)?;
+    let mut ex = executor(&s);
+    let done = Arc::new(AtomicBool::new(false));
+    let logger = spawn_event_logger(a.name.clone(), ex.events(), done.clone());
+    ex.start(&mut node)?;
+    clock.ready()?;
+    let result = asn_runtime::run_cycles(&mut ex, &mut node, &mut clock as &mut dyn CycleClock, stop);
+    ex.stop(&mut node);
+    done.store(true, Ordering::SeqCst);
+    let _ = logger.join();
+    let report = NodeReport {
+        name: a.name.clone(),
+        pk_final: node.grid.pk(),
+        detected: node.first_detection_cycle.is_some(),
+        detection_cycle: node.first_detection_cycle,
+        messages_sent: node.messages_sent,
+        bytes_sent: node.bytes_sent,
+        bad_messages: node.bad_messages,
+        rt,
+        executor: ex.report(),
+    };
+    let dir = a.role.out.join("nodes");
+    std::fs::create_dir_all(&dir).map_err(|e| UserError(format!("{}: {e}", dir.display())))?;
+    write_json(&dir.join(format!("{}.json", a.name)), &report)?;
+    result?;
+    Ok(0)
+}
