@@ -21,7 +21,7 @@ pub struct LookaheadConfig {
 
 impl Default for LookaheadConfig {
     fn default() -> Self {
-        Self { weight: 0.5, half_distance_m: 6.0, window_m: 2.0 }
+        Self { weight: 0.25, half_distance_m: 2.0, window_m: 2.0 }
     }
 }
 

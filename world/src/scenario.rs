@@ -158,7 +158,7 @@ pub struct PlannerConfig {
 
 impl Default for PlannerConfig {
     fn default() -> Self {
-        Self { mode: PlannerMode::Lookahead, lookahead_weight: 0.5, half_distance_m: 6.0 }
+        Self { mode: PlannerMode::Lookahead, lookahead_weight: 0.25, half_distance_m: 2.0 }
     }
 }
 

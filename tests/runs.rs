@@ -1,0 +1,196 @@
+//! Whole runs of `asn run`: real processes over iceoryx2. Each run gets its own service prefix (the
+//! launcher derives it from its pid) and its own output folder, so these tests run in parallel.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use serde_json::Value;
+
+fn asn() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_asn"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("asn-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn summary(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn run(args: &[&str], dir: &Path) -> Output {
+    let out = asn().arg("run").args(args).arg("--out").arg(dir).output().unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "asn run failed: {}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// No process of this test's run is left, whatever happened.
+fn assert_no_children_left(dir: &Path) {
+    let needle = dir.display().to_string();
+    for _ in 0..50 {
+        let ps = Command::new("ps").args(["-eo", "pid,args"]).output().unwrap_or_else(|e| panic!("{e}"));
+        let left: Vec<String> = String::from_utf8_lossy(&ps.stdout).lines().filter(|l| l.contains(&needle) && !l.contains("ps -eo")).map(String::from).collect();
+        if left.is_empty() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("processes of the run in {needle} are still running");
+}
+
+#[test]
+fn short_paper_scenario_writes_every_output() {
+    let dir = out_dir("short");
+    let out = run(&["configs/acfr.toml", "--duration", "45"], &dir);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("outputs in"), "{text}");
+    let s = summary(&dir);
+    for key in ["scenario", "seed", "map", "robots", "duration_s", "pk_final", "pk_final_per_node", "pk_spread", "hellinger_to_central_min", "detected", "detection_time_s", "cycles", "deadline_misses", "collisions", "messages_sent", "bytes_sent", "cycle_ms", "stage_ms"] {
+        assert!(s.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(s["cycles"], 45);
+    assert_eq!(s["robots"], 3);
+    assert_eq!(s["collisions"], 0);
+    assert_eq!(s["detected"], false, "no person in the paper's scenario");
+    let pk = s["pk_final"].as_f64().unwrap_or(-1.0);
+    assert!(pk > 0.1 && pk < 1.0, "P_k {pk}");
+    assert!(s["pk_spread"].as_f64().unwrap_or(1.0) < 0.05);
+    assert!(s["hellinger_to_central_min"].as_f64().unwrap_or(f64::NAN) <= 0.0);
+    for stage in ["sensing", "fusion", "communication", "planning"] {
+        assert!(s["stage_ms"][stage]["p99"].as_f64().is_some(), "stage {stage}");
+    }
+    for f in ["pk.csv", "latency.json", "latency.hgrm", "config.toml", "ground_truth.csv", "pk.png", "divergence.png", "snapshots/t12.png", "snapshots/t40.png"] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let pk_rows = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
+    assert_eq!(pk_rows.lines().count(), 1 + 45 * 3);
+    assert!(std::fs::read_to_string(dir.join("latency.hgrm")).unwrap_or_default().contains("Percentile"));
+    assert_no_children_left(&dir);
+}
+
+#[test]
+fn same_seed_same_results() {
+    let (a, b) = (out_dir("det-a"), out_dir("det-b"));
+    run(&["configs/acfr.toml", "--duration", "40", "--seed", "9"], &a);
+    run(&["configs/acfr.toml", "--duration", "40", "--seed", "9"], &b);
+    let (sa, sb) = (summary(&a), summary(&b));
+    for key in ["pk_final", "pk_final_per_node", "pk_spread", "hellinger_to_central_min", "detected", "cycles", "collisions", "messages_sent", "bytes_sent"] {
+        assert_eq!(sa[key], sb[key], "{key} differs between two runs with one seed");
+    }
+    let ta = std::fs::read_to_string(a.join("ground_truth.csv")).unwrap_or_default();
+    let tb = std::fs::read_to_string(b.join("ground_truth.csv")).unwrap_or_default();
+    assert_eq!(ta, tb, "trajectories differ");
+}
+
+#[test]
+fn a_person_near_a_robot_is_found_within_a_few_cycles() {
+    let dir = out_dir("person");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr.toml")).unwrap_or_default();
+    let map = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maps/acfr.yaml");
+    // The person stands 1.2 m ahead of hornet, in the corridor.
+    let text = base
+        .replace("map = \"maps/acfr.yaml\"", &format!("map = \"{}\"", map.display()))
+        .replace("model = \"none\"", "model = \"random_walk\"\nstart = [9.2, 7.0]");
+    let scenario = dir.join("person.toml");
+    std::fs::write(&scenario, text).unwrap_or_else(|e| panic!("{e}"));
+    let out = dir.join("run");
+    run(&[scenario.to_str().unwrap_or(""), "--duration", "10"], &out);
+    let s = summary(&out);
+    assert_eq!(s["detected"], true, "{s}");
+    assert!(s["detection_time_s"].as_f64().unwrap_or(99.0) <= 4.0, "{s}");
+}
+
+fn run_and_interrupt(name: &str, kill_node: bool) -> (i32, PathBuf) {
+    let dir = out_dir(name);
+    let mut child = asn()
+        .args(["run", "configs/acfr.toml", "--duration", "100000", "--out"])
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    std::thread::sleep(Duration::from_millis(2500));
+    let pid = child.id() as i32;
+    if kill_node {
+        // Crash one node: the launcher's default policy stops the whole run.
+        let needle = format!("--name mozzy");
+        let ps = Command::new("ps").args(["-eo", "pid,args"]).output().unwrap_or_else(|e| panic!("{e}"));
+        let text = String::from_utf8_lossy(&ps.stdout).to_string();
+        let line = text.lines().find(|l| l.contains(&needle) && l.contains(&dir.display().to_string())).unwrap_or_else(|| panic!("node not found"));
+        let node_pid: i32 = line.split_whitespace().next().and_then(|p| p.parse().ok()).unwrap_or(0);
+        let _ = Command::new("kill").args(["-9", &node_pid.to_string()]).status();
+    } else {
+        let _ = Command::new("kill").args(["-INT", &pid.to_string()]).status();
+    }
+    let status = child.wait().unwrap_or_else(|e| panic!("{e}"));
+    (status.code().unwrap_or(-1), dir)
+}
+
+#[test]
+fn ctrl_c_stops_everything_and_leaves_nothing() {
+    let (code, dir) = run_and_interrupt("sigint", false);
+    assert_eq!(code, 130);
+    assert_no_children_left(&dir);
+    assert!(dir.join("summary.json").exists(), "the outputs written so far are kept");
+    assert!(dir.join("ground_truth.csv").exists());
+}
+
+#[test]
+fn a_crashed_node_stops_the_run_with_its_own_exit_code() {
+    let (code, dir) = run_and_interrupt("crash", true);
+    assert_eq!(code, 3);
+    assert_no_children_left(&dir);
+    let s = summary(&dir);
+    assert!(s["crashed"].as_array().is_some_and(|a| a.iter().any(|n| n == "mozzy")), "{s}");
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_code_2() {
+    let cases: [(&[&str], &str); 4] = [
+        (&["run", "configs/nothere.toml"], "nothere.toml"),
+        (&["run", "configs/acfr.toml", "--map", "configs/maps/nothere.yaml"], "nothere.yaml"),
+        (&["run", "configs/acfr.toml", "--duration=-3"], "--duration"),
+        (&["run", "configs/acfr.toml", "--robots", "0"], "--robots"),
+    ];
+    for (args, expect) in cases {
+        let out = asn().args(args).output().unwrap_or_else(|e| panic!("{e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(expect), "{args:?}: `{err}` should mention {expect}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: one line, got `{err}`");
+        assert!(!err.contains("panicked"));
+    }
+}
+
+#[test]
+fn bad_scenarios_name_the_field() {
+    let dir = out_dir("badcfg");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr.toml")).unwrap_or_default();
+    let map = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maps/acfr.yaml");
+    let base = base.replace("map = \"maps/acfr.yaml\"", &format!("map = \"{}\"", map.display()));
+    let cases = [
+        ("unknown", base.replace("[filter]", "[filter]\nresolutoin_m = 0.1"), "resolutoin_m"),
+        ("wall", base.replace("start = [8.0, 7.0, 0.0]", "start = [5.0, 8.0, 0.0]"), "inside or touching a wall"),
+        ("speed", base.replace("speed_m_s = 0.15", "speed_m_s = -1.0"), "platform.speed_m_s"),
+        ("person", base.replace("model = \"none\"", "model = \"random_walk\"\nstart = [4.0, 8.0]"), "person.start"),
+        ("hub", base.replace("hub = \"hornet\"", "hub = \"wasp\""), "wasp"),
+        ("cycle", base.replace("topology = \"star\"", "topology = \"edges\"\nedges = [[\"hornet\", \"mozzy\"], [\"mozzy\", \"dragonfly\"], [\"dragonfly\", \"hornet\"]]"), "cycle"),
+    ];
+    for (name, text, expect) in cases {
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
+        let out = asn().arg("run").arg(&path).arg("--out").arg(dir.join(name)).output().unwrap_or_else(|e| panic!("{e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(expect) && err.contains(&format!("{name}.toml")), "{name}: `{err}` should name the file and mention {expect}");
+        assert_eq!(err.trim().lines().count(), 1, "{name}: `{err}`");
+    }
+}
