@@ -5,8 +5,8 @@ mod monitor;
 mod overrides;
 mod pictures;
 mod report;
-mod run;
 mod roles;
+mod run;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -14,7 +14,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "asn", version, about = "Decentralized coordinated search over iceoryx2 shared memory")]
+#[command(
+    name = "asn",
+    version,
+    about = "Decentralized coordinated search over iceoryx2 shared memory"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -73,7 +77,8 @@ fn write_map(name: &str, out: &std::path::Path) -> Result<u8, UserError> {
     if let Some(dir) = out.parent() {
         std::fs::create_dir_all(dir).map_err(|e| UserError(format!("{}: {e}", dir.display())))?;
     }
-    asn_world::map::save_pgm_map(&asn_world::acfr::draw(), out).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
+    asn_world::map::save_pgm_map(&asn_world::acfr::draw(), out)
+        .map_err(|e| UserError(format!("{}: {e}", out.display())))?;
     println!("wrote {} and its .pgm", out.display());
     Ok(0)
 }

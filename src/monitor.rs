@@ -58,7 +58,10 @@ pub fn run(a: RoleArgs) -> Result<u8, UserError> {
     let motion = MotionModel::new(&map, setup::random_walk(&s))?;
     let t = Transport::new(&a.run, "monitor")?;
     let parts = participants(&s, &a.participants);
-    let me = parts.iter().position(|p| p == "monitor").ok_or_else(|| UserError("`monitor` is not among the participants".into()))?;
+    let me = parts
+        .iter()
+        .position(|p| p == "monitor")
+        .ok_or_else(|| UserError("`monitor` is not among the participants".into()))?;
     let mut watched = Vec::new();
     for r in &s.robots {
         watched.push(Watched {
@@ -92,7 +95,9 @@ pub fn run(a: RoleArgs) -> Result<u8, UserError> {
         snapshots: Vec::new(),
         pending_snapshots: s.output.snapshots_s.clone(),
         cycles: 0,
-        csv: std::io::BufWriter::new(std::fs::File::create(a.out.join("pk.csv")).map_err(|e| UserError(format!("{}: {e}", a.out.display())))?),
+        csv: std::io::BufWriter::new(
+            std::fs::File::create(a.out.join("pk.csv")).map_err(|e| UserError(format!("{}: {e}", a.out.display())))?,
+        ),
     };
     writeln!(m.csv, "t_s,node,pk,divergence_to_channel_min")?;
     if s.output.pictures {
@@ -110,7 +115,12 @@ pub fn run(a: RoleArgs) -> Result<u8, UserError> {
                 last = Some(w.info.cycle);
                 if total >= 10 && w.info.cycle > 0 && w.info.cycle % (total / 10).max(1) == 0 {
                     let hub = &m.watched[m.hub];
-                    println!("t = {:>5.0} s  P_k(hub) = {:.4}  worst D(node, central) = {:.4}", w.info.cycle as f64 * s.period_s, hub.last_obs.map(|o| o.pk).unwrap_or(0.0), m.worst);
+                    println!(
+                        "t = {:>5.0} s  P_k(hub) = {:.4}  worst D(node, central) = {:.4}",
+                        w.info.cycle as f64 * s.period_s,
+                        hub.last_obs.map(|o| o.pk).unwrap_or(0.0),
+                        m.worst
+                    );
                 }
                 clock.cycle_done(&w.info)?;
             }
@@ -204,17 +214,28 @@ impl Monitor<'_> {
             w.trajectory.push((o.x_m, o.y_m));
         }
         for (i, w) in self.watched.iter_mut().enumerate() {
-            let Some(o) = w.last_obs.filter(|o| o.cycle == j) else { continue };
+            let Some(o) = w.last_obs.filter(|o| o.cycle == j) else {
+                continue;
+            };
             let d = hellinger(w.estimate.cells(), self.central.cells());
             self.worst = self.worst.min(d);
             w.pk.push((t_s, o.pk));
             w.divergence.push((t_s, o.divergence_to_channel_min));
-            writeln!(self.csv, "{t_s:.1},{},{:.6},{:.6}", self.names[i], o.pk, o.divergence_to_channel_min)?;
+            writeln!(
+                self.csv,
+                "{t_s:.1},{},{:.6},{:.6}",
+                self.names[i], o.pk, o.divergence_to_channel_min
+            )?;
         }
         self.cycles = j + 1;
         let period = self.s.period_s;
         if self.s.output.pictures {
-            let due: Vec<f64> = self.pending_snapshots.iter().cloned().filter(|&ts| (ts - t_s).abs() < 0.5 * period).collect();
+            let due: Vec<f64> = self
+                .pending_snapshots
+                .iter()
+                .cloned()
+                .filter(|&ts| (ts - t_s).abs() < 0.5 * period)
+                .collect();
             for ts in due {
                 self.pending_snapshots.retain(|&x| x != ts);
                 self.snapshot(t_s)?;
@@ -226,7 +247,18 @@ impl Monitor<'_> {
     fn snapshot(&mut self, t_s: f64) -> Result<(), UserError> {
         let path = self.out.join("snapshots").join(format!("t{t_s:.0}.png"));
         let traj: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.trajectory.clone()).collect();
-        pictures::snapshot(&path, &Snapshot { t_s, map: self.map, grid: &self.watched[self.hub].estimate, names: &self.names, trajectories: &traj, links: &self.links, hub: self.hub })?;
+        pictures::snapshot(
+            &path,
+            &Snapshot {
+                t_s,
+                map: self.map,
+                grid: &self.watched[self.hub].estimate,
+                names: &self.names,
+                trajectories: &traj,
+                links: &self.links,
+                hub: self.hub,
+            },
+        )?;
         self.snapshots.push(path.display().to_string());
         Ok(())
     }
@@ -237,13 +269,32 @@ impl Monitor<'_> {
             self.snapshot(t_end)?;
             let pk: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.pk.clone()).collect();
             let div: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.divergence.clone()).collect();
-            pictures::curves(&self.out.join("pk.png"), "Cumulative probability of detection P_k", "P_k", &self.names, &pk, Some(0.75 * t_end))?;
-            pictures::curves(&self.out.join("divergence.png"), "Hellinger divergence, node vs channel estimates", "D", &self.names, &div, None)?;
+            pictures::curves(
+                &self.out.join("pk.png"),
+                "Cumulative probability of detection P_k",
+                "P_k",
+                &self.names,
+                &pk,
+                Some(0.75 * t_end),
+            )?;
+            pictures::curves(
+                &self.out.join("divergence.png"),
+                "Hellinger divergence, node vs channel estimates",
+                "D",
+                &self.names,
+                &div,
+                None,
+            )?;
         }
         let last: Vec<Option<ObservationMsg>> = self.watched.iter().map(|w| w.last_obs).collect();
         Ok(MonitorReport {
             cycles: self.cycles,
-            pk_final_per_node: self.names.iter().zip(&last).map(|(n, o)| (n.clone(), o.map(|o| o.pk).unwrap_or(0.0))).collect(),
+            pk_final_per_node: self
+                .names
+                .iter()
+                .zip(&last)
+                .map(|(n, o)| (n.clone(), o.map(|o| o.pk).unwrap_or(0.0)))
+                .collect(),
             pk_central_final: self.central.pk(),
             hellinger_to_central_min: self.worst,
             detected: self.detection.is_some(),

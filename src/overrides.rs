@@ -26,7 +26,9 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     }
     if let Some(d) = o.duration_s {
         if !(d.is_finite() && d > 0.0) {
-            return Err(UserError(format!("--duration must be a positive number of seconds, got {d}")));
+            return Err(UserError(format!(
+                "--duration must be a positive number of seconds, got {d}"
+            )));
         }
         s.duration_s = d;
     }
@@ -36,7 +38,11 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     if let Some(map) = &o.map {
         s.map = map.clone();
         // The scenario's prior was drawn for its own map.
-        s.prior = PriorConfig { kind: PriorKind::Uniform, components: Vec::new(), image: None };
+        s.prior = PriorConfig {
+            kind: PriorKind::Uniform,
+            components: Vec::new(),
+            image: None,
+        };
     }
     if o.map.is_none() && o.robots.is_none() {
         return Ok(());
@@ -47,7 +53,13 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     }
     let map = OccupancyMap::load(&s.map)?;
     let names: Vec<String> = (0..n)
-        .map(|i| s.robots.get(i).map(|r| r.name.clone()).or_else(|| NAMES.get(i).map(|n| n.to_string())).unwrap_or_else(|| format!("robot{i}")))
+        .map(|i| {
+            s.robots
+                .get(i)
+                .map(|r| r.name.clone())
+                .or_else(|| NAMES.get(i).map(|n| n.to_string()))
+                .unwrap_or_else(|| format!("robot{i}"))
+        })
         .collect();
     s.robots = place_robots(&map, &names, s.platform.radius_m, s.seed)?;
     s.network.hub = Some(names[0].clone());
@@ -61,7 +73,7 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
 
 /// Free start poses drawn from the seed: each robot fits with a margin and keeps 1 m from the others.
 fn place_robots(map: &OccupancyMap, names: &[String], radius_m: f64, seed: u64) -> Result<Vec<RobotConfig>, UserError> {
-    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0f_5747);
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x005e_ed0f_5747);
     let mut out: Vec<RobotConfig> = Vec::new();
     for name in names {
         let mut placed = false;
@@ -75,12 +87,20 @@ fn place_robots(map: &OccupancyMap, names: &[String], radius_m: f64, seed: u64) 
                 continue;
             }
             let heading = rng.random_range(-180.0..180.0);
-            out.push(RobotConfig { name: name.clone(), start: [x, y, heading], speed_m_s: None });
+            out.push(RobotConfig {
+                name: name.clone(),
+                start: [x, y, heading],
+                speed_m_s: None,
+            });
             placed = true;
             break;
         }
         if !placed {
-            return Err(UserError(format!("{}: found no free start pose for robot `{name}` ({} robots may not fit)", map.source.display(), names.len())));
+            return Err(UserError(format!(
+                "{}: found no free start pose for robot `{name}` ({} robots may not fit)",
+                map.source.display(),
+                names.len()
+            )));
         }
     }
     Ok(out)

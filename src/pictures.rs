@@ -9,7 +9,14 @@ use plotters::prelude::*;
 
 use crate::UserError;
 
-const PALETTE: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14), RGBColor(23, 190, 207), RGBColor(227, 119, 194)];
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+    RGBColor(227, 119, 194),
+];
 
 pub fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
@@ -23,7 +30,8 @@ fn register_font() {
 }
 
 fn save(path: &Path, buf: Vec<u8>, w: u32, h: u32) -> Result<(), UserError> {
-    image::save_buffer(path, &buf, w, h, image::ColorType::Rgb8).map_err(|e| UserError(format!("{}: {e}", path.display())))
+    image::save_buffer(path, &buf, w, h, image::ColorType::Rgb8)
+        .map_err(|e| UserError(format!("{}: {e}", path.display())))
 }
 
 fn plot_err(e: impl std::fmt::Debug) -> UserError {
@@ -44,21 +52,42 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), UserError> {
     register_font();
     let g = s.map.geom;
     let scale = (900.0 / (g.width as f64 * g.resolution_m)).min(700.0 / (g.height as f64 * g.resolution_m));
-    let (w, h) = (((g.width as f64 * g.resolution_m) * scale) as u32 + 60, ((g.height as f64 * g.resolution_m) * scale) as u32 + 90);
+    let (w, h) = (
+        ((g.width as f64 * g.resolution_m) * scale) as u32 + 60,
+        ((g.height as f64 * g.resolution_m) * scale) as u32 + 90,
+    );
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
         let (x0, y0) = (g.origin_m[0], g.origin_m[1]);
-        let (x1, y1) = (x0 + g.width as f64 * g.resolution_m, y0 + g.height as f64 * g.resolution_m);
+        let (x1, y1) = (
+            x0 + g.width as f64 * g.resolution_m,
+            y0 + g.height as f64 * g.resolution_m,
+        );
         let mut chart = ChartBuilder::on(&root)
-            .caption(format!("{}'s estimate at t = {:.0} s   (P_k = {:.3})", s.names[s.hub], s.t_s, s.grid.pk()), ("sans-serif", 20))
+            .caption(
+                format!(
+                    "{}'s estimate at t = {:.0} s   (P_k = {:.3})",
+                    s.names[s.hub],
+                    s.t_s,
+                    s.grid.pk()
+                ),
+                ("sans-serif", 20),
+            )
             .margin(10)
             .x_label_area_size(25)
             .y_label_area_size(30)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(plot_err)?;
-        chart.configure_mesh().disable_mesh().x_desc("x [m]").y_desc("y [m]").label_style(("sans-serif", 12)).draw().map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(plot_err)?;
         let peak = s.grid.cells().iter().cloned().fold(0.0f32, f32::max).max(1e-30);
         let res = g.resolution_m;
         let cells = (0..g.len()).map(|i| {
@@ -76,44 +105,75 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), UserError> {
         chart.draw_series(cells).map_err(plot_err)?;
         for &(a, b) in s.links {
             if let (Some(pa), Some(pb)) = (s.trajectories[a].last(), s.trajectories[b].last()) {
-                chart.draw_series(LineSeries::new([*pa, *pb], RGBColor(80, 140, 255).stroke_width(2))).map_err(plot_err)?;
+                chart
+                    .draw_series(LineSeries::new([*pa, *pb], RGBColor(80, 140, 255).stroke_width(2)))
+                    .map_err(plot_err)?;
             }
         }
         for (i, tr) in s.trajectories.iter().enumerate() {
             let c = colour(i);
-            chart.draw_series(LineSeries::new(tr.iter().cloned(), WHITE.stroke_width(3))).map_err(plot_err)?;
+            chart
+                .draw_series(LineSeries::new(tr.iter().cloned(), WHITE.stroke_width(3)))
+                .map_err(plot_err)?;
             chart
                 .draw_series(LineSeries::new(tr.iter().cloned(), c.stroke_width(2)))
                 .map_err(plot_err)?
                 .label(s.names[i].clone())
                 .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 14, y + 4)], c.filled()));
             if let Some(&p) = tr.last() {
-                chart.draw_series([Circle::new(p, 6, c.filled()), Circle::new(p, 6, WHITE.stroke_width(1))]).map_err(plot_err)?;
+                chart
+                    .draw_series([Circle::new(p, 6, c.filled()), Circle::new(p, 6, WHITE.stroke_width(1))])
+                    .map_err(plot_err)?;
             }
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).label_font(("sans-serif", 13)).draw().map_err(plot_err)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(plot_err)?;
         root.present().map_err(plot_err)?;
     }
     save(path, buf, w, h)
 }
 
 /// One curve per node over time, with a zoomed panel of the last part when `zoom_from_s` is given.
-pub fn curves(path: &Path, title: &str, y_desc: &str, names: &[String], series: &[Vec<(f64, f64)>], zoom_from_s: Option<f64>) -> Result<(), UserError> {
+pub fn curves(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    names: &[String],
+    series: &[Vec<(f64, f64)>],
+    zoom_from_s: Option<f64>,
+) -> Result<(), UserError> {
     register_font();
     let (w, h) = (1000u32, 460u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_err)?;
-        let panels = if zoom_from_s.is_some() { root.split_evenly((1, 2)) } else { vec![root.clone()] };
+        let panels = if zoom_from_s.is_some() {
+            root.split_evenly((1, 2))
+        } else {
+            vec![root.clone()]
+        };
         for (k, area) in panels.iter().enumerate() {
             let t_max = series.iter().flat_map(|s| s.last().map(|p| p.0)).fold(1.0, f64::max);
             let t_min = if k == 1 { zoom_from_s.unwrap_or(0.0) } else { 0.0 };
             let pts = || series.iter().flatten().filter(|p| p.0 >= t_min && p.1.is_finite());
             let y_lo = pts().map(|p| p.1).fold(f64::INFINITY, f64::min);
             let y_hi = pts().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
-            let (y_lo, y_hi) = if y_lo.is_finite() && y_hi > y_lo { (y_lo, y_hi + 0.02 * (y_hi - y_lo)) } else { (y_lo.min(0.0) - 0.01, y_hi.max(0.0) + 0.01) };
-            let caption = if k == 1 { format!("{title} (zoom)") } else { title.to_string() };
+            let (y_lo, y_hi) = if y_lo.is_finite() && y_hi > y_lo {
+                (y_lo, y_hi + 0.02 * (y_hi - y_lo))
+            } else {
+                (y_lo.min(0.0) - 0.01, y_hi.max(0.0) + 0.01)
+            };
+            let caption = if k == 1 {
+                format!("{title} (zoom)")
+            } else {
+                title.to_string()
+            };
             let mut chart = ChartBuilder::on(area)
                 .caption(caption, ("sans-serif", 18))
                 .margin(12)
@@ -121,16 +181,32 @@ pub fn curves(path: &Path, title: &str, y_desc: &str, names: &[String], series: 
                 .y_label_area_size(55)
                 .build_cartesian_2d(t_min..t_max, y_lo..y_hi)
                 .map_err(plot_err)?;
-            chart.configure_mesh().x_desc("t [s]").y_desc(y_desc).label_style(("sans-serif", 12)).draw().map_err(plot_err)?;
+            chart
+                .configure_mesh()
+                .x_desc("t [s]")
+                .y_desc(y_desc)
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(plot_err)?;
             for (i, s) in series.iter().enumerate() {
                 let c = colour(i);
                 chart
-                    .draw_series(LineSeries::new(s.iter().filter(|p| p.0 >= t_min && p.1.is_finite()).cloned(), c.stroke_width(2)))
+                    .draw_series(LineSeries::new(
+                        s.iter().filter(|p| p.0 >= t_min && p.1.is_finite()).cloned(),
+                        c.stroke_width(2),
+                    ))
                     .map_err(plot_err)?
                     .label(names[i].clone())
                     .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 14, y + 4)], c.filled()));
             }
-            chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).background_style(WHITE.mix(0.8)).border_style(BLACK).label_font(("sans-serif", 13)).draw().map_err(plot_err)?;
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(plot_err)?;
         }
         root.present().map_err(plot_err)?;
     }

@@ -50,13 +50,21 @@ fn read(path: &Path) -> Option<Value> {
 
 fn counts(v: &Value) -> Vec<(u64, u64)> {
     v.as_array()
-        .map(|a| a.iter().filter_map(|p| Some((p.get(0)?.as_u64()?, p.get(1)?.as_u64()?))).collect())
+        .map(|a| {
+            a.iter()
+                .filter_map(|p| Some((p.get(0)?.as_u64()?, p.get(1)?.as_u64()?)))
+                .collect()
+        })
         .unwrap_or_default()
 }
 
 fn ms(h: &LatencyHistogram) -> Ms {
     let s = h.summary();
-    Ms { p50: s.p50_us / 1000.0, p99: s.p99_us / 1000.0, max: s.max_us / 1000.0 }
+    Ms {
+        p50: s.p50_us / 1000.0,
+        p99: s.p99_us / 1000.0,
+        max: s.max_us / 1000.0,
+    }
 }
 
 pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) -> Result<Summary, UserError> {
@@ -68,20 +76,29 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
     let mut per_node = serde_json::Map::new();
     let mut pk_nodes = BTreeMap::new();
     for r in &s.robots {
-        let Some(n) = read(&out.join("nodes").join(format!("{}.json", r.name))) else { continue };
+        let Some(n) = read(&out.join("nodes").join(format!("{}.json", r.name))) else {
+            continue;
+        };
         let ex = &n["executor"];
         cycle.merge(&LatencyHistogram::from_counts(&counts(&ex["cycle_counts"])));
         misses += ex["deadline_misses"].as_u64().unwrap_or(0);
         for st in ex["stages"].as_array().into_iter().flatten() {
             let name = st["name"].as_str().unwrap_or("?").to_string();
-            stages.entry(name).or_default().merge(&LatencyHistogram::from_counts(&counts(&st["counts"])));
+            stages
+                .entry(name)
+                .or_default()
+                .merge(&LatencyHistogram::from_counts(&counts(&st["counts"])));
         }
         pk_nodes.insert(r.name.clone(), n["pk_final"].as_f64().unwrap_or(0.0));
         per_node.insert(r.name.clone(), serde_json::json!({ "cycle": ex["cycle"], "wakeup_lateness": ex["wakeup_lateness"], "deadline_misses": ex["deadline_misses"], "stage_overruns": ex["stage_overruns"], "stages": ex["stages"].as_array().map(|a| a.iter().map(|st| serde_json::json!({"name": st["name"], "budget_ms": st["budget_ms"], "overruns": st["overruns"], "compute": st["compute"]})).collect::<Vec<_>>()), "rt": n["rt"] }));
     }
     let hub = s.hub().map_err(UserError)?;
     let pk_final = pk_nodes.get(&s.robots[hub].name).copied().unwrap_or(0.0);
-    let (lo, hi) = pk_nodes.values().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = pk_nodes
+        .values()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
     let summary = Summary {
         scenario: s.name.clone(),
         seed: s.seed,
@@ -116,14 +133,28 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
 
 pub fn print_table(s: &Summary, out: &Path) {
     println!();
-    println!("  {:<28} {}", "P_k (hub) at the end", format!("{:.4}", s.pk_final));
+    println!("  {:<28} {:.4}", "P_k (hub) at the end", s.pk_final);
     println!("  {:<28} {:.4}", "P_k spread over nodes", s.pk_spread);
     println!("  {:<28} {:.4}", "worst D(node, central)", s.hellinger_to_central_min);
-    println!("  {:<28} {}", "detection", s.detection_time_s.map(|t| format!("at {t:.0} s")).unwrap_or_else(|| "none".into()));
-    println!("  {:<28} {:.3} ms (p50 {:.3} ms)", "cycle latency p99", s.cycle_ms.p99, s.cycle_ms.p50);
+    println!(
+        "  {:<28} {}",
+        "detection",
+        s.detection_time_s
+            .map(|t| format!("at {t:.0} s"))
+            .unwrap_or_else(|| "none".into())
+    );
+    println!(
+        "  {:<28} {:.3} ms (p50 {:.3} ms)",
+        "cycle latency p99", s.cycle_ms.p99, s.cycle_ms.p50
+    );
     println!("  {:<28} {}", "deadline misses", s.deadline_misses);
     println!("  {:<28} {}", "collisions", s.collisions);
-    println!("  {:<28} {} ({:.1} MB)", "grids sent", s.messages_sent, s.bytes_sent as f64 / 1e6);
+    println!(
+        "  {:<28} {} ({:.1} MB)",
+        "grids sent",
+        s.messages_sent,
+        s.bytes_sent as f64 / 1e6
+    );
     println!("  {:<28} {} cycles in {:.1} s wall", "run", s.cycles, s.wall_s);
     println!();
     println!("outputs in {}", out.display());

@@ -44,11 +44,21 @@ pub struct NodeArgs {
 }
 
 pub fn participants(s: &Scenario, given: &Option<Vec<String>>) -> Vec<String> {
-    given.clone().unwrap_or_else(|| s.robots.iter().map(|r| r.name.clone()).chain(["monitor".to_string()]).collect())
+    given.clone().unwrap_or_else(|| {
+        s.robots
+            .iter()
+            .map(|r| r.name.clone())
+            .chain(["monitor".to_string()])
+            .collect()
+    })
 }
 
 /// Drains a cycle thread's events on a named thread, so the cycle thread never formats or writes.
-pub fn spawn_event_logger(name: String, events: Arc<ArrayQueue<CycleEvent>>, done: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+pub fn spawn_event_logger(
+    name: String,
+    events: Arc<ArrayQueue<CycleEvent>>,
+    done: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<()> {
     let run = move || {
         loop {
             while let Some(e) = events.pop() {
@@ -60,7 +70,10 @@ pub fn spawn_event_logger(name: String, events: Arc<ArrayQueue<CycleEvent>>, don
             std::thread::sleep(Duration::from_millis(100));
         }
     };
-    std::thread::Builder::new().name("cycle-events".into()).spawn(run).unwrap_or_else(|_| std::thread::spawn(|| {}))
+    std::thread::Builder::new()
+        .name("cycle-events".into())
+        .spawn(run)
+        .unwrap_or_else(|_| std::thread::spawn(|| {}))
 }
 
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), UserError> {
@@ -77,7 +90,13 @@ pub fn sim(a: RoleArgs) -> Result<u8, UserError> {
     let s = Scenario::load(&a.config)?;
     let map = asn_world::OccupancyMap::load(&s.map)?;
     let world = asn_sim::SimWorld::new(&s, map, asn_sim::process::prior_sampler(&s))?;
-    let proc = asn_sim::process::SimProcess { scenario: &s, world, run_prefix: a.run.clone(), participants: participants(&s, &a.participants), start_ns: None };
+    let proc = asn_sim::process::SimProcess {
+        scenario: &s,
+        world,
+        run_prefix: a.run.clone(),
+        participants: participants(&s, &a.participants),
+        start_ns: None,
+    };
     let report = proc.run(&a.out).map_err(UserError)?;
     write_json(&a.out.join("sim.json"), &report)?;
     Ok(0)
@@ -99,9 +118,14 @@ struct NodeReport {
 pub fn node(a: NodeArgs) -> Result<u8, UserError> {
     let stop = asn_runtime::signals::install_stop_handler();
     let s = Scenario::load(&a.role.config)?;
-    let robot = s.robot_index(&a.name).ok_or_else(|| UserError(format!("{}: no robot named `{}`", a.role.config.display(), a.name)))?;
+    let robot = s
+        .robot_index(&a.name)
+        .ok_or_else(|| UserError(format!("{}: no robot named `{}`", a.role.config.display(), a.name)))?;
     let parts = participants(&s, &a.role.participants);
-    let me = parts.iter().position(|p| *p == a.name).ok_or_else(|| UserError(format!("`{}` is not among the participants", a.name)))?;
+    let me = parts
+        .iter()
+        .position(|p| *p == a.name)
+        .ok_or_else(|| UserError(format!("`{}` is not among the participants", a.name)))?;
     let transport = Transport::new(&a.role.run, &a.name)?;
     let mut node = SearchNode::new(&s, robot, &transport, a.monitor).map_err(UserError)?;
     let mut clock = LockstepFollower::new(&transport, me as u32, parts.len())?;

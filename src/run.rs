@@ -37,7 +37,10 @@ pub struct RunArgs {
 
 /// UTC date-time for folder names, e.g. 2026-12-12T21-30-05.
 pub fn timestamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
     let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
     // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
     let z = days + 719_468;
@@ -49,7 +52,12 @@ pub fn timestamp() -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}-{m:02}-{d:02}T{:02}-{:02}-{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}-{:02}-{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }
 
 /// Loads, overrides and checks a scenario against its map before any process starts.
@@ -61,17 +69,27 @@ pub fn resolve(path: &Path, o: &Overrides) -> Result<Scenario, UserError> {
     asn_nodes::setup::detection_model(&s).map_err(UserError)?;
     let fm = asn_nodes::filter_map::FilterMap::from_map(&map, s.filter.resolution_m);
     asn_nodes::setup::prior(&s, &fm).map_err(|e| UserError(format!("{}: {e}", path.display())))?;
-    asn_sim::SimWorld::new(&s, map, asn_sim::process::prior_sampler(&s)).map_err(|e| UserError(format!("{}: {e}", path.display())))?;
+    asn_sim::SimWorld::new(&s, map, asn_sim::process::prior_sampler(&s))
+        .map_err(|e| UserError(format!("{}: {e}", path.display())))?;
     Ok(s)
 }
 
 pub fn run(a: RunArgs) -> Result<u8, UserError> {
     asn_runtime::signals::install_stop_handler();
-    let o = Overrides { seed: a.seed, duration_s: a.duration, realtime: a.realtime, map: a.map.clone(), robots: a.robots };
+    let o = Overrides {
+        seed: a.seed,
+        duration_s: a.duration,
+        realtime: a.realtime,
+        map: a.map.clone(),
+        robots: a.robots,
+    };
     let s = resolve(&a.scenario, &o)?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(timestamp()));
     if out.join("summary.json").exists() {
-        return Err(UserError(format!("{}: already holds a finished run; choose another --out", out.display())));
+        return Err(UserError(format!(
+            "{}: already holds a finished run; choose another --out",
+            out.display()
+        )));
     }
     std::fs::create_dir_all(&out).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
     let config = out.join("config.toml");
@@ -80,7 +98,15 @@ pub fn run(a: RunArgs) -> Result<u8, UserError> {
     if cleaned > 0 {
         eprintln!("[asn] removed the shared memory of {cleaned} dead iceoryx2 node(s) left by an earlier run");
     }
-    println!("asn: scenario `{}`, {} robots, {} s, seed {}, {:?} clock; writing to {}", s.name, s.robots.len(), s.duration_s, s.seed, s.clock, out.display());
+    println!(
+        "asn: scenario `{}`, {} robots, {} s, seed {}, {:?} clock; writing to {}",
+        s.name,
+        s.robots.len(),
+        s.duration_s,
+        s.seed,
+        s.clock,
+        out.display()
+    );
     let t0 = Instant::now();
     let launch = launch(&s, &config, &out)?;
     let wall_s = t0.elapsed().as_secs_f64();
@@ -91,17 +117,44 @@ pub fn run(a: RunArgs) -> Result<u8, UserError> {
 
 fn launch(s: &Scenario, config: &Path, out: &Path) -> Result<asn_runtime::launcher::LaunchReport, UserError> {
     let exe = std::env::current_exe().map_err(|e| UserError(format!("cannot find the asn executable: {e}")))?;
-    let run = format!("asn/{}-{}", std::process::id(), asn_runtime::clock::monotonic_ns() % 1_000_000_000);
+    let run = format!(
+        "asn/{}-{}",
+        std::process::id(),
+        asn_runtime::clock::monotonic_ns() % 1_000_000_000
+    );
     let common = |role: &str| -> Vec<String> {
-        vec![role.to_string(), "--config".into(), config.display().to_string(), "--run".into(), run.clone(), "--out".into(), out.display().to_string()]
+        vec![
+            role.to_string(),
+            "--config".into(),
+            config.display().to_string(),
+            "--run".into(),
+            run.clone(),
+            "--out".into(),
+            out.display().to_string(),
+        ]
     };
-    let mut specs = vec![ChildSpec { name: "sim".into(), program: exe.clone(), args: common("sim"), primary: true }];
+    let mut specs = vec![ChildSpec {
+        name: "sim".into(),
+        program: exe.clone(),
+        args: common("sim"),
+        primary: true,
+    }];
     for r in &s.robots {
         let mut args = common("node");
         args.extend(["--name".into(), r.name.clone(), "--monitor".into()]);
-        specs.push(ChildSpec { name: r.name.clone(), program: exe.clone(), args, primary: false });
+        specs.push(ChildSpec {
+            name: r.name.clone(),
+            program: exe.clone(),
+            args,
+            primary: false,
+        });
     }
-    specs.push(ChildSpec { name: "monitor".into(), program: exe, args: common("monitor"), primary: false });
+    specs.push(ChildSpec {
+        name: "monitor".into(),
+        program: exe,
+        args: common("monitor"),
+        primary: false,
+    });
     let policy = match s.on_crash {
         OnCrash::StopAll => CrashPolicy::StopAll,
         OnCrash::KeepRunning => CrashPolicy::KeepRunning,

@@ -25,8 +25,19 @@ fn summary(dir: &Path) -> Value {
 }
 
 fn run(args: &[&str], dir: &Path) -> Output {
-    let out = asn().arg("run").args(args).arg("--out").arg(dir).output().unwrap_or_else(|e| panic!("{e}"));
-    assert!(out.status.success(), "asn run failed: {}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let out = asn()
+        .arg("run")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        out.status.success(),
+        "asn run failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     out
 }
 
@@ -34,8 +45,15 @@ fn run(args: &[&str], dir: &Path) -> Output {
 fn assert_no_children_left(dir: &Path) {
     let needle = dir.display().to_string();
     for _ in 0..50 {
-        let ps = Command::new("ps").args(["-eo", "pid,args"]).output().unwrap_or_else(|e| panic!("{e}"));
-        let left: Vec<String> = String::from_utf8_lossy(&ps.stdout).lines().filter(|l| l.contains(&needle) && !l.contains("ps -eo")).map(String::from).collect();
+        let ps = Command::new("ps")
+            .args(["-eo", "pid,args"])
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let left: Vec<String> = String::from_utf8_lossy(&ps.stdout)
+            .lines()
+            .filter(|l| l.contains(&needle) && !l.contains("ps -eo"))
+            .map(String::from)
+            .collect();
         if left.is_empty() {
             return;
         }
@@ -51,7 +69,26 @@ fn short_paper_scenario_writes_every_output() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("outputs in"), "{text}");
     let s = summary(&dir);
-    for key in ["scenario", "seed", "map", "robots", "duration_s", "pk_final", "pk_final_per_node", "pk_spread", "hellinger_to_central_min", "detected", "detection_time_s", "cycles", "deadline_misses", "collisions", "messages_sent", "bytes_sent", "cycle_ms", "stage_ms"] {
+    for key in [
+        "scenario",
+        "seed",
+        "map",
+        "robots",
+        "duration_s",
+        "pk_final",
+        "pk_final_per_node",
+        "pk_spread",
+        "hellinger_to_central_min",
+        "detected",
+        "detection_time_s",
+        "cycles",
+        "deadline_misses",
+        "collisions",
+        "messages_sent",
+        "bytes_sent",
+        "cycle_ms",
+        "stage_ms",
+    ] {
         assert!(s.get(key).is_some(), "summary.json lacks {key}");
     }
     assert_eq!(s["cycles"], 45);
@@ -65,12 +102,26 @@ fn short_paper_scenario_writes_every_output() {
     for stage in ["sensing", "fusion", "communication", "planning"] {
         assert!(s["stage_ms"][stage]["p99"].as_f64().is_some(), "stage {stage}");
     }
-    for f in ["pk.csv", "latency.json", "latency.hgrm", "config.toml", "ground_truth.csv", "pk.png", "divergence.png", "snapshots/t12.png", "snapshots/t40.png"] {
+    for f in [
+        "pk.csv",
+        "latency.json",
+        "latency.hgrm",
+        "config.toml",
+        "ground_truth.csv",
+        "pk.png",
+        "divergence.png",
+        "snapshots/t12.png",
+        "snapshots/t40.png",
+    ] {
         assert!(dir.join(f).exists(), "{f} missing");
     }
     let pk_rows = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
     assert_eq!(pk_rows.lines().count(), 1 + 45 * 3);
-    assert!(std::fs::read_to_string(dir.join("latency.hgrm")).unwrap_or_default().contains("Percentile"));
+    assert!(
+        std::fs::read_to_string(dir.join("latency.hgrm"))
+            .unwrap_or_default()
+            .contains("Percentile")
+    );
     assert_no_children_left(&dir);
 }
 
@@ -80,7 +131,17 @@ fn same_seed_same_results() {
     run(&["configs/acfr.toml", "--duration", "40", "--seed", "9"], &a);
     run(&["configs/acfr.toml", "--duration", "40", "--seed", "9"], &b);
     let (sa, sb) = (summary(&a), summary(&b));
-    for key in ["pk_final", "pk_final_per_node", "pk_spread", "hellinger_to_central_min", "detected", "cycles", "collisions", "messages_sent", "bytes_sent"] {
+    for key in [
+        "pk_final",
+        "pk_final_per_node",
+        "pk_spread",
+        "hellinger_to_central_min",
+        "detected",
+        "cycles",
+        "collisions",
+        "messages_sent",
+        "bytes_sent",
+    ] {
         assert_eq!(sa[key], sb[key], "{key} differs between two runs with one seed");
     }
     let ta = std::fs::read_to_string(a.join("ground_truth.csv")).unwrap_or_default();
@@ -92,7 +153,8 @@ fn same_seed_same_results() {
 fn a_person_near_a_robot_is_found_within_a_few_cycles() {
     let dir = out_dir("person");
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
-    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr.toml")).unwrap_or_default();
+    let base =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr.toml")).unwrap_or_default();
     let map = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maps/acfr.yaml");
     // The person stands 1.2 m ahead of hornet, in the corridor.
     let text = base
@@ -120,10 +182,16 @@ fn run_and_interrupt(name: &str, kill_node: bool) -> (i32, PathBuf) {
     let pid = child.id() as i32;
     if kill_node {
         // Crash one node: the launcher's default policy stops the whole run.
-        let needle = format!("--name mozzy");
-        let ps = Command::new("ps").args(["-eo", "pid,args"]).output().unwrap_or_else(|e| panic!("{e}"));
+        let needle = "--name mozzy".to_string();
+        let ps = Command::new("ps")
+            .args(["-eo", "pid,args"])
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
         let text = String::from_utf8_lossy(&ps.stdout).to_string();
-        let line = text.lines().find(|l| l.contains(&needle) && l.contains(&dir.display().to_string())).unwrap_or_else(|| panic!("node not found"));
+        let line = text
+            .lines()
+            .find(|l| l.contains(&needle) && l.contains(&dir.display().to_string()))
+            .unwrap_or_else(|| panic!("node not found"));
         let node_pid: i32 = line.split_whitespace().next().and_then(|p| p.parse().ok()).unwrap_or(0);
         let _ = Command::new("kill").args(["-9", &node_pid.to_string()]).status();
     } else {
@@ -148,14 +216,20 @@ fn a_crashed_node_stops_the_run_with_its_own_exit_code() {
     assert_eq!(code, 3);
     assert_no_children_left(&dir);
     let s = summary(&dir);
-    assert!(s["crashed"].as_array().is_some_and(|a| a.iter().any(|n| n == "mozzy")), "{s}");
+    assert!(
+        s["crashed"].as_array().is_some_and(|a| a.iter().any(|n| n == "mozzy")),
+        "{s}"
+    );
 }
 
 #[test]
 fn bad_input_is_one_line_and_exit_code_2() {
     let cases: [(&[&str], &str); 4] = [
         (&["run", "configs/nothere.toml"], "nothere.toml"),
-        (&["run", "configs/acfr.toml", "--map", "configs/maps/nothere.yaml"], "nothere.yaml"),
+        (
+            &["run", "configs/acfr.toml", "--map", "configs/maps/nothere.yaml"],
+            "nothere.yaml",
+        ),
         (&["run", "configs/acfr.toml", "--duration=-3"], "--duration"),
         (&["run", "configs/acfr.toml", "--robots", "0"], "--robots"),
     ];
@@ -173,7 +247,8 @@ fn bad_input_is_one_line_and_exit_code_2() {
 fn bad_scenarios_name_the_field() {
     let dir = out_dir("badcfg");
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
-    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr.toml")).unwrap_or_default();
+    let base =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr.toml")).unwrap_or_default();
     let map = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maps/acfr.yaml");
     let base = base.replace("map = \"maps/acfr.yaml\"", &format!("map = \"{}\"", map.display()));
     let cases = [
@@ -187,10 +262,19 @@ fn bad_scenarios_name_the_field() {
     for (name, text, expect) in cases {
         let path = dir.join(format!("{name}.toml"));
         std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
-        let out = asn().arg("run").arg(&path).arg("--out").arg(dir.join(name)).output().unwrap_or_else(|e| panic!("{e}"));
+        let out = asn()
+            .arg("run")
+            .arg(&path)
+            .arg("--out")
+            .arg(dir.join(name))
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {err}");
-        assert!(err.contains(expect) && err.contains(&format!("{name}.toml")), "{name}: `{err}` should name the file and mention {expect}");
+        assert!(
+            err.contains(expect) && err.contains(&format!("{name}.toml")),
+            "{name}: `{err}` should name the file and mention {expect}"
+        );
         assert_eq!(err.trim().lines().count(), 1, "{name}: `{err}`");
     }
 }

@@ -29,7 +29,7 @@ impl Channel {
     }
 
     pub fn my_turn(&self, cycle: u64) -> bool {
-        (cycle % 2 == 0) == self.sends_on_even
+        cycle.is_multiple_of(2) == self.sends_on_even
     }
 
     /// Channel manager rule: send when the node has drifted from the common estimate.

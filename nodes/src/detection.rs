@@ -82,6 +82,49 @@ pub struct Footprint {
     /// Free range per visibility ray, from -bearing_max to +bearing_max.
     visible_m: Vec<f64>,
     ray_step_rad: f64,
+    table: LikelihoodTable,
+}
+
+/// The model's tapers sampled finely, so a footprint costs no cosines.
+#[derive(Debug, Clone)]
+struct LikelihoodTable {
+    range: Vec<f64>,
+    bearing: Vec<f64>,
+    range_step: f64,
+    bearing_step: f64,
+    peak: f64,
+}
+
+const TABLE_LEN: usize = 2048;
+
+impl LikelihoodTable {
+    fn new(m: &DetectionModel) -> Self {
+        let range_step = m.range_max_m / (TABLE_LEN - 1) as f64;
+        let bearing_step = m.bearing_max_rad / (TABLE_LEN - 1) as f64;
+        Self {
+            range: (0..TABLE_LEN)
+                .map(|i| taper(i as f64 * range_step, m.range_full_m, m.range_max_m))
+                .collect(),
+            bearing: (0..TABLE_LEN)
+                .map(|i| taper(i as f64 * bearing_step, m.bearing_full_rad, m.bearing_max_rad))
+                .collect(),
+            range_step,
+            bearing_step,
+            peak: m.peak,
+        }
+    }
+
+    /// Linear interpolation in both tables: within 1e-6 of the model, and continuous like it.
+    fn likelihood(&self, range_m: f64, bearing_rad: f64) -> f64 {
+        let lerp = |t: &[f64], x: f64| {
+            let i = (x.max(0.0) as usize).min(TABLE_LEN - 2);
+            let f = (x - i as f64).clamp(0.0, 1.0);
+            t[i] + f * (t[i + 1] - t[i])
+        };
+        self.peak
+            * lerp(&self.range, range_m / self.range_step)
+            * lerp(&self.bearing, bearing_rad.abs() / self.bearing_step)
+    }
 }
 
 impl Footprint {
@@ -99,6 +142,7 @@ impl Footprint {
             values: vec![0.0; side * side],
             visible_m: vec![0.0; rays],
             ray_step_rad,
+            table: LikelihoodTable::new(model),
         }
     }
 
@@ -129,20 +173,26 @@ impl Footprint {
         self.cols = c1 as usize - c0 + 1;
         self.rows = r1 as usize - r0 + 1;
         let (cols, rows) = (self.cols, self.rows);
+        let (ch, sh) = (th.cos(), th.sin());
+        let r_max2 = model.range_max_m * model.range_max_m;
+        let cos_fov = model.bearing_max_rad.cos();
         for wr in 0..rows {
             for wc in 0..cols {
                 let (col, row) = (c0 + wc, r0 + wr);
                 let [cx, cy] = g.cell_center(col, row);
                 let (dx, dy) = (cx - x, cy - y);
-                let range = dx.hypot(dy);
-                let bearing = asn_world::pose::wrap_angle(dy.atan2(dx) - th);
+                let r2 = dx * dx + dy * dy;
+                // Cheap rejections first: outside the range disc, behind the field of view, a wall cell.
+                let ahead = dx * ch + dy * sh;
                 let mut p = 0.0;
-                if range < model.range_max_m && bearing.abs() < model.bearing_max_rad && !map.is_blocked(col, row) {
+                if r2 < r_max2 && ahead > cos_fov * r2.sqrt() && !map.is_blocked(col, row) {
+                    let range = r2.sqrt();
+                    let bearing = (dy * ch - dx * sh).atan2(ahead);
                     let ray = ((bearing + model.bearing_max_rad) / self.ray_step_rad).round() as usize;
                     let free = self.visible_m[ray.min(self.visible_m.len() - 1)];
                     // The cell counts as seen when its centre lies before the first blocked cell on the ray.
                     if range <= free + 0.5 * g.resolution_m {
-                        p = model.likelihood(range, bearing);
+                        p = self.table.likelihood(range, bearing);
                     }
                 }
                 self.values[wr * cols + wc] = p as f32;
@@ -225,13 +275,28 @@ mod tests {
     }
 
     #[test]
+    fn the_table_matches_the_model() {
+        let m = DetectionModel::default();
+        let t = LikelihoodTable::new(&m);
+        for i in 0..400 {
+            let (r, b) = (i as f64 * 0.0051, (i as f64 * 0.37).sin() * 1.6);
+            assert!((t.likelihood(r, b) - m.likelihood(r, b)).abs() < 1e-5, "r {r} b {b}");
+        }
+    }
+
+    #[test]
     fn cells_behind_a_wall_are_not_seen() {
         let n = 60;
         let mut blocked = vec![false; n * n];
         for r in 0..n {
             blocked[r * n + 35] = true;
         }
-        let geom = GridGeometry { width: n, height: n, resolution_m: 0.1, origin_m: [0.0, 0.0] };
+        let geom = GridGeometry {
+            width: n,
+            height: n,
+            resolution_m: 0.1,
+            origin_m: [0.0, 0.0],
+        };
         let map = FilterMap::from_mask(geom, blocked);
         let m = DetectionModel::default();
         let mut fp = Footprint::new(&m, &map);

@@ -64,9 +64,7 @@ impl FilterMap {
 
     /// Free at a world point (outside the grid is blocked).
     pub fn is_free_at(&self, x_m: f64, y_m: f64) -> bool {
-        self.geom
-            .cell_of(x_m, y_m)
-            .is_some_and(|(c, r)| !self.is_blocked(c, r))
+        self.geom.cell_of(x_m, y_m).is_some_and(|(c, r)| !self.is_blocked(c, r))
     }
 
     /// Range from a point along a bearing to the first blocked cell.

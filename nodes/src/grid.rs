@@ -34,11 +34,7 @@ impl DensityGrid {
     }
 
     pub fn from_parts(geom: GridGeometry, cells: Vec<f32>, volume: f64) -> Self {
-        Self {
-            geom,
-            cells,
-            volume,
-        }
+        Self { geom, cells, volume }
     }
 
     pub fn cells(&self) -> &[f32] {
@@ -99,11 +95,7 @@ impl DensityGrid {
 /// −∞ when disjoint.
 pub fn hellinger(p: &[f32], q: &[f32]) -> f64 {
     debug_assert_eq!(p.len(), q.len());
-    let bc: f64 = p
-        .iter()
-        .zip(q)
-        .map(|(&a, &b)| ((a as f64) * (b as f64)).sqrt())
-        .sum();
+    let bc: f64 = p.iter().zip(q).map(|(&a, &b)| ((a as f64) * (b as f64)).sqrt()).sum();
     if bc <= 0.0 {
         f64::NEG_INFINITY
     } else {

@@ -71,7 +71,13 @@ impl LegDetector {
     }
 
     /// Finds the nearest person in a scan, if any. Never allocates beyond the capacity set at creation.
-    pub fn detect(&mut self, ranges: &[f32], angle_min_rad: f64, angle_increment_rad: f64, range_max_m: f64) -> Option<PersonDetection> {
+    pub fn detect(
+        &mut self,
+        ranges: &[f32],
+        angle_min_rad: f64,
+        angle_increment_rad: f64,
+        range_max_m: f64,
+    ) -> Option<PersonDetection> {
         self.legs.clear();
         let cfg = self.config;
         let valid = |r: f32| r.is_finite() && (r as f64) < range_max_m - 1e-3 && r > 0.0;
@@ -93,11 +99,15 @@ impl LegDetector {
             let farther = |k: usize, inner: usize| !valid(ranges[k]) || ranges[k] > ranges[inner] + jump;
             // A segment cut by the edge of the field of view may be a slice of anything.
             let inside = start > 0 && end < n;
-            let stands_out = inside && cut(start - 1, start) && cut(end, end - 1) && (farther(start - 1, start) || farther(end, end - 1));
-            if end - start >= cfg.min_points && stands_out {
-                if let Some(leg) = self.fit_leg(ranges, start, end, angle_min_rad, angle_increment_rad) {
-                    self.legs.push(leg);
-                }
+            let stands_out = inside
+                && cut(start - 1, start)
+                && cut(end, end - 1)
+                && (farther(start - 1, start) || farther(end, end - 1));
+            if end - start >= cfg.min_points
+                && stands_out
+                && let Some(leg) = self.fit_leg(ranges, start, end, angle_min_rad, angle_increment_rad)
+            {
+                self.legs.push(leg);
             }
             start = end;
         }
@@ -156,7 +166,12 @@ impl LegDetector {
             return None;
         }
         // A leg faces the sensor: its nearest point lies inside the segment, not at an end.
-        let nearest = ranges[start..end].iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).unwrap_or(0);
+        let nearest = ranges[start..end]
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i)
+            .unwrap_or(0);
         if nearest == 0 || nearest + 1 == m {
             return None;
         }
@@ -165,8 +180,19 @@ impl LegDetector {
         if (m as f64) < 0.6 * expected {
             return None;
         }
-        let rms = (self.xs.iter().zip(&self.ys).map(|(x, y)| ((x - cx).hypot(y - cy) - radius).powi(2)).sum::<f64>() / m as f64).sqrt();
-        (rms <= cfg.fit_rms_max_m).then_some(Leg { x_m: cx, y_m: cy, radius_m: radius })
+        let rms = (self
+            .xs
+            .iter()
+            .zip(&self.ys)
+            .map(|(x, y)| ((x - cx).hypot(y - cy) - radius).powi(2))
+            .sum::<f64>()
+            / m as f64)
+            .sqrt();
+        (rms <= cfg.fit_rms_max_m).then_some(Leg {
+            x_m: cx,
+            y_m: cy,
+            radius_m: radius,
+        })
     }
 }
 
@@ -229,7 +255,10 @@ mod tests {
     fn one_leg_a_robot_or_a_far_person_is_not() {
         assert!(detect(&scan(&[([1.2, 0.15], 0.06)])).is_none());
         assert!(detect(&scan(&[([1.5, 0.0], 0.25)])).is_none(), "robot");
-        assert!(detect(&scan(&[([2.8, 0.15], 0.06), ([2.8, -0.15], 0.06)])).is_none(), "beyond 2 m");
+        assert!(
+            detect(&scan(&[([2.8, 0.15], 0.06), ([2.8, -0.15], 0.06)])).is_none(),
+            "beyond 2 m"
+        );
         assert!(detect(&scan(&[])).is_none(), "wall only");
     }
 }

@@ -21,7 +21,11 @@ pub struct LookaheadConfig {
 
 impl Default for LookaheadConfig {
     fn default() -> Self {
-        Self { weight: 0.25, half_distance_m: 2.0, window_m: 2.0 }
+        Self {
+            weight: 0.25,
+            half_distance_m: 2.0,
+            window_m: 2.0,
+        }
     }
 }
 
@@ -69,8 +73,14 @@ impl Lookahead {
         }
         let k = (self.config.window_m / g.resolution_m).round() as usize;
         let box_mass = |c: usize, r: usize| {
-            let (c0, r0, c1, r1) = (c.saturating_sub(k), r.saturating_sub(k), (c + k + 1).min(w), (r + k + 1).min(h));
-            self.integral[r1 * iw + c1] - self.integral[r0 * iw + c1] - self.integral[r1 * iw + c0] + self.integral[r0 * iw + c0]
+            let (c0, r0, c1, r1) = (
+                c.saturating_sub(k),
+                r.saturating_sub(k),
+                (c + k + 1).min(w),
+                (r + k + 1).min(h),
+            );
+            self.integral[r1 * iw + c1] - self.integral[r0 * iw + c1] - self.integral[r1 * iw + c0]
+                + self.integral[r0 * iw + c0]
         };
         let ln2 = std::f64::consts::LN_2;
         let mut best = (0.0, None);
@@ -121,7 +131,16 @@ impl Lookahead {
                 continue;
             }
             let (c, r) = ((i as i64) % w, (i as i64) / w);
-            for (dc, dr, cost) in [(1, 0, 2), (-1, 0, 2), (0, 1, 2), (0, -1, 2), (1, 1, 3), (1, -1, 3), (-1, 1, 3), (-1, -1, 3)] {
+            for (dc, dr, cost) in [
+                (1, 0, 2),
+                (-1, 0, 2),
+                (0, 1, 2),
+                (0, -1, 2),
+                (1, 1, 3),
+                (1, -1, 3),
+                (-1, 1, 3),
+                (-1, -1, 3),
+            ] {
                 let (nc, nr) = (c + dc, r + dr);
                 if nc < 0 || nr < 0 || nc >= w || nr >= h {
                     continue;
@@ -152,7 +171,12 @@ impl Lookahead {
         let (tx, ty) = (fx - c as f64, fy - r as f64);
         let mut acc = 0.0;
         let mut wsum = 0.0;
-        for (dc, dr, wgt) in [(0, 0, (1.0 - tx) * (1.0 - ty)), (1, 0, tx * (1.0 - ty)), (0, 1, (1.0 - tx) * ty), (1, 1, tx * ty)] {
+        for (dc, dr, wgt) in [
+            (0, 0, (1.0 - tx) * (1.0 - ty)),
+            (1, 0, tx * (1.0 - ty)),
+            (0, 1, (1.0 - tx) * ty),
+            (1, 1, tx * ty),
+        ] {
             let d = self.dist[(r + dr) * g.width + c + dc];
             if d != FAR {
                 acc += wgt * d as f64;

@@ -160,7 +160,10 @@ mod tests {
     #[test]
     fn open_space_matches_the_gaussian() {
         let map = open(81);
-        let walk = RandomWalk { sigma_m_s: 0.35, dt_s: 1.0 };
+        let walk = RandomWalk {
+            sigma_m_s: 0.35,
+            dt_s: 1.0,
+        };
         let model = MotionModel::new(&map, walk).unwrap_or_else(|e| panic!("{e}"));
         let mut g = delta(&map, 40, 40);
         let mut scratch = vec![0.0; map.geom.len()];
@@ -180,7 +183,12 @@ mod tests {
             .collect();
         let z: f64 = analytic.iter().sum();
         analytic.iter_mut().for_each(|v| *v /= z);
-        let l1: f64 = g.cells().iter().zip(&analytic).map(|(&a, b)| (a as f64 - b).abs()).sum();
+        let l1: f64 = g
+            .cells()
+            .iter()
+            .zip(&analytic)
+            .map(|(&a, b)| (a as f64 - b).abs())
+            .sum();
         assert!(l1 < 0.01, "L1 {l1}");
     }
 
@@ -191,10 +199,21 @@ mod tests {
         for r in 0..n {
             blocked[r * n + 20] = true;
         }
-        let geom = GridGeometry { width: n, height: n, resolution_m: 0.1, origin_m: [0.0, 0.0] };
+        let geom = GridGeometry {
+            width: n,
+            height: n,
+            resolution_m: 0.1,
+            origin_m: [0.0, 0.0],
+        };
         let map = FilterMap::from_mask(geom, blocked);
-        let model = MotionModel::new(&map, RandomWalk { sigma_m_s: 0.35, dt_s: 1.0 })
-            .unwrap_or_else(|e| panic!("{e}"));
+        let model = MotionModel::new(
+            &map,
+            RandomWalk {
+                sigma_m_s: 0.35,
+                dt_s: 1.0,
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
         let mut g = delta(&map, 19, 20);
         let mut scratch = vec![0.0; n * n];
         for _ in 0..50 {

@@ -92,17 +92,39 @@ impl SearchNode {
             let pname = &s.robots[peer].name;
             links.push(Link {
                 channel: Channel::new(robot as u32, peer as u32, &prior),
-                tx: transport.slice_publisher(&services::grid(&name, pname), n, GRID_LIMITS).map_err(te)?,
-                rx: transport.slice_subscriber(&services::grid(pname, &name), GRID_LIMITS).map_err(te)?,
+                tx: transport
+                    .slice_publisher(&services::grid(&name, pname), n, GRID_LIMITS)
+                    .map_err(te)?,
+                rx: transport
+                    .slice_subscriber(&services::grid(pname, &name), GRID_LIMITS)
+                    .map_err(te)?,
                 held: None,
             });
         }
         let io = NodeIo {
-            scan: transport.slice_subscriber(&services::scan(&name), ROBOT_LIMITS).map_err(te)?,
+            scan: transport
+                .slice_subscriber(&services::scan(&name), ROBOT_LIMITS)
+                .map_err(te)?,
             pose: transport.subscriber(&services::pose(&name), ROBOT_LIMITS).map_err(te)?,
             cmd: transport.publisher(&services::cmd(&name), ROBOT_LIMITS).map_err(te)?,
-            observation: if with_monitor { Some(transport.publisher(&services::observation(&name), ROBOT_LIMITS).map_err(te)?) } else { None },
-            estimate: if with_monitor { Some(transport.slice_publisher(&services::estimate(&name), n, GRID_LIMITS).map_err(te)?) } else { None },
+            observation: if with_monitor {
+                Some(
+                    transport
+                        .publisher(&services::observation(&name), ROBOT_LIMITS)
+                        .map_err(te)?,
+                )
+            } else {
+                None
+            },
+            estimate: if with_monitor {
+                Some(
+                    transport
+                        .slice_publisher(&services::estimate(&name), n, GRID_LIMITS)
+                        .map_err(te)?,
+                )
+            } else {
+                None
+            },
             links,
         };
         let r = &s.robots[robot];
@@ -112,7 +134,13 @@ impl SearchNode {
             lockstep: s.clock == asn_world::scenario::ClockMode::Lockstep,
             d_thresh: s.filter.d_thresh,
             footprint: Footprint::new(&detection, &map),
-            legs: LegDetector::new(LegDetectorConfig { detection_range_m: s.detection.range_max_m, ..Default::default() }, s.laser.beams),
+            legs: LegDetector::new(
+                LegDetectorConfig {
+                    detection_range_m: s.detection.range_max_m,
+                    ..Default::default()
+                },
+                s.laser.beams,
+            ),
             next_prior: prior.clone(),
             next_prior_valid: false,
             incoming: prior.clone(),
@@ -163,7 +191,12 @@ impl Stage<SearchNode> for Sensing {
         n.detected_now = false;
         if let Some(scan) = newest {
             let h = *scan.user_header();
-            let found = n.legs.detect(scan.payload(), h.angle_min_rad as f64, h.angle_increment_rad as f64, h.range_max_m as f64);
+            let found = n.legs.detect(
+                scan.payload(),
+                h.angle_min_rad as f64,
+                h.angle_increment_rad as f64,
+                h.range_max_m as f64,
+            );
             n.detected_now = found.is_some();
         }
         Ok(())
@@ -217,7 +250,7 @@ impl Stage<SearchNode> for Communication {
                     l.held = Some(sample);
                     break;
                 }
-                if sample.payload().len() != cells || h.cycle > c.cycle || !(h.volume >= 0.0) {
+                if sample.payload().len() != cells || h.cycle > c.cycle || !h.volume.is_finite() || h.volume < 0.0 {
                     n.bad_messages += 1;
                     continue;
                 }
@@ -266,9 +299,13 @@ impl Stage<SearchNode> for Planning {
         n.next_prior_valid = true;
         let plan = n.planner.plan(&n.detection, &n.map, &n.next_prior, &n.pose);
         n.last_plan = Some(plan);
-        n.io
-            .cmd
-            .send_copy(CmdMsg { robot: n.me, _pad: 0, cycle: c.cycle, heading_rate_rad_s: plan.heading_rate_rad_s })
+        n.io.cmd
+            .send_copy(CmdMsg {
+                robot: n.me,
+                _pad: 0,
+                cycle: c.cycle,
+                heading_rate_rad_s: plan.heading_rate_rad_s,
+            })
             .map_err(|e| io_err("cmd", e))?;
         let divergence = n.divergence_to_channel_min();
         if let Some(obs) = &n.io.observation {
@@ -290,7 +327,16 @@ impl Stage<SearchNode> for Planning {
             let g = n.grid.geom;
             let sample = est.loan_slice_uninit(g.len()).map_err(|e| io_err("loan", e))?;
             let mut sample = sample.write_from_slice(n.grid.cells());
-            *sample.user_header_mut() = GridHeader { sender: n.me, width: g.width as u32, cycle: c.cycle, stamp_ns: c.stamp_ns, height: g.height as u32, resolution_m: g.resolution_m as f32, origin_m: [g.origin_m[0] as f32, g.origin_m[1] as f32], volume: n.grid.volume() };
+            *sample.user_header_mut() = GridHeader {
+                sender: n.me,
+                width: g.width as u32,
+                cycle: c.cycle,
+                stamp_ns: c.stamp_ns,
+                height: g.height as u32,
+                resolution_m: g.resolution_m as f32,
+                origin_m: [g.origin_m[0] as f32, g.origin_m[1] as f32],
+                volume: n.grid.volume(),
+            };
             sample.send().map_err(|e| io_err("send estimate", e))?;
         }
         Ok(())

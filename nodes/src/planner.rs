@@ -62,7 +62,7 @@ impl HeadingPlanner {
             inflated: map.inflate(platform.radius_m + CLEARANCE_M),
             footprint: Footprint::new(model, map),
             coarse: 11,
-            refine_steps: 10,
+            refine_steps: 8,
             lookahead_s: 3.0,
             lookahead: None,
         }
@@ -93,7 +93,14 @@ impl HeadingPlanner {
     }
 
     /// J(u) for one candidate, or None when its arc is not clear.
-    pub fn utility(&mut self, model: &DetectionModel, map: &FilterMap, predicted: &DensityGrid, pose: &Pose2, u: f64) -> Option<f64> {
+    pub fn utility(
+        &mut self,
+        model: &DetectionModel,
+        map: &FilterMap,
+        predicted: &DensityGrid,
+        pose: &Pose2,
+        u: f64,
+    ) -> Option<f64> {
         if !self.arc_is_clear(pose, u) {
             return None;
         }
@@ -108,13 +115,24 @@ impl HeadingPlanner {
             (Some(d0), Some(d1)) => (d0 - d1) / (p.speed_m_s * p.dt_s * (1.0 + self.lookahead_s)),
             _ => 0.0,
         };
-        Some(j + la.config.weight * model.peak * la.target_mass * progress.clamp(-1.0, 1.0) * p.speed_m_s * p.dt_s / la.config.window_m)
+        Some(
+            j + la.config.weight * model.peak * la.target_mass * progress.clamp(-1.0, 1.0) * p.speed_m_s * p.dt_s
+                / la.config.window_m,
+        )
     }
 
     /// The one-step detection probability alone (eq. 11), without any lookahead term.
-    pub fn detection_utility(&mut self, model: &DetectionModel, map: &FilterMap, predicted: &DensityGrid, pose: &Pose2, u: f64) -> f64 {
+    pub fn detection_utility(
+        &mut self,
+        model: &DetectionModel,
+        map: &FilterMap,
+        predicted: &DensityGrid,
+        pose: &Pose2,
+        u: f64,
+    ) -> f64 {
         let p = self.platform;
-        self.footprint.compute(model, map, &pose.advance_arc(p.speed_m_s, u, p.dt_s));
+        self.footprint
+            .compute(model, map, &pose.advance_arc(p.speed_m_s, u, p.dt_s));
         self.footprint.expected_detection(predicted)
     }
 
@@ -159,7 +177,15 @@ impl HeadingPlanner {
     }
 
     /// Golden-section search for the best u on [lo, hi]; infeasible points count as −∞.
-    fn golden_section(&mut self, model: &DetectionModel, map: &FilterMap, predicted: &DensityGrid, pose: &Pose2, mut lo: f64, mut hi: f64) -> (f64, f64) {
+    fn golden_section(
+        &mut self,
+        model: &DetectionModel,
+        map: &FilterMap,
+        predicted: &DensityGrid,
+        pose: &Pose2,
+        mut lo: f64,
+        mut hi: f64,
+    ) -> (f64, f64) {
         let phi = 0.5 * (5f64.sqrt() - 1.0);
         let eval = |s: &mut Self, u: f64| s.utility(model, map, predicted, pose, u).unwrap_or(f64::NEG_INFINITY);
         let mut a = hi - phi * (hi - lo);

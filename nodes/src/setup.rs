@@ -23,7 +23,10 @@ pub fn detection_model(s: &Scenario) -> Result<DetectionModel, String> {
 }
 
 pub fn random_walk(s: &Scenario) -> RandomWalk {
-    RandomWalk { sigma_m_s: s.filter.sigma_m_s, dt_s: s.period_s }
+    RandomWalk {
+        sigma_m_s: s.filter.sigma_m_s,
+        dt_s: s.period_s,
+    }
 }
 
 pub fn platform(s: &Scenario, robot: usize) -> PlatformModel {
@@ -59,7 +62,9 @@ pub fn prior(s: &Scenario, map: &FilterMap) -> Result<DensityGrid, String> {
             }
             for (k, c) in s.prior.components.iter().enumerate() {
                 if !(c.sigma_m > 0.0 && c.weight > 0.0 && c.x_m.is_finite() && c.y_m.is_finite()) {
-                    return Err(format!("prior.components[{k}]: sigma_m and weight must be positive, x_m and y_m finite"));
+                    return Err(format!(
+                        "prior.components[{k}]: sigma_m and weight must be positive, x_m and y_m finite"
+                    ));
                 }
             }
             (0..g.len())
@@ -68,13 +73,26 @@ pub fn prior(s: &Scenario, map: &FilterMap) -> Result<DensityGrid, String> {
                         return 0.0;
                     }
                     let [x, y] = g.cell_center(i % g.width, i / g.width);
-                    s.prior.components.iter().map(|c| c.weight * (-((x - c.x_m).powi(2) + (y - c.y_m).powi(2)) / (2.0 * c.sigma_m * c.sigma_m)).exp()).sum::<f64>() as f32
+                    s.prior
+                        .components
+                        .iter()
+                        .map(|c| {
+                            c.weight
+                                * (-((x - c.x_m).powi(2) + (y - c.y_m).powi(2)) / (2.0 * c.sigma_m * c.sigma_m)).exp()
+                        })
+                        .sum::<f64>() as f32
                 })
                 .collect()
         }
         PriorKind::Image => {
-            let path = s.prior.image.as_ref().ok_or("section [prior]: kind = \"image\" needs `image`")?;
-            let img = image::open(path).map_err(|e| format!("{}: cannot read the prior image: {e}", path.display()))?.to_luma32f();
+            let path = s
+                .prior
+                .image
+                .as_ref()
+                .ok_or("section [prior]: kind = \"image\" needs `image`")?;
+            let img = image::open(path)
+                .map_err(|e| format!("{}: cannot read the prior image: {e}", path.display()))?
+                .to_luma32f();
             let (iw, ih) = (img.width() as f64, img.height() as f64);
             (0..g.len())
                 .map(|i| {
@@ -102,7 +120,10 @@ pub fn maps(s: &Scenario) -> Result<(OccupancyMap, FilterMap), String> {
     let map = OccupancyMap::load(&s.map).map_err(|e| e.to_string())?;
     let fm = FilterMap::from_map(&map, s.filter.resolution_m);
     if fm.free_count() == 0 {
-        return Err(format!("{}: the map has no free cell at the filter resolution", s.map.display()));
+        return Err(format!(
+            "{}: the map has no free cell at the filter resolution",
+            s.map.display()
+        ));
     }
     Ok((map, fm))
 }

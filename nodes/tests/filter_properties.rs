@@ -19,7 +19,10 @@ fn uniform(map: &FilterMap) -> DensityGrid {
 }
 
 fn walk() -> RandomWalk {
-    RandomWalk { sigma_m_s: 0.35, dt_s: 1.0 }
+    RandomWalk {
+        sigma_m_s: 0.35,
+        dt_s: 1.0,
+    }
 }
 
 #[test]
@@ -76,7 +79,11 @@ fn an_hour_of_search_keeps_the_identities() {
         assert!(g.volume().is_finite() && g.volume() >= 0.0);
     }
     assert!(pose.x_m.is_finite());
-    assert!(g.pk() > 0.5, "an hour of sweeping must find most of the mass: {}", g.pk());
+    assert!(
+        g.pk() > 0.5,
+        "an hour of sweeping must find most of the mass: {}",
+        g.pk()
+    );
 }
 
 #[test]
@@ -118,21 +125,34 @@ fn observe(map: &FilterMap, fp: &mut Footprint, det: &DetectionModel, grid: &mut
 
 fn pose_of(node: usize, step: usize) -> Pose2 {
     let x = 1.5 + 3.0 * node as f64 + 0.15 * step as f64;
-    Pose2::new(x, 7.0, if node % 2 == 0 { 0.3 } else { -2.5 })
+    Pose2::new(x, 7.0, if node.is_multiple_of(2) { 0.3 } else { -2.5 })
 }
 
 fn relative_gap(a: &DensityGrid, b: &DensityGrid) -> f64 {
-    let m: Vec<f64> = a.cells().iter().zip(b.cells()).map(|(&x, &y)| (x as f64 * a.volume() - y as f64 * b.volume()).abs()).collect();
+    let m: Vec<f64> = a
+        .cells()
+        .iter()
+        .zip(b.cells())
+        .map(|(&x, &y)| (x as f64 * a.volume() - y as f64 * b.volume()).abs())
+        .collect();
     m.iter().sum::<f64>() / b.volume().max(1e-300)
 }
 
 /// Delivers one message i → j through the channel filters.
 fn deliver(net: &mut [TestNode], from: usize, to: usize) {
     let msg = net[from].grid.clone();
-    let ch = net[from].channels.iter_mut().position(|c| c.peer == to as u32).unwrap_or(usize::MAX);
+    let ch = net[from]
+        .channels
+        .iter_mut()
+        .position(|c| c.peer == to as u32)
+        .unwrap_or(usize::MAX);
     net[from].channels[ch].sent(&msg);
     let node = &mut net[to];
-    let ch = node.channels.iter().position(|c| c.peer == from as u32).unwrap_or(usize::MAX);
+    let ch = node
+        .channels
+        .iter()
+        .position(|c| c.peer == from as u32)
+        .unwrap_or(usize::MAX);
     let TestNode { grid, channels } = node;
     channels[ch].receive(grid, &msg);
 }
@@ -219,19 +239,32 @@ fn planner_utility_is_bounded_and_arcs_are_clear() {
     let det = DetectionModel::default();
     let mut planner = HeadingPlanner::new(PlatformModel::default(), &det, &map);
     let g = uniform(&map);
-    for (x, y, th) in [(2.0, 7.0, 0.0), (8.0, 7.0, 1.57), (6.5, 9.0, -1.0), (15.0, 7.0, 0.0), (1.0, 12.9, 3.0)] {
+    for (x, y, th) in [
+        (2.0, 7.0, 0.0),
+        (8.0, 7.0, 1.57),
+        (6.5, 9.0, -1.0),
+        (15.0, 7.0, 0.0),
+        (1.0, 12.9, 3.0),
+    ] {
         let pose = Pose2::new(x, y, th);
         let plan = planner.plan(&det, &map, &g, &pose);
         assert!(plan.utility >= 0.0 && plan.utility <= g.volume());
         assert!(plan.heading_rate_rad_s.abs() <= 20f64.to_radians() + 1e-12);
         if plan.feasible {
-            assert!(planner.arc_is_clear(&pose, plan.heading_rate_rad_s), "chose a blocked arc at {pose:?}");
+            assert!(
+                planner.arc_is_clear(&pose, plan.heading_rate_rad_s),
+                "chose a blocked arc at {pose:?}"
+            );
         }
         for u in [-0.3, -0.1, 0.0, 0.1, 0.3] {
             if let Some(j) = planner.utility(&det, &map, &g, &pose, u) {
                 assert!((0.0..=g.volume()).contains(&j));
                 // Coarse search plus refinement around the two best peaks: within 1% of any sampled u.
-                assert!(j <= 1.01 * plan.utility + 1e-12 || !plan.feasible, "coarse+refine missed a better u: J({u}) = {j} > {} at {pose:?}", plan.utility);
+                assert!(
+                    j <= 1.01 * plan.utility + 1e-12 || !plan.feasible,
+                    "coarse+refine missed a better u: J({u}) = {j} > {} at {pose:?}",
+                    plan.utility
+                );
             }
         }
     }

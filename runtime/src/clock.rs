@@ -92,7 +92,10 @@ impl CycleClock for WallClock {
         self.last_cycle = Some(k);
         self.next = k + 1;
         Ok(Some(Wakeup {
-            info: CycleInfo { cycle: k, stamp_ns: deadline },
+            info: CycleInfo {
+                cycle: k,
+                stamp_ns: deadline,
+            },
             lateness: Duration::from_nanos(woke.saturating_sub(deadline)),
             skipped,
         }))
@@ -168,7 +171,10 @@ impl LockstepFollower {
 impl LockstepFollower {
     /// Reports that every port of this participant exists.
     pub fn ready(&mut self) -> Result<(), TransportError> {
-        self.cycle_done(&CycleInfo { cycle: READY, stamp_ns: 0 })
+        self.cycle_done(&CycleInfo {
+            cycle: READY,
+            stamp_ns: 0,
+        })
     }
 }
 
@@ -176,7 +182,11 @@ impl CycleClock for LockstepFollower {
     fn next_cycle(&mut self) -> Result<Option<Wakeup>, TransportError> {
         loop {
             let mut newest: Option<TickMsg> = None;
-            while let Some(s) = self.ticks.receive().map_err(|e| TransportError(format!("tick: {e:?}")))? {
+            while let Some(s) = self
+                .ticks
+                .receive()
+                .map_err(|e| TransportError(format!("tick: {e:?}")))?
+            {
                 newest = Some(*s);
             }
             if let Some(t) = newest {
@@ -184,7 +194,14 @@ impl CycleClock for LockstepFollower {
                     return Ok(None);
                 }
                 let lateness = Duration::from_nanos(monotonic_ns().saturating_sub(t.sent_ns));
-                return Ok(Some(Wakeup { info: CycleInfo { cycle: t.cycle, stamp_ns: t.stamp_ns }, lateness, skipped: 0 }));
+                return Ok(Some(Wakeup {
+                    info: CycleInfo {
+                        cycle: t.cycle,
+                        stamp_ns: t.stamp_ns,
+                    },
+                    lateness,
+                    skipped: 0,
+                }));
             }
             if stop_requested() {
                 return Ok(None);
@@ -195,9 +212,15 @@ impl CycleClock for LockstepFollower {
 
     fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), TransportError> {
         self.done
-            .send_copy(DoneMsg { participant: self.participant, _pad: 0, cycle: info.cycle })
+            .send_copy(DoneMsg {
+                participant: self.participant,
+                _pad: 0,
+                cycle: info.cycle,
+            })
             .map_err(|e| TransportError(format!("done: {e:?}")))?;
-        self.done_event.notify().map_err(|e| TransportError(format!("done event: {e:?}")))?;
+        self.done_event
+            .notify()
+            .map_err(|e| TransportError(format!("done event: {e:?}")))?;
         Ok(())
     }
 }
@@ -234,25 +257,47 @@ impl LockstepDriver {
 
     pub fn tick(&mut self, cycle: u64, stamp_ns: u64) -> Result<(), TransportError> {
         self.done_flags.iter_mut().for_each(|d| *d = false);
-        self.publish(TickMsg { cycle, stamp_ns, sent_ns: monotonic_ns(), stop: 0, _pad: 0 })
+        self.publish(TickMsg {
+            cycle,
+            stamp_ns,
+            sent_ns: monotonic_ns(),
+            stop: 0,
+            _pad: 0,
+        })
     }
 
     pub fn stop(&mut self) -> Result<(), TransportError> {
-        self.publish(TickMsg { stop: 1, sent_ns: monotonic_ns(), ..Default::default() })
+        self.publish(TickMsg {
+            stop: 1,
+            sent_ns: monotonic_ns(),
+            ..Default::default()
+        })
     }
 
     fn publish(&mut self, msg: TickMsg) -> Result<(), TransportError> {
-        self.ticks.send_copy(msg).map_err(|e| TransportError(format!("tick: {e:?}")))?;
-        self.tick_event.notify().map_err(|e| TransportError(format!("tick event: {e:?}")))?;
+        self.ticks
+            .send_copy(msg)
+            .map_err(|e| TransportError(format!("tick: {e:?}")))?;
+        self.tick_event
+            .notify()
+            .map_err(|e| TransportError(format!("tick event: {e:?}")))?;
         Ok(())
     }
 
     /// Waits for every participant not marked gone to report `cycle` done. `check_alive` is called
     /// after each quiet interval and returns the indices of participants that died.
-    pub fn wait_done(&mut self, cycle: u64, mut check_alive: impl FnMut() -> Vec<usize>) -> Result<Barrier, TransportError> {
+    pub fn wait_done(
+        &mut self,
+        cycle: u64,
+        mut check_alive: impl FnMut() -> Vec<usize>,
+    ) -> Result<Barrier, TransportError> {
         let mut quiet_since = Instant::now();
         loop {
-            while let Some(s) = self.done.receive().map_err(|e| TransportError(format!("done: {e:?}")))? {
+            while let Some(s) = self
+                .done
+                .receive()
+                .map_err(|e| TransportError(format!("done: {e:?}")))?
+            {
                 let p = s.participant as usize;
                 if s.cycle == cycle && p < self.done_flags.len() {
                     self.done_flags[p] = true;

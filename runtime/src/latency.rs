@@ -98,20 +98,52 @@ impl LatencyHistogram {
 
     /// HdrHistogram's percentile-distribution text (what its plotter reads), values in microseconds.
     pub fn write_hgrm(&self, out: &mut impl Write) -> std::io::Result<()> {
-        writeln!(out, "{:>12} {:>14} {:>10} {:>14}\n", "Value", "Percentile", "TotalCount", "1/(1-Percentile)")?;
+        writeln!(
+            out,
+            "{:>12} {:>14} {:>10} {:>14}\n",
+            "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+        )?;
         let h = &self.hist;
         for q in h.iter_quantiles(5) {
             let p = q.quantile_iterated_to();
             let inv = if p < 1.0 { 1.0 / (1.0 - p) } else { f64::INFINITY };
             if inv.is_finite() {
-                writeln!(out, "{:>12.3} {:>2.12} {:>10} {:>14.2}", q.value_iterated_to() as f64 / 1000.0, p, (q.quantile() * h.len() as f64).round() as u64, inv)?;
+                writeln!(
+                    out,
+                    "{:>12.3} {:>2.12} {:>10} {:>14.2}",
+                    q.value_iterated_to() as f64 / 1000.0,
+                    p,
+                    (q.quantile() * h.len() as f64).round() as u64,
+                    inv
+                )?;
             } else {
-                writeln!(out, "{:>12.3} {:>2.12} {:>10}", q.value_iterated_to() as f64 / 1000.0, p, h.len())?;
+                writeln!(
+                    out,
+                    "{:>12.3} {:>2.12} {:>10}",
+                    q.value_iterated_to() as f64 / 1000.0,
+                    p,
+                    h.len()
+                )?;
             }
         }
-        writeln!(out, "#[Mean    = {:>12.3}, StdDeviation   = {:>12.3}]", h.mean() / 1000.0, h.stdev() / 1000.0)?;
-        writeln!(out, "#[Max     = {:>12.3}, Total count    = {:>12}]", h.max() as f64 / 1000.0, h.len())?;
-        writeln!(out, "#[Buckets = {:>12}, SubBuckets     = {:>12}]", h.buckets(), h.distinct_values())
+        writeln!(
+            out,
+            "#[Mean    = {:>12.3}, StdDeviation   = {:>12.3}]",
+            h.mean() / 1000.0,
+            h.stdev() / 1000.0
+        )?;
+        writeln!(
+            out,
+            "#[Max     = {:>12.3}, Total count    = {:>12}]",
+            h.max() as f64 / 1000.0,
+            h.len()
+        )?;
+        writeln!(
+            out,
+            "#[Buckets = {:>12}, SubBuckets     = {:>12}]",
+            h.buckets(),
+            h.distinct_values()
+        )
     }
 }
 

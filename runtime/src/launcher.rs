@@ -80,7 +80,10 @@ fn forward(name: String, reader: impl std::io::Read + Send + 'static, to_stderr:
 
 fn spawn(spec: &ChildSpec) -> std::io::Result<Running> {
     let mut cmd = Command::new(&spec.program);
-    cmd.args(&spec.args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+    cmd.args(&spec.args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
     // Own process group: Ctrl-C reaches the launcher, which stops the children in order. If the
     // launcher itself dies, the kernel sends each child SIGTERM.
     cmd.process_group(0);
@@ -99,7 +102,13 @@ fn spawn(spec: &ChildSpec) -> std::io::Result<Running> {
     if let Some(err) = child.stderr.take() {
         pipes.push(forward(spec.name.clone(), err, true));
     }
-    Ok(Running { name: spec.name.clone(), child, primary: spec.primary, end: None, pipes })
+    Ok(Running {
+        name: spec.name.clone(),
+        child,
+        primary: spec.primary,
+        end: None,
+        pipes,
+    })
 }
 
 fn end_of(status: std::process::ExitStatus) -> ChildEnd {
@@ -112,14 +121,22 @@ fn end_of(status: std::process::ExitStatus) -> ChildEnd {
 
 /// Runs the children until the primary ends, Ctrl-C, or a crash under `StopAll`. `on_poll` is called
 /// about every 50 ms on the launcher thread (progress display).
-pub fn run(specs: &[ChildSpec], policy: CrashPolicy, grace: Duration, mut on_poll: impl FnMut()) -> std::io::Result<LaunchReport> {
+pub fn run(
+    specs: &[ChildSpec],
+    policy: CrashPolicy,
+    grace: Duration,
+    mut on_poll: impl FnMut(),
+) -> std::io::Result<LaunchReport> {
     let mut running: Vec<Running> = Vec::new();
     for spec in specs {
         match spawn(spec) {
             Ok(r) => running.push(r),
             Err(e) => {
                 stop_all(&mut running, grace);
-                return Err(std::io::Error::new(e.kind(), format!("cannot start {}: {e}", spec.name)));
+                return Err(std::io::Error::new(
+                    e.kind(),
+                    format!("cannot start {}: {e}", spec.name),
+                ));
             }
         }
     }
@@ -156,8 +173,16 @@ pub fn run(specs: &[ChildSpec], policy: CrashPolicy, grace: Duration, mut on_pol
     }
     stop_all(&mut running, grace);
     let stale_nodes_removed = crate::transport::remove_stale_resources();
-    let ends = running.iter().map(|r| (r.name.clone(), r.end.clone().unwrap_or(ChildEnd::Exited(-1)))).collect();
-    Ok(LaunchReport { ends, crashed, interrupted, stale_nodes_removed })
+    let ends = running
+        .iter()
+        .map(|r| (r.name.clone(), r.end.clone().unwrap_or(ChildEnd::Exited(-1))))
+        .collect();
+    Ok(LaunchReport {
+        ends,
+        crashed,
+        interrupted,
+        stale_nodes_removed,
+    })
 }
 
 /// Waits up to `grace` for the children to exit by themselves.

@@ -9,7 +9,7 @@ pub mod signals;
 pub mod stage;
 pub mod transport;
 
-pub use clock::{CycleClock, LockstepDriver, LockstepFollower, WallClock, Wakeup};
+pub use clock::{CycleClock, LockstepDriver, LockstepFollower, Wakeup, WallClock};
 pub use latency::{LatencyHistogram, LatencySummary};
 pub use stage::{CycleInfo, Executor, Stage, StageError};
 pub use transport::{Limits, Transport, TransportError};
@@ -17,7 +17,12 @@ pub use transport::{Limits, Transport, TransportError};
 use std::sync::atomic::AtomicBool;
 
 /// Runs `executor` on `clock` until the clock ends the run or a stop is requested.
-pub fn run_cycles<Ctx>(executor: &mut Executor<Ctx>, ctx: &mut Ctx, clock: &mut dyn CycleClock, stop: &AtomicBool) -> Result<(), StageError> {
+pub fn run_cycles<Ctx>(
+    executor: &mut Executor<Ctx>,
+    ctx: &mut Ctx,
+    clock: &mut dyn CycleClock,
+    stop: &AtomicBool,
+) -> Result<(), StageError> {
     while !stop.load(std::sync::atomic::Ordering::SeqCst) {
         let Some(w) = clock.next_cycle().map_err(|e| StageError(e.to_string()))? else {
             break;

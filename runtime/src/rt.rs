@@ -21,7 +21,10 @@ pub struct RtReport {
 }
 
 pub fn apply(settings: &RtSettings) -> Result<RtReport, String> {
-    let mut report = RtReport { policy: "SCHED_OTHER".into(), ..Default::default() };
+    let mut report = RtReport {
+        policy: "SCHED_OTHER".into(),
+        ..Default::default()
+    };
     let fail = |report: &mut RtReport, msg: String| -> Result<(), String> {
         if settings.required {
             Err(msg)
@@ -38,7 +41,12 @@ pub fn apply(settings: &RtSettings) -> Result<RtReport, String> {
             report.policy = format!("SCHED_FIFO {prio}");
         } else {
             let e = std::io::Error::last_os_error();
-            fail(&mut report, format!("SCHED_FIFO {prio} refused ({e}): grant CAP_SYS_NICE, an `rtprio` entry in /etc/security/limits.conf, or run the container with --cap-add SYS_NICE"))?;
+            fail(
+                &mut report,
+                format!(
+                    "SCHED_FIFO {prio} refused ({e}): grant CAP_SYS_NICE, an `rtprio` entry in /etc/security/limits.conf, or run the container with --cap-add SYS_NICE"
+                ),
+            )?;
         }
     }
     if let Some(cpu) = settings.cpu {
@@ -47,7 +55,10 @@ pub fn apply(settings: &RtSettings) -> Result<RtReport, String> {
         if ok {
             report.cpu = Some(cpu);
         } else {
-            fail(&mut report, format!("cannot pin to CPU {cpu}: it is not in this process's allowed set"))?;
+            fail(
+                &mut report,
+                format!("cannot pin to CPU {cpu}: it is not in this process's allowed set"),
+            )?;
         }
     }
     if settings.lock_memory {
@@ -62,7 +73,13 @@ pub fn apply(settings: &RtSettings) -> Result<RtReport, String> {
                 Err(e) => fail(&mut report, format!("mlockall failed: {e}"))?,
             }
         } else {
-            fail(&mut report, format!("memory not locked: RLIMIT_MEMLOCK is {} KiB; raise it (ulimit -l unlimited, or `memlock` in limits.conf) or grant CAP_IPC_LOCK", soft / 1024))?;
+            fail(
+                &mut report,
+                format!(
+                    "memory not locked: RLIMIT_MEMLOCK is {} KiB; raise it (ulimit -l unlimited, or `memlock` in limits.conf) or grant CAP_IPC_LOCK",
+                    soft / 1024
+                ),
+            )?;
         }
     }
     Ok(report)

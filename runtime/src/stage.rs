@@ -32,8 +32,17 @@ pub trait Stage<Ctx> {
 /// What the cycle thread hands to the log thread, so that no formatting or I/O happens on it.
 #[derive(Debug, Clone, Copy)]
 pub enum CycleEvent {
-    StageOverrun { stage: &'static str, cycle: u64, took: Duration, budget: Duration },
-    DeadlineMiss { cycle: u64, took: Duration, skipped: u64 },
+    StageOverrun {
+        stage: &'static str,
+        cycle: u64,
+        took: Duration,
+        budget: Duration,
+    },
+    DeadlineMiss {
+        cycle: u64,
+        took: Duration,
+        skipped: u64,
+    },
 }
 
 struct Slot<Ctx> {
@@ -127,7 +136,12 @@ impl<Ctx> Executor<Ctx> {
             if took > s.budget {
                 s.overruns += 1;
                 if s.overruns == 1 {
-                    let _ = self.events.push(CycleEvent::StageOverrun { stage: s.stage.name(), cycle: info.cycle, took, budget: s.budget });
+                    let _ = self.events.push(CycleEvent::StageOverrun {
+                        stage: s.stage.name(),
+                        cycle: info.cycle,
+                        took,
+                        budget: s.budget,
+                    });
                 }
             }
         }
@@ -175,7 +189,12 @@ impl<Ctx> Executor<Ctx> {
 impl std::fmt::Display for CycleEvent {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            CycleEvent::StageOverrun { stage, cycle, took, budget } => write!(
+            CycleEvent::StageOverrun {
+                stage,
+                cycle,
+                took,
+                budget,
+            } => write!(
                 f,
                 "stage {stage} ran over its budget in cycle {cycle}: {:.3} ms > {:.3} ms (logged once; all are counted)",
                 took.as_secs_f64() * 1e3,

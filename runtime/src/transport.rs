@@ -57,8 +57,7 @@ pub struct Transport {
 impl Transport {
     pub fn new(run_prefix: &str, participant: &str) -> Result<Self, TransportError> {
         init_logging();
-        let name = NodeName::new(&format!("{run_prefix}/{participant}"))
-            .map_err(|e| err("node name", e))?;
+        let name = NodeName::new(&format!("{run_prefix}/{participant}")).map_err(|e| err("node name", e))?;
         let node = NodeBuilder::new()
             .name(&name)
             // The process decides how to stop; iceoryx2 should not swallow Ctrl-C for it.
@@ -79,7 +78,11 @@ impl Transport {
         ServiceName::new(&format!("{}/{what}", self.prefix)).map_err(|e| err("service name", e))
     }
 
-    pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static>(&self, what: &str, limits: Limits) -> Result<Publisher<Ipc, T, ()>, TransportError> {
+    pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        what: &str,
+        limits: Limits,
+    ) -> Result<Publisher<Ipc, T, ()>, TransportError> {
         let svc = self
             .node
             .service_builder(&self.service_name(what)?)
@@ -94,7 +97,11 @@ impl Transport {
         svc.publisher_builder().create().map_err(|e| err(what, e))
     }
 
-    pub fn subscriber<T: Debug + Copy + ZeroCopySend + 'static>(&self, what: &str, limits: Limits) -> Result<Subscriber<Ipc, T, ()>, TransportError> {
+    pub fn subscriber<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        what: &str,
+        limits: Limits,
+    ) -> Result<Subscriber<Ipc, T, ()>, TransportError> {
         let svc = self
             .node
             .service_builder(&self.service_name(what)?)
@@ -113,7 +120,12 @@ impl Transport {
     }
 
     /// Publisher of `[f32]` slices with a `#[repr(C)]` header, for `len` elements per sample.
-    pub fn slice_publisher<H: Debug + Default + Copy + ZeroCopySend + 'static>(&self, what: &str, len: usize, limits: Limits) -> Result<Publisher<Ipc, [f32], H>, TransportError> {
+    pub fn slice_publisher<H: Debug + Default + Copy + ZeroCopySend + 'static>(
+        &self,
+        what: &str,
+        len: usize,
+        limits: Limits,
+    ) -> Result<Publisher<Ipc, [f32], H>, TransportError> {
         let svc = self
             .node
             .service_builder(&self.service_name(what)?)
@@ -132,7 +144,11 @@ impl Transport {
             .map_err(|e| err(what, e))
     }
 
-    pub fn slice_subscriber<H: Debug + Default + Copy + ZeroCopySend + 'static>(&self, what: &str, limits: Limits) -> Result<Subscriber<Ipc, [f32], H>, TransportError> {
+    pub fn slice_subscriber<H: Debug + Default + Copy + ZeroCopySend + 'static>(
+        &self,
+        what: &str,
+        limits: Limits,
+    ) -> Result<Subscriber<Ipc, [f32], H>, TransportError> {
         let svc = self
             .node
             .service_builder(&self.service_name(what)?)
@@ -151,7 +167,11 @@ impl Transport {
             .map_err(|e| err(what, e))
     }
 
-    fn event(&self, what: &str, limits: Limits) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, TransportError> {
+    fn event(
+        &self,
+        what: &str,
+        limits: Limits,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, TransportError> {
         self.node
             .service_builder(&self.service_name(what)?)
             .event()
@@ -181,12 +201,11 @@ impl Transport {
         let mut dead = Vec::new();
         let prefix = format!("{}/", self.prefix);
         let _ = Node::<Ipc>::list(Config::global_config(), |state| {
-            if let NodeState::Dead(view) = &state {
-                if let Some(name) = view.details().as_ref().map(|d| d.name().to_string()) {
-                    if let Some(rest) = name.strip_prefix(&prefix) {
-                        dead.push(rest.to_string());
-                    }
-                }
+            if let NodeState::Dead(view) = &state
+                && let Some(name) = view.details().as_ref().map(|d| d.name().to_string())
+                && let Some(rest) = name.strip_prefix(&prefix)
+            {
+                dead.push(rest.to_string());
             }
             CallbackProgression::Continue
         });

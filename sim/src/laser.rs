@@ -31,25 +31,42 @@ pub struct Circle {
 }
 
 /// Fills `out` (one range per beam) for a sensor at `pose`; `circles` are other bodies in the world.
-pub fn scan(map: &OccupancyMap, spec: &LaserSpec, pose: &Pose2, circles: &[Circle], rng: &mut impl Rng, out: &mut [f32]) {
-    let geom = asn_world::GridGeometry { width: map.width, height: map.height, resolution_m: map.resolution_m, origin_m: map.origin_m };
+pub fn scan(
+    map: &OccupancyMap,
+    spec: &LaserSpec,
+    pose: &Pose2,
+    circles: &[Circle],
+    rng: &mut impl Rng,
+    out: &mut [f32],
+) {
+    let geom = asn_world::GridGeometry {
+        width: map.width,
+        height: map.height,
+        resolution_m: map.resolution_m,
+        origin_m: map.origin_m,
+    };
     let noise = Normal::new(0.0, spec.noise_sigma_m.max(1e-12)).ok();
     let origin = [pose.x_m, pose.y_m];
     for (i, r) in out.iter_mut().enumerate().take(spec.beams) {
         let a = pose.heading_rad + spec.angle_min_rad() + i as f64 * spec.angle_increment_rad();
         let dir = [a.cos(), a.sin()];
-        let mut range = geom.cast(|c, row| map.cell(c, row) != Cell::Free, pose.x_m, pose.y_m, a, spec.range_max_m);
+        let mut range = geom.cast(
+            |c, row| map.cell(c, row) != Cell::Free,
+            pose.x_m,
+            pose.y_m,
+            a,
+            spec.range_max_m,
+        );
         for c in circles {
             if let Some(t) = ray_circle(origin, dir, c.center, c.radius_m) {
                 range = range.min(t);
             }
         }
-        if range < spec.range_max_m {
-            if let Some(n) = &noise {
-                if spec.noise_sigma_m > 0.0 {
-                    range = (range + n.sample(rng)).clamp(0.0, spec.range_max_m - 1e-3);
-                }
-            }
+        if range < spec.range_max_m
+            && let Some(n) = &noise
+            && spec.noise_sigma_m > 0.0
+        {
+            range = (range + n.sample(rng)).clamp(0.0, spec.range_max_m - 1e-3);
         }
         *r = range as f32;
     }

@@ -35,7 +35,9 @@ pub struct Person {
 /// Whether a body of `radius` at (x, y) stays in free cells.
 pub fn body_fits(map: &OccupancyMap, x: f64, y: f64, radius: f64) -> bool {
     let n = (radius / map.resolution_m).ceil() as i64;
-    let Some((c0, r0)) = map.world_to_cell(x, y) else { return false };
+    let Some((c0, r0)) = map.world_to_cell(x, y) else {
+        return false;
+    };
     for dr in -n..=n {
         for dc in -n..=n {
             let (c, r) = (c0 as i64 + dc, r0 as i64 + dr);
@@ -47,7 +49,12 @@ pub fn body_fits(map: &OccupancyMap, x: f64, y: f64, radius: f64) -> bool {
             if dx * dx + dy * dy > radius * radius {
                 continue;
             }
-            if c < 0 || r < 0 || c >= map.width as i64 || r >= map.height as i64 || map.cell(c as usize, r as usize) != Cell::Free {
+            if c < 0
+                || r < 0
+                || c >= map.width as i64
+                || r >= map.height as i64
+                || map.cell(c as usize, r as usize) != Cell::Free
+            {
                 return false;
             }
         }
@@ -57,7 +64,16 @@ pub fn body_fits(map: &OccupancyMap, x: f64, y: f64, radius: f64) -> bool {
 
 impl Person {
     pub fn new(x_m: f64, y_m: f64, motion: Motion, speed_max_m_s: f64) -> Self {
-        Self { x_m, y_m, heading_rad: 0.0, motion, speed_max_m_s, gait_phase: 0.0, path: VecDeque::new(), pause_s: 0.0 }
+        Self {
+            x_m,
+            y_m,
+            heading_rad: 0.0,
+            motion,
+            speed_max_m_s,
+            gait_phase: 0.0,
+            path: VecDeque::new(),
+            pause_s: 0.0,
+        }
     }
 
     pub fn fits(map: &OccupancyMap, x: f64, y: f64) -> bool {
@@ -70,7 +86,10 @@ impl Person {
         let swing = 0.12 * self.gait_phase.sin();
         let side = 0.5 * LEG_SPREAD_M;
         [1.0, -1.0].map(|k| Circle {
-            center: [self.x_m - s * side * k + c * swing * k, self.y_m + c * side * k + s * swing * k],
+            center: [
+                self.x_m - s * side * k + c * swing * k,
+                self.y_m + c * side * k + s * swing * k,
+            ],
             radius_m: LEG_RADIUS_M,
         })
     }
@@ -85,7 +104,11 @@ impl Person {
             Motion::Wanderer => self.wander_velocity(map, dt_s, rng),
         };
         let speed = vx.hypot(vy);
-        let scale = if speed > self.speed_max_m_s { self.speed_max_m_s / speed } else { 1.0 };
+        let scale = if speed > self.speed_max_m_s {
+            self.speed_max_m_s / speed
+        } else {
+            1.0
+        };
         let (vx, vy) = (vx * scale, vy * scale);
         if speed > 1e-3 {
             self.heading_rad = vy.atan2(vx);
@@ -127,11 +150,11 @@ impl Person {
         for _ in 0..50 {
             let gx = map.origin_m[0] + rng.random_range(0.0..map.width_m());
             let gy = map.origin_m[1] + rng.random_range(0.0..map.height_m());
-            if Self::fits(map, gx, gy) {
-                if let Some(path) = free_path(map, [self.x_m, self.y_m], [gx, gy]) {
-                    self.path = path;
-                    break;
-                }
+            if Self::fits(map, gx, gy)
+                && let Some(path) = free_path(map, [self.x_m, self.y_m], [gx, gy])
+            {
+                self.path = path;
+                break;
             }
         }
         (0.0, 0.0)
@@ -143,8 +166,18 @@ fn free_path(map: &OccupancyMap, from: [f64; 2], to: [f64; 2]) -> Option<VecDequ
     let step = 0.2;
     let w = (map.width_m() / step) as usize;
     let h = (map.height_m() / step) as usize;
-    let center = |c: usize, r: usize| [map.origin_m[0] + (c as f64 + 0.5) * step, map.origin_m[1] + (r as f64 + 0.5) * step];
-    let cell = |p: [f64; 2]| (((p[0] - map.origin_m[0]) / step) as usize, ((p[1] - map.origin_m[1]) / step) as usize);
+    let center = |c: usize, r: usize| {
+        [
+            map.origin_m[0] + (c as f64 + 0.5) * step,
+            map.origin_m[1] + (r as f64 + 0.5) * step,
+        ]
+    };
+    let cell = |p: [f64; 2]| {
+        (
+            ((p[0] - map.origin_m[0]) / step) as usize,
+            ((p[1] - map.origin_m[1]) / step) as usize,
+        )
+    };
     let (s, g) = (cell(from), cell(to));
     if s.0 >= w || s.1 >= h || g.0 >= w || g.1 >= h {
         return None;

@@ -44,16 +44,30 @@ pub fn prior_sampler(s: &Scenario) -> impl FnOnce(&mut StdRng, &asn_world::Occup
                 PriorKind::Gaussians if !s.prior.components.is_empty() => {
                     let total: f64 = s.prior.components.iter().map(|c| c.weight).sum();
                     let mut pick = rng.random_range(0.0..total);
-                    let c = s.prior.components.iter().find(|c| { pick -= c.weight; pick <= 0.0 }).unwrap_or(&s.prior.components[0]);
+                    let c = s
+                        .prior
+                        .components
+                        .iter()
+                        .find(|c| {
+                            pick -= c.weight;
+                            pick <= 0.0
+                        })
+                        .unwrap_or(&s.prior.components[0]);
                     let n = Normal::new(0.0, c.sigma_m).ok()?;
                     (c.x_m + n.sample(rng), c.y_m + n.sample(rng))
                 }
-                _ => (map.origin_m[0] + rng.random_range(0.0..map.width_m()), map.origin_m[1] + rng.random_range(0.0..map.height_m())),
+                _ => (
+                    map.origin_m[0] + rng.random_range(0.0..map.width_m()),
+                    map.origin_m[1] + rng.random_range(0.0..map.height_m()),
+                ),
             };
             if let Some(img) = &image {
                 let px = ((x - map.origin_m[0]) / map.width_m() * img.width() as f64) as u32;
                 let py = ((1.0 - (y - map.origin_m[1]) / map.height_m()) * img.height() as f64) as u32;
-                if px >= img.width() || py >= img.height() || rng.random_range(0.0..1.0) > img.get_pixel(px, py).0[0] as f64 {
+                if px >= img.width()
+                    || py >= img.height()
+                    || rng.random_range(0.0..1.0) > img.get_pixel(px, py).0[0] as f64
+                {
                     continue;
                 }
             }
@@ -88,7 +102,9 @@ impl SimProcess<'_> {
         let mut ports = Vec::new();
         for r in &s.robots {
             ports.push(RobotPorts {
-                scan: t.slice_publisher(&services::scan(&r.name), s.laser.beams, ROBOT_LIMITS).map_err(te)?,
+                scan: t
+                    .slice_publisher(&services::scan(&r.name), s.laser.beams, ROBOT_LIMITS)
+                    .map_err(te)?,
                 pose: t.publisher(&services::pose(&r.name), ROBOT_LIMITS).map_err(te)?,
                 cmd: t.subscriber(&services::cmd(&r.name), ROBOT_LIMITS).map_err(te)?,
             });
@@ -97,10 +113,17 @@ impl SimProcess<'_> {
         let names = self.participants.clone();
         let check_alive = |t: &Transport| {
             let dead = t.dead_participants();
-            names.iter().enumerate().filter(|(_, n)| dead.contains(n)).map(|(i, _)| i).collect::<Vec<_>>()
+            names
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| dead.contains(n))
+                .map(|(i, _)| i)
+                .collect::<Vec<_>>()
         };
         let truth_path = out_dir.join("ground_truth.csv");
-        let mut truth = std::io::BufWriter::new(std::fs::File::create(&truth_path).map_err(|e| format!("{}: {e}", truth_path.display()))?);
+        let mut truth = std::io::BufWriter::new(
+            std::fs::File::create(&truth_path).map_err(|e| format!("{}: {e}", truth_path.display()))?,
+        );
         writeln!(truth, "t_s,body,x_m,y_m,heading_rad,detectable").map_err(|e| e.to_string())?;
         let t0 = std::time::Instant::now();
         if driver.wait_done(READY, || check_alive(&t)).map_err(te)? == Barrier::Stopped {
@@ -110,7 +133,11 @@ impl SimProcess<'_> {
         let cycles = (s.duration_s / s.period_s).round() as u64;
         let period_ns = (s.period_s * 1e9) as u64;
         let realtime = s.clock == ClockMode::Realtime;
-        let mut wall = WallClock::new(self.start_ns.unwrap_or_else(monotonic_ns) , Duration::from_nanos(period_ns), Some(cycles));
+        let mut wall = WallClock::new(
+            self.start_ns.unwrap_or_else(monotonic_ns),
+            Duration::from_nanos(period_ns),
+            Some(cycles),
+        );
         let mut first_detectable = None;
         let mut done_cycles = 0;
         for k in 0..cycles {
@@ -132,7 +159,17 @@ impl SimProcess<'_> {
                 if row.detectable && first_detectable.is_none() {
                     first_detectable = Some(t_s);
                 }
-                writeln!(truth, "{:.1},{},{:.4},{:.4},{:.4},{}", row.t_s, row.body, row.x_m, row.y_m, row.heading_rad, u8::from(row.detectable)).map_err(|e| e.to_string())?;
+                writeln!(
+                    truth,
+                    "{:.1},{},{:.4},{:.4},{:.4},{}",
+                    row.t_s,
+                    row.body,
+                    row.x_m,
+                    row.y_m,
+                    row.heading_rad,
+                    u8::from(row.detectable)
+                )
+                .map_err(|e| e.to_string())?;
             }
             truth.flush().map_err(|e| e.to_string())?;
             driver.tick(k, stamp).map_err(te)?;
@@ -148,7 +185,13 @@ impl SimProcess<'_> {
             }
         }
         driver.stop().map_err(te)?;
-        let gone_participants = driver.gone.iter().zip(&self.participants).filter(|(g, _)| **g).map(|(_, n)| n.clone()).collect();
+        let gone_participants = driver
+            .gone
+            .iter()
+            .zip(&self.participants)
+            .filter(|(g, _)| **g)
+            .map(|(_, n)| n.clone())
+            .collect();
         Ok(SimReport {
             cycles: done_cycles,
             collisions: self.world.collisions(),
@@ -162,7 +205,10 @@ impl SimProcess<'_> {
     fn publish(&mut self, ports: &mut [RobotPorts], cycle: u64, stamp_ns: u64) -> Result<(), String> {
         let laser = self.world.laser;
         for (i, p) in ports.iter_mut().enumerate() {
-            let mut sample = p.scan.loan_slice(laser.beams).map_err(|e| format!("scan loan: {e:?}"))?;
+            let mut sample = p
+                .scan
+                .loan_slice(laser.beams)
+                .map_err(|e| format!("scan loan: {e:?}"))?;
             // The scan is cast straight into the shared-memory sample.
             self.world.scan(i, sample.payload_mut());
             *sample.user_header_mut() = ScanHeader {
@@ -178,7 +224,15 @@ impl SimProcess<'_> {
             sample.send().map_err(|e| format!("scan send: {e:?}"))?;
             let pose = self.world.localised_pose(i);
             p.pose
-                .send_copy(PoseMsg { robot: i as u32, _pad: 0, cycle, stamp_ns, x_m: pose.x_m, y_m: pose.y_m, heading_rad: pose.heading_rad })
+                .send_copy(PoseMsg {
+                    robot: i as u32,
+                    _pad: 0,
+                    cycle,
+                    stamp_ns,
+                    x_m: pose.x_m,
+                    y_m: pose.y_m,
+                    heading_rad: pose.heading_rad,
+                })
                 .map_err(|e| format!("pose send: {e:?}"))?;
         }
         Ok(())

@@ -30,11 +30,25 @@ const MARGIN_M: f64 = 0.05;
 
 impl SimRobot {
     pub fn new(name: &str, pose: Pose2, speed_m_s: f64, radius_m: f64, max_rate_rad_s: f64) -> Self {
-        Self { name: name.into(), pose, speed_m_s, radius_m, max_rate_rad_s, command_rad_s: 0.0, command_age: 0, missed_commands: 0, collisions: 0, avoid_side: None }
+        Self {
+            name: name.into(),
+            pose,
+            speed_m_s,
+            radius_m,
+            max_rate_rad_s,
+            command_rad_s: 0.0,
+            command_age: 0,
+            missed_commands: 0,
+            collisions: 0,
+            avoid_side: None,
+        }
     }
 
     pub fn body(&self) -> Circle {
-        Circle { center: [self.pose.x_m, self.pose.y_m], radius_m: self.radius_m }
+        Circle {
+            center: [self.pose.x_m, self.pose.y_m],
+            radius_m: self.radius_m,
+        }
     }
 
     /// A fresh command for this cycle, or none: the last one is held one cycle, then the robot stops turning and waits.
@@ -54,10 +68,26 @@ impl SimRobot {
     /// Clearance along a direction (robot frame angle) to the map and the other bodies.
     fn clearance(&self, map: &asn_world::OccupancyMap, others: &[Circle], angle: f64, max: f64) -> f64 {
         let a = self.pose.heading_rad + angle;
-        let geom = asn_world::GridGeometry { width: map.width, height: map.height, resolution_m: map.resolution_m, origin_m: map.origin_m };
-        let mut r = geom.cast(|c, row| map.cell(c, row) != asn_world::Cell::Free, self.pose.x_m, self.pose.y_m, a, max);
+        let geom = asn_world::GridGeometry {
+            width: map.width,
+            height: map.height,
+            resolution_m: map.resolution_m,
+            origin_m: map.origin_m,
+        };
+        let mut r = geom.cast(
+            |c, row| map.cell(c, row) != asn_world::Cell::Free,
+            self.pose.x_m,
+            self.pose.y_m,
+            a,
+            max,
+        );
         for o in others {
-            if let Some(t) = ray_circle([self.pose.x_m, self.pose.y_m], [a.cos(), a.sin()], o.center, o.radius_m + self.radius_m) {
+            if let Some(t) = ray_circle(
+                [self.pose.x_m, self.pose.y_m],
+                [a.cos(), a.sin()],
+                o.center,
+                o.radius_m + self.radius_m,
+            ) {
                 r = r.min(t + self.radius_m);
             }
         }
@@ -120,6 +150,8 @@ impl SimRobot {
 
     fn fits(&self, map: &asn_world::OccupancyMap, others: &[Circle], p: &Pose2) -> bool {
         body_fits(map, p.x_m, p.y_m, self.radius_m)
-            && others.iter().all(|o| (o.center[0] - p.x_m).hypot(o.center[1] - p.y_m) > o.radius_m + self.radius_m)
+            && others
+                .iter()
+                .all(|o| (o.center[0] - p.x_m).hypot(o.center[1] - p.y_m) > o.radius_m + self.radius_m)
     }
 }

@@ -39,7 +39,11 @@ pub struct TruthRow {
 
 impl SimWorld {
     /// `prior_sample` draws a person start from the scenario's prior when none is given.
-    pub fn new(scenario: &Scenario, map: OccupancyMap, prior_sample: impl FnOnce(&mut StdRng, &OccupancyMap) -> Option<[f64; 2]>) -> Result<Self, WorldError> {
+    pub fn new(
+        scenario: &Scenario,
+        map: OccupancyMap,
+        prior_sample: impl FnOnce(&mut StdRng, &OccupancyMap) -> Option<[f64; 2]>,
+    ) -> Result<Self, WorldError> {
         let mut rng = StdRng::seed_from_u64(scenario.seed);
         let p = &scenario.platform;
         let mut robots: Vec<SimRobot> = Vec::new();
@@ -47,25 +51,46 @@ impl SimWorld {
             let pose = Pose2::new(r.start[0], r.start[1], r.start[2].to_radians());
             let speed = r.speed_m_s.unwrap_or(p.speed_m_s);
             if !body_fits(&map, pose.x_m, pose.y_m, p.radius_m) {
-                return Err(WorldError(format!("robots[{i}] `{}`: start ({}, {}) is inside or touching a wall or unknown space of the map", r.name, r.start[0], r.start[1])));
+                return Err(WorldError(format!(
+                    "robots[{i}] `{}`: start ({}, {}) is inside or touching a wall or unknown space of the map",
+                    r.name, r.start[0], r.start[1]
+                )));
             }
-            if let Some(o) = robots.iter().find(|o| (o.pose.x_m - pose.x_m).hypot(o.pose.y_m - pose.y_m) < 2.0 * p.radius_m) {
-                return Err(WorldError(format!("robots[{i}] `{}`: start overlaps robot `{}`", r.name, o.name)));
+            if let Some(o) = robots
+                .iter()
+                .find(|o| (o.pose.x_m - pose.x_m).hypot(o.pose.y_m - pose.y_m) < 2.0 * p.radius_m)
+            {
+                return Err(WorldError(format!(
+                    "robots[{i}] `{}`: start overlaps robot `{}`",
+                    r.name, o.name
+                )));
             }
-            robots.push(SimRobot::new(&r.name, pose, speed, p.radius_m, p.max_rate_deg_s.to_radians()));
+            robots.push(SimRobot::new(
+                &r.name,
+                pose,
+                speed,
+                p.radius_m,
+                p.max_rate_deg_s.to_radians(),
+            ));
         }
         let person = match scenario.person.model {
             PersonModel::None => None,
             model => {
                 let start = match scenario.person.start {
                     Some(s) => s,
-                    None => prior_sample(&mut rng, &map).ok_or_else(|| WorldError("person: the prior has no free cell to start from".into()))?,
+                    None => prior_sample(&mut rng, &map)
+                        .ok_or_else(|| WorldError("person: the prior has no free cell to start from".into()))?,
                 };
                 if !Person::fits(&map, start[0], start[1]) {
-                    return Err(WorldError(format!("person.start ({}, {}) is inside or touching a wall or unknown space", start[0], start[1])));
+                    return Err(WorldError(format!(
+                        "person.start ({}, {}) is inside or touching a wall or unknown space",
+                        start[0], start[1]
+                    )));
                 }
                 let motion = match model {
-                    PersonModel::RandomWalk => Motion::RandomWalk { sigma_m_s: scenario.person.sigma_m_s },
+                    PersonModel::RandomWalk => Motion::RandomWalk {
+                        sigma_m_s: scenario.person.sigma_m_s,
+                    },
                     _ => Motion::Wanderer,
                 };
                 Some(Person::new(start[0], start[1], motion, scenario.person.speed_max_m_s))
@@ -76,7 +101,12 @@ impl SimWorld {
             map,
             robots,
             person,
-            laser: LaserSpec { beams: l.beams, fov_rad: l.fov_deg.to_radians(), range_max_m: l.range_max_m, noise_sigma_m: l.noise_sigma_m },
+            laser: LaserSpec {
+                beams: l.beams,
+                fov_rad: l.fov_deg.to_radians(),
+                range_max_m: l.range_max_m,
+                noise_sigma_m: l.noise_sigma_m,
+            },
             pose_noise_m: l.pose_noise_m,
             detection_range_m: scenario.detection.range_max_m,
             rng,
@@ -92,10 +122,8 @@ impl SimWorld {
                 self.circles.push(r.body());
             }
         }
-        if with_person {
-            if let Some(p) = &self.person {
-                self.circles.extend(p.legs());
-            }
+        if with_person && let Some(p) = &self.person {
+            self.circles.extend(p.legs());
         }
     }
 
@@ -109,11 +137,11 @@ impl SimWorld {
     /// Robot `i`'s pose as its localisation reports it.
     pub fn localised_pose(&mut self, i: usize) -> Pose2 {
         let mut p = self.robots[i].pose;
-        if self.pose_noise_m > 0.0 {
-            if let Ok(n) = Normal::new(0.0, self.pose_noise_m) {
-                p.x_m += n.sample(&mut self.rng);
-                p.y_m += n.sample(&mut self.rng);
-            }
+        if self.pose_noise_m > 0.0
+            && let Ok(n) = Normal::new(0.0, self.pose_noise_m)
+        {
+            p.x_m += n.sample(&mut self.rng);
+            p.y_m += n.sample(&mut self.rng);
         }
         p
     }
@@ -146,8 +174,19 @@ impl SimWorld {
             if d > range || bearing.abs() > half_fov {
                 return false;
             }
-            let geom = asn_world::GridGeometry { width: self.map.width, height: self.map.height, resolution_m: self.map.resolution_m, origin_m: self.map.origin_m };
-            let free = geom.cast(|c, row| self.map.cell(c, row) != asn_world::Cell::Free, r.x_m, r.y_m, dy.atan2(dx), d);
+            let geom = asn_world::GridGeometry {
+                width: self.map.width,
+                height: self.map.height,
+                resolution_m: self.map.resolution_m,
+                origin_m: self.map.origin_m,
+            };
+            let free = geom.cast(
+                |c, row| self.map.cell(c, row) != asn_world::Cell::Free,
+                r.x_m,
+                r.y_m,
+                dy.atan2(dx),
+                d,
+            );
             free >= d - 1e-6
         })
     }
@@ -157,10 +196,24 @@ impl SimWorld {
         let mut rows: Vec<TruthRow> = self
             .robots
             .iter()
-            .map(|r| TruthRow { t_s, body: r.name.clone(), x_m: r.pose.x_m, y_m: r.pose.y_m, heading_rad: r.pose.heading_rad, detectable: false })
+            .map(|r| TruthRow {
+                t_s,
+                body: r.name.clone(),
+                x_m: r.pose.x_m,
+                y_m: r.pose.y_m,
+                heading_rad: r.pose.heading_rad,
+                detectable: false,
+            })
             .collect();
         if let Some(p) = &self.person {
-            rows.push(TruthRow { t_s, body: "person".into(), x_m: p.x_m, y_m: p.y_m, heading_rad: p.heading_rad, detectable });
+            rows.push(TruthRow {
+                t_s,
+                body: "person".into(),
+                x_m: p.x_m,
+                y_m: p.y_m,
+                heading_rad: p.heading_rad,
+                detectable,
+            });
         }
         rows
     }

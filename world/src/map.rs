@@ -71,13 +71,7 @@ pub struct OccupancyMap {
 }
 
 impl OccupancyMap {
-    pub fn new(
-        width: usize,
-        height: usize,
-        resolution_m: f64,
-        origin_m: [f64; 2],
-        cells: Vec<Cell>,
-    ) -> Self {
+    pub fn new(width: usize, height: usize, resolution_m: f64, origin_m: [f64; 2], cells: Vec<Cell>) -> Self {
         assert_eq!(cells.len(), width * height, "cell count must match the size");
         Self {
             width,
@@ -91,10 +85,9 @@ impl OccupancyMap {
 
     /// Loads a map_server YAML and the image it names.
     pub fn load(yaml_path: &Path) -> Result<Self, MapError> {
-        let text = std::fs::read_to_string(yaml_path)
-            .map_err(|e| map_err(yaml_path, format!("cannot read: {e}")))?;
-        let yaml: MapYaml = serde_norway::from_str(&text)
-            .map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
+        let text = std::fs::read_to_string(yaml_path).map_err(|e| map_err(yaml_path, format!("cannot read: {e}")))?;
+        let yaml: MapYaml =
+            serde_norway::from_str(&text).map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
         let resolution = yaml.resolution;
         if !(resolution.is_finite() && resolution > 0.0) {
             return Err(map_err(
@@ -269,18 +262,13 @@ impl Pixels {
 }
 
 fn read_image(path: &Path) -> Result<Pixels, MapError> {
-    let bytes =
-        std::fs::read(path).map_err(|e| map_err(path, format!("cannot read map image: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| map_err(path, format!("cannot read map image: {e}")))?;
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
         check_pgm_size(path, &bytes)?;
     } else if !bytes.starts_with(b"\x89PNG") {
-        return Err(map_err(
-            path,
-            "not a PGM (P5/P2) or PNG image: wrong magic number",
-        ));
+        return Err(map_err(path, "not a PGM (P5/P2) or PNG image: wrong magic number"));
     }
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| map_err(path, format!("cannot decode map image: {e}")))?;
+    let img = image::load_from_memory(&bytes).map_err(|e| map_err(path, format!("cannot decode map image: {e}")))?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     if width == 0 || height == 0 {
         return Err(map_err(path, "map image is empty"));
@@ -292,11 +280,7 @@ fn read_image(path: &Path) -> Result<Pixels, MapError> {
         .map(|p| {
             let [r, g, b, a] = p.0.map(|v| v as f64 / 65535.0);
             let shade = (r + g + b) / 3.0;
-            let shade_with_alpha = if has_alpha {
-                (r + g + b + a) / 4.0
-            } else {
-                shade
-            };
+            let shade_with_alpha = if has_alpha { (r + g + b + a) / 4.0 } else { shade };
             Pixel {
                 shade,
                 shade_with_alpha,
@@ -305,11 +289,7 @@ fn read_image(path: &Path) -> Result<Pixels, MapError> {
             }
         })
         .collect();
-    Ok(Pixels {
-        width,
-        height,
-        data,
-    })
+    Ok(Pixels { width, height, data })
 }
 
 /// The decoder tolerates trailing bytes; ROS maps should not have them, so a size that disagrees with
@@ -343,7 +323,11 @@ fn check_pgm_size(path: &Path, bytes: &[u8]) -> Result<(), MapError> {
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| map_err(path, format!("PGM header: bad {what}")))
     };
-    let (w, h, maxval) = (num(fields[1], "width")?, num(fields[2], "height")?, num(fields[3], "maxval")?);
+    let (w, h, maxval) = (
+        num(fields[1], "width")?,
+        num(fields[2], "height")?,
+        num(fields[3], "maxval")?,
+    );
     if fields[0] == b"P5" {
         let data_len = bytes.len().saturating_sub(i + 1);
         let expected = w * h * if maxval > 255 { 2 } else { 1 };
@@ -367,7 +351,10 @@ fn check_pgm_size(path: &Path, bytes: &[u8]) -> Result<(), MapError> {
         if values != w * h {
             return Err(map_err(
                 path,
-                format!("image size disagrees with its header: {w}x{h} needs {} values, file has {values}", w * h),
+                format!(
+                    "image size disagrees with its header: {w}x{h} needs {} values, file has {values}",
+                    w * h
+                ),
             ));
         }
     }

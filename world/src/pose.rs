@@ -11,11 +11,7 @@ pub struct Pose2 {
 
 impl Pose2 {
     pub fn new(x_m: f64, y_m: f64, heading_rad: f64) -> Self {
-        Self {
-            x_m,
-            y_m,
-            heading_rad,
-        }
+        Self { x_m, y_m, heading_rad }
     }
 
     pub fn world_from_robot(&self) -> Isometry2<f64> {

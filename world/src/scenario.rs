@@ -73,7 +73,11 @@ pub struct FilterConfig {
 
 impl Default for FilterConfig {
     fn default() -> Self {
-        Self { resolution_m: 0.1, sigma_m_s: 0.35, d_thresh: -0.01 }
+        Self {
+            resolution_m: 0.1,
+            sigma_m_s: 0.35,
+            d_thresh: -0.01,
+        }
     }
 }
 
@@ -89,7 +93,13 @@ pub struct DetectionConfig {
 
 impl Default for DetectionConfig {
     fn default() -> Self {
-        Self { peak: 0.9, range_full_m: 1.0, range_max_m: 2.0, bearing_full_deg: 60.0, bearing_max_deg: 90.0 }
+        Self {
+            peak: 0.9,
+            range_full_m: 1.0,
+            range_max_m: 2.0,
+            bearing_full_deg: 60.0,
+            bearing_max_deg: 90.0,
+        }
     }
 }
 
@@ -134,7 +144,11 @@ pub struct PlatformConfig {
 
 impl Default for PlatformConfig {
     fn default() -> Self {
-        Self { speed_m_s: 0.15, max_rate_deg_s: 20.0, radius_m: 0.25 }
+        Self {
+            speed_m_s: 0.15,
+            max_rate_deg_s: 20.0,
+            radius_m: 0.25,
+        }
     }
 }
 
@@ -158,7 +172,11 @@ pub struct PlannerConfig {
 
 impl Default for PlannerConfig {
     fn default() -> Self {
-        Self { mode: PlannerMode::Lookahead, lookahead_weight: 0.25, half_distance_m: 2.0 }
+        Self {
+            mode: PlannerMode::Lookahead,
+            lookahead_weight: 0.25,
+            half_distance_m: 2.0,
+        }
     }
 }
 
@@ -202,7 +220,13 @@ pub struct LaserConfig {
 
 impl Default for LaserConfig {
     fn default() -> Self {
-        Self { beams: 181, fov_deg: 180.0, range_max_m: 10.0, noise_sigma_m: 0.01, pose_noise_m: 0.0 }
+        Self {
+            beams: 181,
+            fov_deg: 180.0,
+            range_max_m: 10.0,
+            noise_sigma_m: 0.01,
+            pose_noise_m: 0.0,
+        }
     }
 }
 
@@ -228,7 +252,12 @@ pub struct PersonConfig {
 
 impl Default for PersonConfig {
     fn default() -> Self {
-        Self { model: PersonModel::None, start: None, sigma_m_s: 0.35, speed_max_m_s: 0.8 }
+        Self {
+            model: PersonModel::None,
+            start: None,
+            sigma_m_s: 0.35,
+            speed_max_m_s: 0.8,
+        }
     }
 }
 
@@ -243,7 +272,12 @@ pub struct Budgets {
 
 impl Default for Budgets {
     fn default() -> Self {
-        Self { sensing: 50.0, fusion: 150.0, communication: 150.0, planning: 400.0 }
+        Self {
+            sensing: 50.0,
+            fusion: 150.0,
+            communication: 150.0,
+            planning: 400.0,
+        }
     }
 }
 
@@ -257,7 +291,10 @@ pub struct OutputConfig {
 
 impl Default for OutputConfig {
     fn default() -> Self {
-        Self { snapshots_s: vec![12.0, 40.0, 148.0, 208.0], pictures: true }
+        Self {
+            snapshots_s: vec![12.0, 40.0, 148.0, 208.0],
+            pictures: true,
+        }
     }
 }
 
@@ -271,17 +308,18 @@ pub struct ScenarioError {
 impl Scenario {
     /// Reads a scenario; `map` and `prior.image` become paths relative to the current directory.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let e = |problem: String| ScenarioError { path: path.to_path_buf(), problem };
+        let e = |problem: String| ScenarioError {
+            path: path.to_path_buf(),
+            problem,
+        };
         let text = std::fs::read_to_string(path).map_err(|err| e(format!("cannot read: {err}")))?;
         let mut s: Scenario = toml::from_str(&text).map_err(|err| e(err.to_string().trim().replace('\n', " ")))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         if s.map.is_relative() {
             s.map = dir.join(&s.map);
         }
-        if let Some(img) = &s.prior.image {
-            if img.is_relative() {
-                s.prior.image = Some(dir.join(img));
-            }
+        if let Some(img) = s.prior.image.as_mut().filter(|i| i.is_relative()) {
+            *img = dir.join(&*img);
         }
         s.validate().map_err(e)?;
         Ok(s)
@@ -290,14 +328,21 @@ impl Scenario {
     /// Checks what does not need the map: numbers, names, topology words.
     pub fn validate(&self) -> Result<(), String> {
         let positive = |v: f64, field: &str| -> Result<(), String> {
-            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("field `{field}` must be a positive number, got {v}")) }
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("field `{field}` must be a positive number, got {v}"))
+            }
         };
         positive(self.duration_s, "duration_s")?;
         positive(self.period_s, "period_s")?;
         positive(self.filter.resolution_m, "filter.resolution_m")?;
         positive(self.filter.sigma_m_s, "filter.sigma_m_s")?;
         if !(self.filter.d_thresh.is_finite() && self.filter.d_thresh < 0.0) {
-            return Err(format!("field `filter.d_thresh` must be a negative number (a Hellinger affinity), got {}", self.filter.d_thresh));
+            return Err(format!(
+                "field `filter.d_thresh` must be a negative number (a Hellinger affinity), got {}",
+                self.filter.d_thresh
+            ));
         }
         positive(self.platform.speed_m_s, "platform.speed_m_s")?;
         positive(self.platform.max_rate_deg_s, "platform.max_rate_deg_s")?;
@@ -318,8 +363,16 @@ impl Scenario {
             return Err("field `robots`: at least one robot is needed".into());
         }
         for (i, r) in self.robots.iter().enumerate() {
-            if r.name.is_empty() || !r.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-                return Err(format!("robots[{i}].name `{}` must be letters, digits, '_' or '-'", r.name));
+            if r.name.is_empty()
+                || !r
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
+                return Err(format!(
+                    "robots[{i}].name `{}` must be letters, digits, '_' or '-'",
+                    r.name
+                ));
             }
             if self.robots[..i].iter().any(|o| o.name == r.name) {
                 return Err(format!("robots[{i}].name `{}` is used twice", r.name));
@@ -328,7 +381,9 @@ impl Scenario {
                 positive(v, &format!("robots[{i}].speed_m_s"))?;
             }
             if r.start.iter().any(|v| !v.is_finite()) {
-                return Err(format!("robots[{i}].start must be three finite numbers [x_m, y_m, heading_deg]"));
+                return Err(format!(
+                    "robots[{i}].start must be three finite numbers [x_m, y_m, heading_deg]"
+                ));
             }
         }
         self.tree_edges().map(|_| ())
@@ -342,7 +397,9 @@ impl Scenario {
     pub fn hub(&self) -> Result<usize, String> {
         match &self.network.hub {
             None => Ok(0),
-            Some(h) => self.robot_index(h).ok_or_else(|| format!("field `network.hub`: unknown robot `{h}`")),
+            Some(h) => self
+                .robot_index(h)
+                .ok_or_else(|| format!("field `network.hub`: unknown robot `{h}`")),
         }
     }
 
@@ -359,27 +416,52 @@ impl Scenario {
             "edges" => {
                 let mut out = Vec::new();
                 for (k, [a, b]) in self.network.edges.iter().enumerate() {
-                    let ia = self.robot_index(a).ok_or_else(|| format!("network.edges[{k}]: unknown robot `{a}`"))?;
-                    let ib = self.robot_index(b).ok_or_else(|| format!("network.edges[{k}]: unknown robot `{b}`"))?;
+                    let ia = self
+                        .robot_index(a)
+                        .ok_or_else(|| format!("network.edges[{k}]: unknown robot `{a}`"))?;
+                    let ib = self
+                        .robot_index(b)
+                        .ok_or_else(|| format!("network.edges[{k}]: unknown robot `{b}`"))?;
                     out.push((ia, ib));
                 }
                 out
             }
             t if t.starts_with("tree:") => {
-                let k: usize = t[5..].parse().ok().filter(|k| *k >= 1).ok_or_else(|| format!("field `network.topology`: `{t}` needs a branching factor >= 1, as in tree:3"))?;
+                let k: usize = t[5..].parse().ok().filter(|k| *k >= 1).ok_or_else(|| {
+                    format!("field `network.topology`: `{t}` needs a branching factor >= 1, as in tree:3")
+                })?;
                 (1..n).map(|j| (order[(j - 1) / k], order[j])).collect()
             }
-            other => return Err(format!("field `network.topology`: `{other}` is not one of chain, star, tree:K, edges")),
+            other => {
+                return Err(format!(
+                    "field `network.topology`: `{other}` is not one of chain, star, tree:K, edges"
+                ));
+            }
         };
         crate::tree::check_tree(n, &edges).map_err(|e| format!("field `network`: {e}"))?;
         if edges.len() + 1 != n {
-            return Err(format!("field `network`: {} edges do not connect {n} robots into one tree", edges.len()));
+            return Err(format!(
+                "field `network`: {} edges do not connect {n} robots into one tree",
+                edges.len()
+            ));
         }
         Ok(edges)
     }
 
     /// Neighbours of robot `i` in the tree.
     pub fn neighbours(&self, i: usize) -> Result<Vec<usize>, String> {
-        Ok(self.tree_edges()?.into_iter().filter_map(|(a, b)| if a == i { Some(b) } else if b == i { Some(a) } else { None }).collect())
+        Ok(self
+            .tree_edges()?
+            .into_iter()
+            .filter_map(|(a, b)| {
+                if a == i {
+                    Some(b)
+                } else if b == i {
+                    Some(a)
+                } else {
+                    None
+                }
+            })
+            .collect())
     }
 }

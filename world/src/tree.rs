@@ -16,7 +16,9 @@ pub fn check_tree(nodes: usize, edges: &[(usize, usize)]) -> Result<(), String> 
         }
         let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
         if ra == rb {
-            return Err(format!("edge ({a}, {b}) closes a cycle: channel filters need a tree (no loops), or information is counted twice"));
+            return Err(format!(
+                "edge ({a}, {b}) closes a cycle: channel filters need a tree (no loops), or information is counted twice"
+            ));
         }
         parent[ra] = rb;
     }

@@ -11,7 +11,8 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-const YAML: &str = "image: m.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n";
+const YAML: &str =
+    "image: m.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n";
 
 fn write(dir: &Path, yaml: &str, pgm: &[u8]) -> PathBuf {
     std::fs::write(dir.join("m.pgm"), pgm).unwrap_or_else(|e| panic!("{e}"));
@@ -38,7 +39,11 @@ fn small_map_rows_thresholds_and_ascii_pgm() {
     std::fs::write(d.join("m.pgm"), "P2\n# ascii\n2 2\n255\n0 254\n205 254\n").unwrap_or_else(|e| panic!("{e}"));
     let m2 = OccupancyMap::load(&y).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(m2.cells(), m.cells());
-    let neg = write(&d, &YAML.replace("negate: 0", "negate: 1"), &pgm(2, 2, &[0, 254, 205, 254]));
+    let neg = write(
+        &d,
+        &YAML.replace("negate: 0", "negate: 1"),
+        &pgm(2, 2, &[0, 254, 205, 254]),
+    );
     let m3 = OccupancyMap::load(&neg).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(m3.cell(0, 1), Cell::Free);
     assert_eq!(m3.cell(1, 1), Cell::Occupied);
@@ -48,7 +53,10 @@ fn small_map_rows_thresholds_and_ascii_pgm() {
 fn depot_map_loads_with_ros_meaning() {
     let yaml = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps/depot.yaml");
     if !yaml.exists() {
-        eprintln!("NOT RUN: {} is absent (a clone outside this repository's CI); the depot map test did not run", yaml.display());
+        eprintln!(
+            "NOT RUN: {} is absent (a clone outside this repository's CI); the depot map test did not run",
+            yaml.display()
+        );
         return;
     }
     let m = OccupancyMap::load(&yaml).unwrap_or_else(|e| panic!("{e}"));
@@ -63,7 +71,10 @@ fn depot_map_loads_with_ros_meaning() {
     assert_eq!(m.count(Cell::Free), free);
     assert_eq!(m.count(Cell::Occupied), occupied);
     assert_eq!(m.count(Cell::Unknown), w * h - free - occupied);
-    assert!(data.contains(&205) && free > w * h / 2, "grey 205 pixels load as free (free_thresh 0.25)");
+    assert!(
+        data.contains(&205) && free > w * h / 2,
+        "grey 205 pixels load as free (free_thresh 0.25)"
+    );
     assert!((m.resolution_m - 0.05).abs() < 1e-12);
 }
 
@@ -80,20 +91,38 @@ fn error_of(name: &str, yaml: &str, image: &[u8]) -> String {
 fn bad_maps_give_one_clear_error_each() {
     let good = pgm(2, 2, &[0, 254, 205, 254]);
     let cases: Vec<(&str, String, Vec<u8>, &str)> = vec![
-        ("missing", YAML.replace("m.pgm", "nothere.pgm"), good.clone(), "cannot read map image"),
+        (
+            "missing",
+            YAML.replace("m.pgm", "nothere.pgm"),
+            good.clone(),
+            "cannot read map image",
+        ),
         ("magic", YAML.to_string(), b"GIF89a....".to_vec(), "wrong magic"),
         ("truncated", YAML.to_string(), pgm(2, 2, &[0, 254, 205]), "truncated"),
-        ("oversize", YAML.to_string(), pgm(2, 2, &[0, 254, 205, 254, 1, 2]), "disagrees with its header"),
+        (
+            "oversize",
+            YAML.to_string(),
+            pgm(2, 2, &[0, 254, 205, 254, 1, 2]),
+            "disagrees with its header",
+        ),
         ("res0", YAML.replace("0.05", "0"), good.clone(), "resolution"),
         ("resnan", YAML.replace("0.05", ".nan"), good.clone(), "resolution"),
         ("thresh", YAML.replace("0.65", "1.5"), good.clone(), "[0, 1]"),
-        ("order", YAML.replace("0.196", "0.7"), good.clone(), "below occupied_thresh"),
+        (
+            "order",
+            YAML.replace("0.196", "0.7"),
+            good.clone(),
+            "below occupied_thresh",
+        ),
         ("mode", format!("{YAML}mode: fancy\n"), good.clone(), "fancy"),
     ];
     for (name, yaml, image, expect) in cases {
         let e = error_of(name, &yaml, &image);
         assert!(e.contains(expect), "{name}: `{e}` should mention `{expect}`");
-        assert!(e.contains(".yaml") || e.contains(".pgm"), "{name}: `{e}` should name the file");
+        assert!(
+            e.contains(".yaml") || e.contains(".pgm"),
+            "{name}: `{e}` should name the file"
+        );
         assert!(!e.contains('\n'), "{name}: one line");
     }
 }

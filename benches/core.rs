@@ -1,0 +1,93 @@
+//! The search core on real maps: prediction, update, Hellinger, channel fusion, one planning decision.
+//! `cargo bench --bench core`; the README's figures come from here.
+
+use std::hint::black_box;
+use std::path::Path;
+
+use asn_nodes::channel::Channel;
+use asn_nodes::detection::{DetectionModel, Footprint};
+use asn_nodes::filter_map::FilterMap;
+use asn_nodes::grid::{DensityGrid, hellinger};
+use asn_nodes::lookahead::LookaheadConfig;
+use asn_nodes::motion::{MotionModel, RandomWalk};
+use asn_nodes::planner::{HeadingPlanner, PlatformModel};
+use asn_world::{OccupancyMap, Pose2};
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn uniform(map: &FilterMap) -> DensityGrid {
+    DensityGrid::from_weights(
+        map.geom,
+        map.blocked().iter().map(|&b| if b { 0.0 } else { 1.0 }).collect(),
+    )
+}
+
+fn bench_map(c: &mut Criterion, label: &str, map: &OccupancyMap, res: f64, pose: Pose2) {
+    let fm = FilterMap::from_map(map, res);
+    let model = MotionModel::new(
+        &fm,
+        RandomWalk {
+            sigma_m_s: 0.35,
+            dt_s: 1.0,
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let det = DetectionModel::default();
+    let mut fp = Footprint::new(&det, &fm);
+    let mut g = uniform(&fm);
+    let mut scratch = vec![0.0; fm.geom.len()];
+    let cells = format!("{label} {}x{}", fm.geom.width, fm.geom.height);
+    c.bench_function(&format!("predict/{cells}"), |b| {
+        b.iter(|| model.predict(black_box(&mut g), &mut scratch))
+    });
+    c.bench_function(&format!("update/{cells}"), |b| {
+        b.iter(|| {
+            fp.compute(&det, &fm, &pose);
+            let mut h = g.clone();
+            fp.apply_no_detection(black_box(&mut h))
+        })
+    });
+    let other = {
+        let mut o = g.clone();
+        fp.compute(&det, &fm, &Pose2::new(pose.x_m + 1.0, pose.y_m, 0.0));
+        fp.apply_no_detection(&mut o);
+        o
+    };
+    c.bench_function(&format!("hellinger/{cells}"), |b| {
+        b.iter(|| hellinger(black_box(g.cells()), other.cells()))
+    });
+    let mut ch = Channel::new(0, 1, &g);
+    c.bench_function(&format!("channel_fusion/{cells}"), |b| {
+        b.iter(|| {
+            let mut node = g.clone();
+            ch.receive(black_box(&mut node), &other);
+            node
+        })
+    });
+    for (name, la) in [("one_step", false), ("lookahead", true)] {
+        let mut planner = HeadingPlanner::new(PlatformModel::default(), &det, &fm);
+        if la {
+            planner = planner.with_lookahead(LookaheadConfig::default());
+        }
+        c.bench_function(&format!("plan_{name}/{cells}"), |b| {
+            b.iter(|| planner.plan(&det, &fm, black_box(&g), &pose))
+        });
+    }
+}
+
+fn core(c: &mut Criterion) {
+    let acfr = asn_world::acfr::draw();
+    bench_map(c, "acfr 0.1 m", &acfr, 0.1, Pose2::new(8.0, 7.0, 0.3));
+    bench_map(c, "acfr 0.05 m", &acfr, 0.05, Pose2::new(8.0, 7.0, 0.3));
+    let depot = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/maps/depot.yaml");
+    match OccupancyMap::load(&depot) {
+        Ok(m) => bench_map(c, "depot 0.1 m", &m, 0.1, Pose2::new(15.0, 7.0, 0.0)),
+        Err(e) => eprintln!("depot map not benchmarked: {e}"),
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(2)).warm_up_time(std::time::Duration::from_millis(500));
+    targets = core
+}
+criterion_main!(benches);
