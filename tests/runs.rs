@@ -278,3 +278,39 @@ fn bad_scenarios_name_the_field() {
         assert_eq!(err.trim().lines().count(), 1, "{name}: `{err}`");
     }
 }
+
+#[test]
+fn the_depot_map_with_five_robots_runs_to_completion() {
+    let depot = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/maps/depot.yaml");
+    if !depot.exists() {
+        eprintln!(
+            "NOT RUN: {} is absent (a clone outside this repository's CI)",
+            depot.display()
+        );
+        return;
+    }
+    let dir = out_dir("depot");
+    run(
+        &[
+            "configs/acfr.toml",
+            "--map",
+            depot.to_str().unwrap_or(""),
+            "--robots",
+            "5",
+            "--duration",
+            "60",
+        ],
+        &dir,
+    );
+    let s = summary(&dir);
+    assert_eq!(s["robots"], 5);
+    assert_eq!(s["cycles"], 60);
+    assert_eq!(s["collisions"], 0);
+    assert_eq!(
+        s["detected"], false,
+        "no person on the depot map: a detection is a false positive"
+    );
+    let pk = s["pk_final"].as_f64().unwrap_or(-1.0);
+    assert!(pk > 0.05 && pk < 1.0, "P_k {pk}");
+    assert_no_children_left(&dir);
+}

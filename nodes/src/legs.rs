@@ -78,6 +78,19 @@ impl LegDetector {
         angle_increment_rad: f64,
         range_max_m: f64,
     ) -> Option<PersonDetection> {
+        self.detect_moving(ranges, angle_min_rad, angle_increment_rad, range_max_m, |_, _| false)
+    }
+
+    /// As `detect`, but a leg for which `is_static(x, y)` (sensor frame) holds is taken for mapped
+    /// furniture and ignored: background rejection against the occupancy map.
+    pub fn detect_moving(
+        &mut self,
+        ranges: &[f32],
+        angle_min_rad: f64,
+        angle_increment_rad: f64,
+        range_max_m: f64,
+        is_static: impl Fn(f64, f64) -> bool,
+    ) -> Option<PersonDetection> {
         self.legs.clear();
         let cfg = self.config;
         let valid = |r: f32| r.is_finite() && (r as f64) < range_max_m - 1e-3 && r > 0.0;
@@ -106,6 +119,7 @@ impl LegDetector {
             if end - start >= cfg.min_points
                 && stands_out
                 && let Some(leg) = self.fit_leg(ranges, start, end, angle_min_rad, angle_increment_rad)
+                && !is_static(leg.x_m, leg.y_m)
             {
                 self.legs.push(leg);
             }

@@ -28,6 +28,9 @@ pub type GridSubscriber = Subscriber<Ipc, [f32], GridHeader>;
 pub const GRID_LIMITS: Limits = Limits::one_to_one(2);
 pub const ROBOT_LIMITS: Limits = Limits::one_to_one(2);
 
+/// A leg centre closer than this to a mapped obstacle is taken for furniture.
+const STATIC_CLEARANCE_M: f64 = 0.1;
+
 fn io_err(what: &str, e: impl std::fmt::Debug) -> StageError {
     StageError(format!("{what}: {e:?}"))
 }
@@ -191,12 +194,22 @@ impl Stage<SearchNode> for Sensing {
         n.detected_now = false;
         if let Some(scan) = newest {
             let h = *scan.user_header();
-            let found = n.legs.detect(
-                scan.payload(),
+            let (pose, map) = (n.pose, &n.map);
+            let (c, s) = (pose.heading_rad.cos(), pose.heading_rad.sin());
+            // Legs on or right beside a mapped obstacle are furniture, not a person.
+            let is_static = |x: f64, y: f64| {
+                let (wx, wy) = (pose.x_m + c * x - s * y, pose.y_m + s * x + c * y);
+                let r = STATIC_CLEARANCE_M;
+                [(0.0, 0.0), (r, 0.0), (-r, 0.0), (0.0, r), (0.0, -r)]
+                    .iter()
+                    .any(|(dx, dy)| !map.is_free_at(wx + dx, wy + dy))
+            };
+            let (a0, da, rmax) = (
                 h.angle_min_rad as f64,
                 h.angle_increment_rad as f64,
                 h.range_max_m as f64,
             );
+            let found = n.legs.detect_moving(scan.payload(), a0, da, rmax, is_static);
             n.detected_now = found.is_some();
         }
         Ok(())

@@ -126,3 +126,15 @@ fn bad_maps_give_one_clear_error_each() {
         assert!(!e.contains('\n'), "{name}: one line");
     }
 }
+
+#[test]
+fn the_checked_in_office_map_is_the_generators_output() {
+    let yaml = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/acfr.yaml");
+    let m = OccupancyMap::load(&yaml).unwrap_or_else(|e| panic!("{e}"));
+    let drawn = asn_world::acfr::draw();
+    assert_eq!((m.width, m.height), (drawn.width, drawn.height));
+    assert!(
+        m.cells() == drawn.cells(),
+        "configs/maps/acfr.pgm is stale: run `asn map acfr`"
+    );
+}
