@@ -153,6 +153,7 @@ pub struct LockstepFollower {
     tick_event: Listener<Ipc>,
     done: Publisher<Ipc, DoneMsg, ()>,
     done_event: Notifier<Ipc>,
+    last_cycle: Option<u64>,
 }
 
 impl LockstepFollower {
@@ -164,6 +165,7 @@ impl LockstepFollower {
             tick_event: t.listener(TICK, tick_l)?,
             done: t.publisher(DONE, done_l)?,
             done_event: t.notifier(DONE, done_l)?,
+            last_cycle: None,
         })
     }
 }

@@ -28,8 +28,7 @@ pub fn run_cycles<Ctx>(
             break;
         };
         let took = executor.run_cycle(ctx, &w.info, w.lateness)?;
-        let over_period = u64::from(took > executor.period);
-        executor.count_misses(w.info.cycle, took, w.skipped.max(over_period));
+        executor.account(w.info.cycle, took, w.skipped);
         clock.cycle_done(&w.info).map_err(|e| StageError(e.to_string()))?;
     }
     Ok(())

@@ -58,7 +58,10 @@ pub struct Executor<Ctx> {
     cycle_hist: LatencyHistogram,
     lateness_hist: LatencyHistogram,
     pub cycles: u64,
+    /// Cycles whose work ran past the end of their period.
     pub deadline_misses: u64,
+    /// Slots not run because an overrun pushed past them (realigned, never replayed).
+    pub skipped_slots: u64,
     events: Arc<ArrayQueue<CycleEvent>>,
 }
 
@@ -76,6 +79,7 @@ pub struct ExecutorReport {
     pub period_ms: f64,
     pub cycles: u64,
     pub deadline_misses: u64,
+    pub skipped_slots: u64,
     pub stage_overruns: u64,
     pub cycle: LatencySummary,
     pub cycle_counts: Vec<(u64, u64)>,
@@ -93,6 +97,7 @@ impl<Ctx> Executor<Ctx> {
             lateness_hist: LatencyHistogram::new(),
             cycles: 0,
             deadline_misses: 0,
+            skipped_slots: 0,
             events: Arc::new(ArrayQueue::new(256)),
         }
     }
@@ -151,11 +156,12 @@ impl<Ctx> Executor<Ctx> {
         Ok(took)
     }
 
-    /// Counts missed deadlines (reported by the clock) so the report carries them.
-    pub fn count_misses(&mut self, cycle: u64, took: Duration, skipped: u64) {
-        if skipped > 0 {
-            self.deadline_misses += skipped;
-            if self.deadline_misses == skipped {
+    /// Accounts a finished cycle against its period, and the slots the clock skipped to reach it.
+    pub fn account(&mut self, cycle: u64, took: Duration, skipped: u64) {
+        self.skipped_slots += skipped;
+        if took > self.period {
+            self.deadline_misses += 1;
+            if self.deadline_misses == 1 {
                 let _ = self.events.push(CycleEvent::DeadlineMiss { cycle, took, skipped });
             }
         }
@@ -166,6 +172,7 @@ impl<Ctx> Executor<Ctx> {
             period_ms: self.period.as_secs_f64() * 1e3,
             cycles: self.cycles,
             deadline_misses: self.deadline_misses,
+            skipped_slots: self.skipped_slots,
             stage_overruns: self.slots.iter().map(|s| s.overruns).sum(),
             cycle: self.cycle_hist.summary(),
             cycle_counts: self.cycle_hist.counts(),
@@ -200,9 +207,9 @@ impl std::fmt::Display for CycleEvent {
                 took.as_secs_f64() * 1e3,
                 budget.as_secs_f64() * 1e3
             ),
-            CycleEvent::DeadlineMiss { cycle, took, skipped } => write!(
+            CycleEvent::DeadlineMiss { cycle, took, .. } => write!(
                 f,
-                "cycle {cycle} took {:.3} ms and missed {skipped} deadline(s); realigned to the next slot (logged once; all are counted)",
+                "cycle {cycle} took {:.3} ms, past its period; the next cycle realigns to the next free slot (logged once; all are counted)",
                 took.as_secs_f64() * 1e3
             ),
         }

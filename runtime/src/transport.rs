@@ -213,6 +213,25 @@ impl Transport {
     }
 }
 
+/// How many iceoryx2 nodes (alive or dead) carry a name under `run_prefix`.
+pub fn nodes_under(run_prefix: &str) -> usize {
+    init_logging();
+    let prefix = format!("{run_prefix}/");
+    let mut n = 0;
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        let name = match &state {
+            NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().to_string()),
+            NodeState::Dead(v) => v.details().as_ref().map(|d| d.name().to_string()),
+            _ => None,
+        };
+        if name.is_some_and(|n| n.starts_with(&prefix)) {
+            n += 1;
+        }
+        CallbackProgression::Continue
+    });
+    n
+}
+
 /// Removes the shared-memory resources of every dead iceoryx2 node on this machine (a crashed run's
 /// leftovers). Returns how many nodes were cleaned.
 pub fn remove_stale_resources() -> usize {

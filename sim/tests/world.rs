@@ -1,0 +1,146 @@
+//! The simulated world: robots stop short of walls, the person stays in free space, seeds repeat.
+
+use asn_sim::laser::{Circle, LaserSpec, scan};
+use asn_sim::person::{Motion, Person, body_fits};
+use asn_sim::robot::SimRobot;
+use asn_world::{Cell, OccupancyMap, Pose2};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+
+fn laser() -> LaserSpec {
+    LaserSpec {
+        beams: 181,
+        fov_rad: std::f64::consts::PI,
+        range_max_m: 10.0,
+        noise_sigma_m: 0.0,
+    }
+}
+
+#[test]
+fn a_robot_driven_straight_at_a_wall_stops_short_of_it() {
+    let map = asn_world::acfr::draw();
+    // In the corridor heading east toward the outside wall at x = 15.85.
+    let mut r = SimRobot::new("r", Pose2::new(12.0, 7.0, 0.0), 0.15, 0.25, 20f64.to_radians());
+    for _ in 0..60 {
+        r.command(Some(0.0));
+        r.step(&map, &[], 1.0);
+        assert!(
+            body_fits(&map, r.pose.x_m, r.pose.y_m, 0.25),
+            "entered the wall at {:?}",
+            r.pose
+        );
+    }
+    assert!(r.pose.x_m < 15.85 - 0.25, "{:?}", r.pose);
+    assert_eq!(r.collisions, 0);
+}
+
+#[test]
+fn robots_never_drive_into_each_other() {
+    let map = asn_world::acfr::draw();
+    let mut a = SimRobot::new("a", Pose2::new(6.0, 7.0, 0.0), 0.15, 0.25, 20f64.to_radians());
+    let mut b = SimRobot::new(
+        "b",
+        Pose2::new(9.0, 7.0, std::f64::consts::PI),
+        0.15,
+        0.25,
+        20f64.to_radians(),
+    );
+    for _ in 0..40 {
+        a.command(Some(0.0));
+        b.command(Some(0.0));
+        a.step(&map, &[b.body()], 1.0);
+        b.step(&map, &[a.body()], 1.0);
+        let gap = (a.pose.x_m - b.pose.x_m).hypot(a.pose.y_m - b.pose.y_m);
+        assert!(gap > 0.5, "robots overlap: {gap}");
+    }
+}
+
+#[test]
+fn the_random_walk_person_never_enters_blocked_cells_and_repeats_with_its_seed() {
+    let map = asn_world::acfr::draw();
+    let walk = |seed| {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut p = Person::new(2.0, 10.0, Motion::RandomWalk { sigma_m_s: 0.35 }, 0.8);
+        let mut path = Vec::new();
+        for _ in 0..2000 {
+            p.step(&map, 1.0, &mut rng);
+            for leg in p.legs() {
+                let (c, r) = map.world_to_cell(leg.center[0], leg.center[1]).unwrap_or((0, 0));
+                assert_eq!(
+                    map.cell(c, r),
+                    Cell::Free,
+                    "a leg in a blocked cell at {:?}",
+                    leg.center
+                );
+            }
+            path.push((p.x_m, p.y_m));
+        }
+        path
+    };
+    let a = walk(7);
+    assert_eq!(a, walk(7));
+    assert_ne!(a, walk(8));
+    let (x0, x1) = a
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
+    assert!(
+        x1 - x0 > 2.0,
+        "the person should wander through doors, spread {}",
+        x1 - x0
+    );
+}
+
+#[test]
+fn the_wanderer_walks_between_rooms() {
+    let map = asn_world::acfr::draw();
+    let mut rng = StdRng::seed_from_u64(2);
+    let mut p = Person::new(2.0, 10.0, Motion::Wanderer, 0.8);
+    let mut rooms = std::collections::BTreeSet::new();
+    for _ in 0..600 {
+        p.step(&map, 1.0, &mut rng);
+        assert!(Person::fits(&map, p.x_m, p.y_m));
+        for (name, [x0, y0, x1, y1]) in asn_world::acfr::ROOMS {
+            if p.x_m > *x0 && p.x_m < *x1 && p.y_m > *y0 && p.y_m < *y1 {
+                rooms.insert(*name);
+            }
+        }
+    }
+    assert!(rooms.len() >= 3, "visited {rooms:?}");
+}
+
+#[test]
+fn legs_and_robots_appear_in_the_scan_where_they_are() {
+    let map = OccupancyMap::new(100, 100, 0.1, [0.0, 0.0], vec![Cell::Free; 100 * 100]);
+    let mut rng = StdRng::seed_from_u64(1);
+    let mut out = vec![0.0f32; 181];
+    let pose = Pose2::new(5.0, 5.0, 0.0);
+    // A robot 2 m straight ahead: the middle beam hits its near side at 1.75 m.
+    scan(
+        &map,
+        &laser(),
+        &pose,
+        &[Circle {
+            center: [7.0, 5.0],
+            radius_m: 0.25,
+        }],
+        &mut rng,
+        &mut out,
+    );
+    assert!((out[90] - 1.75).abs() < 1e-4, "{}", out[90]);
+    // A leg 1 m to the left (bearing +90°, the last beam).
+    scan(
+        &map,
+        &laser(),
+        &pose,
+        &[Circle {
+            center: [5.0, 6.0],
+            radius_m: 0.06,
+        }],
+        &mut rng,
+        &mut out,
+    );
+    assert!((out[180] - 0.94).abs() < 1e-4, "{}", out[180]);
+    // With nothing, the open map's edge: 5 m along every axis beam.
+    scan(&map, &laser(), &pose, &[], &mut rng, &mut out);
+    assert!((out[90] - 5.0).abs() < 1e-4 && (out[0] - 5.0).abs() < 1e-4);
+}
