@@ -196,13 +196,17 @@ impl CycleClock for LockstepFollower {
                     return Ok(None);
                 }
                 let lateness = Duration::from_nanos(monotonic_ns().saturating_sub(t.sent_ns));
+                // Ticks that came while the last cycle still ran (real time only) are skipped.
+                let skipped = self.last_cycle.map_or(0, |l| t.cycle.saturating_sub(l + 1));
+                self.last_cycle = Some(t.cycle);
+                let info = CycleInfo {
+                    cycle: t.cycle,
+                    stamp_ns: t.stamp_ns,
+                };
                 return Ok(Some(Wakeup {
-                    info: CycleInfo {
-                        cycle: t.cycle,
-                        stamp_ns: t.stamp_ns,
-                    },
+                    info,
                     lateness,
-                    skipped: 0,
+                    skipped,
                 }));
             }
             if stop_requested() {
