@@ -1,6 +1,7 @@
 //! `asn`: an active sensor network for coordinated search. `asn run` starts the simulator, one
 //! process per robot and a monitor, all over iceoryx2 shared memory.
 
+mod bench;
 mod monitor;
 mod overrides;
 mod pictures;
@@ -34,6 +35,14 @@ enum Command {
     Node(roles::NodeArgs),
     /// The monitor: a centralized reference filter over every node's observations; writes the outputs.
     Monitor(roles::RoleArgs),
+    /// Benchmarks: `asn bench transport [--out FILE]`.
+    Bench {
+        #[command(subcommand)]
+        what: bench::BenchCommand,
+    },
+    /// The receiving process of `asn bench transport`.
+    #[command(hide = true)]
+    BenchPeer(bench::PeerArgs),
     /// Write a generated map (the acfr office) as a ROS map_server YAML + PGM.
     Map {
         /// Which map: only `acfr` for now.
@@ -60,6 +69,8 @@ fn main() -> ExitCode {
         Command::Node(a) => roles::node(a),
         Command::Monitor(a) => monitor::run(a),
         Command::Map { name, out } => write_map(&name, &out),
+        Command::Bench { what } => bench::run(what),
+        Command::BenchPeer(a) => bench::peer(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -314,3 +314,33 @@ fn the_depot_map_with_five_robots_runs_to_completion() {
     assert!(pk > 0.05 && pk < 1.0, "P_k {pk}");
     assert_no_children_left(&dir);
 }
+
+#[test]
+fn the_transport_benchmark_reports_every_figure() {
+    let dir = out_dir("bench");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let file = dir.join("transport.json");
+    let out = asn()
+        .args(["bench", "transport", "--messages", "50", "--lateness-s", "0.3", "--out"])
+        .arg(&file)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap_or_default()).unwrap_or(Value::Null);
+    assert_eq!(v["payload_bytes"], 89600);
+    for kind in ["asn", "iceoryx2", "tcp"] {
+        for mode in ["polled", "woken"] {
+            for f in ["p50_us", "p99_us", "p999_us", "max_us"] {
+                assert!(
+                    v[kind][mode][f].as_f64().is_some_and(|x| x > 0.0),
+                    "{kind}.{mode}.{f} in {v}"
+                );
+            }
+        }
+        assert!(
+            v[kind]["cpu_us_per_grid"].as_f64().is_some_and(|x| x > 0.0),
+            "{kind} cpu"
+        );
+    }
+    assert!(v["wakeup_lateness"]["100hz"]["p99_us"].as_f64().is_some());
+}

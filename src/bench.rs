@@ -1,0 +1,327 @@
+//! `asn bench transport`: a 160 x 140 f32 grid from one process to another over (a) asn's transport,
+//! (b) raw iceoryx2 with the same payload and settings, (c) a TCP loopback socket. For each: one-way
+//! latency with the receiver polling and with it asleep (event / blocking read), and CPU per grid.
+//! Also the wake-up lateness of idle 1 Hz and 100 Hz loops.
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use asn_runtime::LatencyHistogram;
+use asn_runtime::clock::{CycleClock, WallClock, monotonic_ns};
+use asn_runtime::transport::{Limits, Transport};
+use asn_world::msg::GridHeader;
+use clap::{Args, Subcommand};
+use iceoryx2::prelude::*;
+use serde_json::{Value, json};
+
+use crate::UserError;
+
+const CELLS: usize = 160 * 140;
+const LIMITS: Limits = Limits {
+    max_publishers: 1,
+    max_subscribers: 1,
+    max_nodes: 2,
+    buffer: 4,
+};
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Transport latency and CPU: asn vs raw iceoryx2 vs TCP loopback.
+    Transport(TransportArgs),
+}
+
+#[derive(Args)]
+pub struct TransportArgs {
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Grids per measurement.
+    #[arg(long, default_value_t = 2000)]
+    pub messages: usize,
+    /// Seconds of the idle-loop wake-up measurement (each loop, run side by side).
+    #[arg(long, default_value_t = 60.0)]
+    pub lateness_s: f64,
+    /// Measure only this transport (asn, iceoryx2 or tcp).
+    #[arg(long)]
+    pub only: Option<String>,
+}
+
+/// The receiving side, run as `asn bench-peer KIND MODE ARG`.
+#[derive(Args)]
+pub struct PeerArgs {
+    pub kind: String,
+    pub mode: String,
+    pub arg: String,
+    pub messages: usize,
+}
+
+fn cpu_ns() -> u64 {
+    nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_SELF)
+        .map(|u| {
+            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as u64 * 1_000_000_000 + tv.tv_usec() as u64 * 1000;
+            t(u.user_time()) + t(u.system_time())
+        })
+        .unwrap_or(0)
+}
+
+fn summary(h: &LatencyHistogram) -> Value {
+    let s = h.summary();
+    json!({"p50_us": s.p50_us, "p99_us": s.p99_us, "p999_us": s.p999_us, "max_us": s.max_us})
+}
+
+pub fn run(cmd: BenchCommand) -> Result<u8, UserError> {
+    let BenchCommand::Transport(a) = cmd;
+    let exe = std::env::current_exe()?;
+    let mut result = serde_json::Map::new();
+    result.insert("payload_bytes".into(), json!(CELLS * 4));
+    for kind in ["asn", "iceoryx2", "tcp"]
+        .into_iter()
+        .filter(|k| a.only.as_deref().is_none_or(|o| o == *k))
+    {
+        let mut entry = serde_json::Map::new();
+        for mode in ["polled", "woken"] {
+            let (lat, cpu_per_grid) = measure(&exe, kind, mode, a.messages)?;
+            entry.insert(mode.into(), lat);
+            eprintln!("{kind:>8} {mode:>6}: {} (cpu {cpu_per_grid:.1} us/grid)", entry[mode]);
+            // A polling receiver spins between grids, so CPU per grid is taken where it sleeps.
+            if mode == "woken" {
+                entry.insert("cpu_us_per_grid".into(), json!(cpu_per_grid));
+            }
+        }
+        result.insert(kind.into(), Value::Object(entry));
+    }
+    result.insert("wakeup_lateness".into(), lateness(a.lateness_s));
+    let text = serde_json::to_string_pretty(&Value::Object(result))?;
+    println!("{text}");
+    if let Some(out) = a.out {
+        std::fs::write(&out, &text).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
+    }
+    Ok(0)
+}
+
+/// Starts the receiver process, sends the grids, returns the receiver's latency summary and the CPU
+/// time per grid of both processes together.
+fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Result<(Value, f64), UserError> {
+    let grid: Vec<f32> = (0..CELLS).map(|i| (i % 97) as f32 * 0.01).collect();
+    let prefix = format!("asn-bench/{}-{kind}-{mode}", std::process::id());
+    let listener = if kind == "tcp" {
+        Some(TcpListener::bind("127.0.0.1:0")?)
+    } else {
+        None
+    };
+    let arg = match &listener {
+        Some(l) => l.local_addr()?.to_string(),
+        None => prefix.clone(),
+    };
+    let child = Command::new(exe)
+        .args(["bench-peer", kind, mode, &arg, &messages.to_string()])
+        .stdout(Stdio::piped())
+        .spawn()?;
+    let cpu0 = cpu_ns();
+    match kind {
+        "tcp" => {
+            let (mut s, _) = listener
+                .as_ref()
+                .ok_or_else(|| UserError("no listener".into()))?
+                .accept()?;
+            s.set_nodelay(true)?;
+            let mut buf = vec![0u8; 8 + CELLS * 4];
+            for _ in 0..messages {
+                std::thread::sleep(Duration::from_micros(500));
+                buf[..8].copy_from_slice(&monotonic_ns().to_le_bytes());
+                for (chunk, v) in buf[8..].chunks_exact_mut(4).zip(&grid) {
+                    chunk.copy_from_slice(&v.to_le_bytes());
+                }
+                s.write_all(&buf)?;
+            }
+        }
+        "asn" => {
+            let t = Transport::new(&prefix, "sender")?;
+            let p = t.slice_publisher::<GridHeader>("grid", CELLS, LIMITS)?;
+            let n = t.notifier("grid", LIMITS)?;
+            wait_for_peer(|| p.update_connections().is_ok() && n.notify().map(|c| c > 0).unwrap_or(false));
+            for _ in 0..messages {
+                std::thread::sleep(Duration::from_micros(500));
+                let s = p.loan_slice_uninit(CELLS).map_err(|e| UserError(format!("{e:?}")))?;
+                let mut s = s.write_from_slice(&grid);
+                s.user_header_mut().stamp_ns = monotonic_ns();
+                s.send().map_err(|e| UserError(format!("{e:?}")))?;
+                n.notify().map_err(|e| UserError(format!("{e:?}")))?;
+            }
+        }
+        _ => {
+            let node = NodeBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>()
+                .map_err(|e| UserError(format!("{e:?}")))?;
+            let (svc, ev) = raw_services(&node, &prefix)?;
+            let p = svc
+                .publisher_builder()
+                .initial_max_slice_len(CELLS)
+                .create()
+                .map_err(|e| UserError(format!("{e:?}")))?;
+            let n = ev
+                .notifier_builder()
+                .create()
+                .map_err(|e| UserError(format!("{e:?}")))?;
+            wait_for_peer(|| p.update_connections().is_ok() && n.notify().map(|c| c > 0).unwrap_or(false));
+            for _ in 0..messages {
+                std::thread::sleep(Duration::from_micros(500));
+                let s = p.loan_slice_uninit(CELLS).map_err(|e| UserError(format!("{e:?}")))?;
+                let mut s = s.write_from_slice(&grid);
+                s.user_header_mut().stamp_ns = monotonic_ns();
+                s.send().map_err(|e| UserError(format!("{e:?}")))?;
+                n.notify().map_err(|e| UserError(format!("{e:?}")))?;
+            }
+        }
+    }
+    let sender_cpu = cpu_ns() - cpu0;
+    let out = child.wait_with_output()?;
+    let v: Value = serde_json::from_slice(&out.stdout).map_err(|e| UserError(format!("bench peer: {e}")))?;
+    // The peer's CPU excludes its start-up and its wait for the first grid.
+    let cpu = (sender_cpu as f64 + v["cpu_ns"].as_f64().unwrap_or(0.0)) / messages as f64 / 1000.0;
+    Ok((v["latency"].clone(), cpu))
+}
+
+use iceoryx2::port::update_connections::UpdateConnections;
+
+fn wait_for_peer(mut connected: impl FnMut() -> bool) {
+    for _ in 0..5000 {
+        if connected() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+type RawServices = (
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], GridHeader>,
+    iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+);
+
+fn raw_services(node: &Node<ipc::Service>, prefix: &str) -> Result<RawServices, UserError> {
+    let name: ServiceName = format!("{prefix}/grid")
+        .as_str()
+        .try_into()
+        .map_err(|e| UserError(format!("{e:?}")))?;
+    let svc = node
+        .service_builder(&name)
+        .publish_subscribe::<[f32]>()
+        .user_header::<GridHeader>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(2)
+        .subscriber_max_buffer_size(4)
+        .history_size(0)
+        .open_or_create()
+        .map_err(|e| UserError(format!("{e:?}")))?;
+    let ev = node
+        .service_builder(&name)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(2)
+        .open_or_create()
+        .map_err(|e| UserError(format!("{e:?}")))?;
+    Ok((svc, ev))
+}
+
+pub fn peer(a: PeerArgs) -> Result<u8, UserError> {
+    asn_runtime::transport::init_logging();
+    let mut h = LatencyHistogram::new();
+    let polled = a.mode == "polled";
+    let mut cpu_start = None;
+    let mut record = |stamp: u64, h: &mut LatencyHistogram| {
+        h.record_ns(monotonic_ns().saturating_sub(stamp));
+        cpu_start.get_or_insert_with(cpu_ns);
+    };
+    match a.kind.as_str() {
+        "tcp" => {
+            let mut s = TcpStream::connect(&a.arg)?;
+            s.set_nodelay(true)?;
+            s.set_nonblocking(polled)?;
+            let mut buf = vec![0u8; 8 + CELLS * 4];
+            for _ in 0..a.messages {
+                let mut got = 0;
+                while got < buf.len() {
+                    match s.read(&mut buf[got..]) {
+                        Ok(0) => return Err(UserError("sender closed".into())),
+                        Ok(n) => got += n,
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::hint::spin_loop(),
+                        Err(e) => return Err(e.into()),
+                    }
+                }
+                let stamp = u64::from_le_bytes(buf[..8].try_into().unwrap_or([0; 8]));
+                record(stamp, &mut h);
+            }
+        }
+        kind => {
+            // Keep whichever node owns the ports alive for the whole measurement.
+            let (sub, listener, _asn, _raw) = if kind == "asn" {
+                let t = Transport::new(&a.arg, "receiver")?;
+                let sub = t.slice_subscriber::<GridHeader>("grid", LIMITS)?;
+                let listener = t.listener("grid", LIMITS)?;
+                (sub, listener, Some(t), None)
+            } else {
+                let node = NodeBuilder::new()
+                    .signal_handling_mode(SignalHandlingMode::Disabled)
+                    .create::<ipc::Service>()
+                    .map_err(|e| UserError(format!("{e:?}")))?;
+                let (svc, ev) = raw_services(&node, &a.arg)?;
+                let sub = svc
+                    .subscriber_builder()
+                    .buffer_size(4)
+                    .create()
+                    .map_err(|e| UserError(format!("{e:?}")))?;
+                let listener = ev
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| UserError(format!("{e:?}")))?;
+                (sub, listener, None, Some(node))
+            };
+            let mut n = 0;
+            let t0 = std::time::Instant::now();
+            while n < a.messages && t0.elapsed() < Duration::from_secs(30) {
+                if !polled {
+                    let _ = listener.timed_wait(|_| {}, Duration::from_secs(5));
+                } else {
+                    let _ = listener.try_wait(|_| {});
+                }
+                while let Some(s) = sub.receive().map_err(|e| UserError(format!("{e:?}")))? {
+                    record(s.user_header().stamp_ns, &mut h);
+                    n += 1;
+                }
+                if polled {
+                    std::hint::spin_loop();
+                }
+            }
+        }
+    }
+    let cpu = cpu_ns() - cpu_start.unwrap_or(0);
+    println!(
+        "{}",
+        json!({"latency": summary(&h), "cpu_ns": cpu, "received": h.len()})
+    );
+    Ok(0)
+}
+
+/// Wake-up lateness of an idle loop at 1 Hz and one at 100 Hz, side by side, on absolute deadlines.
+fn lateness(seconds: f64) -> Value {
+    let run = |hz: f64| {
+        std::thread::spawn(move || {
+            let period = Duration::from_secs_f64(1.0 / hz);
+            let cycles = (seconds * hz).round() as u64;
+            let mut clock = WallClock::new(monotonic_ns() + 10_000_000, period, Some(cycles));
+            let mut h = LatencyHistogram::new();
+            while let Ok(Some(w)) = clock.next_cycle() {
+                h.record(w.lateness);
+            }
+            let s = h.summary();
+            json!({"hz": hz, "seconds": seconds, "p50_us": s.p50_us, "p99_us": s.p99_us, "max_us": s.max_us})
+        })
+    };
+    let (a, b) = (run(1.0), run(100.0));
+    json!({"1hz": a.join().unwrap_or(Value::Null), "100hz": b.join().unwrap_or(Value::Null)})
+}
