@@ -31,8 +31,58 @@ pub struct RoleArgs {
     pub participants: Option<Vec<String>>,
 }
 
+/// Real-time settings of the node processes.
+#[derive(Args, Clone, Default)]
+pub struct RtArgs {
+    /// Run the cycle thread under SCHED_FIFO at this priority (1–99).
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub fifo_priority: Option<i32>,
+    /// Pin each node to one CPU (node i on CPU i mod the CPU count).
+    #[arg(long)]
+    pub pin: bool,
+    /// Lock the node's memory (mlockall), after checking the memlock limit.
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// A real-time setting that cannot be applied is an error instead of a warning.
+    #[arg(long)]
+    pub rt: bool,
+    /// The CPU to pin to (set by `asn run --pin`).
+    #[arg(long, hide = true)]
+    pub cpu: Option<usize>,
+}
+
+impl RtArgs {
+    pub fn to_args(&self, cpu: usize) -> Vec<String> {
+        let mut v = Vec::new();
+        if let Some(p) = self.fifo_priority {
+            v.extend(["--fifo-priority".to_string(), p.to_string()]);
+        }
+        if self.pin {
+            v.extend(["--cpu".to_string(), cpu.to_string()]);
+        }
+        if self.lock_memory {
+            v.push("--lock-memory".into());
+        }
+        if self.rt {
+            v.push("--rt".into());
+        }
+        v
+    }
+
+    pub fn settings(&self) -> asn_runtime::rt::RtSettings {
+        asn_runtime::rt::RtSettings {
+            fifo_priority: self.fifo_priority,
+            cpu: self.cpu,
+            lock_memory: self.lock_memory,
+            required: self.rt,
+        }
+    }
+}
+
 #[derive(Args, Clone)]
 pub struct NodeArgs {
+    #[command(flatten)]
+    pub rt: RtArgs,
     #[command(flatten)]
     pub role: RoleArgs,
     /// The robot this node runs on.
@@ -129,7 +179,10 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
     let transport = Transport::new(&a.role.run, &a.name)?;
     let mut node = SearchNode::new(&s, robot, &transport, a.monitor).map_err(UserError)?;
     let mut clock = LockstepFollower::new(&transport, me as u32, parts.len())?;
-    let rt = asn_runtime::rt::apply(&asn_runtime::rt::RtSettings::default()).map_err(UserError)?;
+    let rt = asn_runtime::rt::apply(&a.rt.settings()).map_err(UserError)?;
+    for w in &rt.warnings {
+        eprintln!("warning: {w}; running with {}", rt.policy);
+    }
     let mut ex = executor(&s);
     let done = Arc::new(AtomicBool::new(false));
     let logger = spawn_event_logger(a.name.clone(), ex.events(), done.clone());

@@ -33,6 +33,8 @@ pub struct RunArgs {
     /// 1 Hz wall clock instead of lockstep.
     #[arg(long)]
     pub realtime: bool,
+    #[command(flatten)]
+    pub rt: crate::roles::RtArgs,
 }
 
 /// UTC date-time for folder names, e.g. 2026-12-12T21-30-05.
@@ -108,14 +110,19 @@ pub fn run(a: RunArgs) -> Result<u8, UserError> {
         out.display()
     );
     let t0 = Instant::now();
-    let launch = launch(&s, &config, &out)?;
+    let launch = launch(&s, &config, &out, &a.rt)?;
     let wall_s = t0.elapsed().as_secs_f64();
     let summary = crate::report::assemble(&s, &out, wall_s, &launch)?;
     crate::report::print_table(&summary, &out);
     Ok(launch.exit_code() as u8)
 }
 
-fn launch(s: &Scenario, config: &Path, out: &Path) -> Result<asn_runtime::launcher::LaunchReport, UserError> {
+fn launch(
+    s: &Scenario,
+    config: &Path,
+    out: &Path,
+    rt: &crate::roles::RtArgs,
+) -> Result<asn_runtime::launcher::LaunchReport, UserError> {
     let exe = std::env::current_exe().map_err(|e| UserError(format!("cannot find the asn executable: {e}")))?;
     let run = format!(
         "asn/{}-{}",
@@ -139,9 +146,11 @@ fn launch(s: &Scenario, config: &Path, out: &Path) -> Result<asn_runtime::launch
         args: common("sim"),
         primary: true,
     }];
-    for r in &s.robots {
+    let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    for (i, r) in s.robots.iter().enumerate() {
         let mut args = common("node");
         args.extend(["--name".into(), r.name.clone(), "--monitor".into()]);
+        args.extend(rt.to_args(i % cpus));
         specs.push(ChildSpec {
             name: r.name.clone(),
             program: exe.clone(),

@@ -344,3 +344,15 @@ fn the_transport_benchmark_reports_every_figure() {
     }
     assert!(v["wakeup_lateness"]["100hz"]["p99_us"].as_f64().is_some());
 }
+
+#[test]
+fn realtime_runs_on_the_wall_clock() {
+    let dir = out_dir("realtime");
+    let t0 = std::time::Instant::now();
+    run(&["configs/acfr.toml", "--realtime", "--duration", "3"], &dir);
+    let s = summary(&dir);
+    assert_eq!(s["cycles"], 3);
+    // Three 1 Hz ticks: the first at once, the last two seconds later.
+    assert!(t0.elapsed() >= Duration::from_millis(1900), "{:?}", t0.elapsed());
+    assert_no_children_left(&dir);
+}
