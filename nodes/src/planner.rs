@@ -52,6 +52,11 @@ pub struct HeadingPlanner {
     lookahead_s: f64,
     /// Progress toward the most valuable reachable region; None is the paper's pure one-step planner.
     pub lookahead: Option<Lookahead>,
+    /// Steps the heading rate is held for when scoring it: J = Σ f (1 − Π_k (1 − p_D,k)). One step is
+    /// the paper's eq. 11.
+    pub horizon_steps: usize,
+    /// Per-cell probability of missing the target over the horizon; one outside the last evaluation.
+    miss: Vec<f32>,
 }
 
 impl HeadingPlanner {
@@ -65,7 +70,66 @@ impl HeadingPlanner {
             refine_steps: 8,
             lookahead_s: 3.0,
             lookahead: None,
+            horizon_steps: 1,
+            miss: vec![1.0; map.geom.len()],
         }
+    }
+
+    pub fn with_horizon(mut self, steps: usize) -> Self {
+        self.horizon_steps = steps.max(1);
+        self
+    }
+
+    /// Probability of detecting the target at some step of the horizon, holding rate u (volume units).
+    fn horizon_detection(
+        &mut self,
+        model: &DetectionModel,
+        map: &FilterMap,
+        predicted: &DensityGrid,
+        pose: &Pose2,
+        u: f64,
+    ) -> f64 {
+        let p = self.platform;
+        if self.horizon_steps == 1 {
+            self.footprint
+                .compute(model, map, &pose.advance_arc(p.speed_m_s, u, p.dt_s));
+            return self.footprint.expected_detection(predicted);
+        }
+        let w = self.geom.width;
+        let (mut c0, mut r0, mut c1, mut r1) = (usize::MAX, usize::MAX, 0, 0);
+        for k in 1..=self.horizon_steps {
+            self.footprint
+                .compute(model, map, &pose.advance_arc(p.speed_m_s, u, k as f64 * p.dt_s));
+            let fp = &self.footprint;
+            if fp.cols == 0 {
+                continue;
+            }
+            (c0, r0) = (c0.min(fp.col0), r0.min(fp.row0));
+            (c1, r1) = (c1.max(fp.col0 + fp.cols), r1.max(fp.row0 + fp.rows));
+            for wr in 0..fp.rows {
+                let base = (fp.row0 + wr) * w + fp.col0;
+                let pd = &fp.values()[wr * fp.cols..(wr + 1) * fp.cols];
+                self.miss[base..base + fp.cols]
+                    .iter_mut()
+                    .zip(pd)
+                    .for_each(|(m, &d)| *m *= 1.0 - d);
+            }
+        }
+        if c0 == usize::MAX {
+            return 0.0;
+        }
+        let cells = predicted.cells();
+        let mut acc = 0.0f64;
+        for r in r0..r1 {
+            let row = r * w + c0..r * w + c1;
+            acc += cells[row.clone()]
+                .iter()
+                .zip(&self.miss[row.clone()])
+                .map(|(&f, &m)| f as f64 * (1.0 - m as f64))
+                .sum::<f64>();
+            self.miss[row].iter_mut().for_each(|m| *m = 1.0);
+        }
+        acc * predicted.volume()
     }
 
     /// Adds the lookahead term to the utility (see `lookahead.rs`).
@@ -105,9 +169,7 @@ impl HeadingPlanner {
             return None;
         }
         let p = self.platform;
-        let next = pose.advance_arc(p.speed_m_s, u, p.dt_s);
-        self.footprint.compute(model, map, &next);
-        let j = self.footprint.expected_detection(predicted);
+        let j = self.horizon_detection(model, map, predicted, pose, u);
         let Some(la) = &self.lookahead else { return Some(j) };
         // Progress along the geodesic field, measured where the arc leads after the lookahead.
         let far = pose.advance_arc(p.speed_m_s, u, p.dt_s * (1.0 + self.lookahead_s));

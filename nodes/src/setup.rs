@@ -39,7 +39,7 @@ pub fn platform(s: &Scenario, robot: usize) -> PlatformModel {
 }
 
 pub fn planner(s: &Scenario, robot: usize, model: &DetectionModel, map: &FilterMap) -> crate::planner::HeadingPlanner {
-    let p = crate::planner::HeadingPlanner::new(platform(s, robot), model, map);
+    let p = crate::planner::HeadingPlanner::new(platform(s, robot), model, map).with_horizon(s.planner.horizon_steps);
     match s.planner.mode {
         asn_world::scenario::PlannerMode::OneStep => p,
         asn_world::scenario::PlannerMode::Lookahead => p.with_lookahead(crate::lookahead::LookaheadConfig {

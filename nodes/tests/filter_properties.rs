@@ -272,3 +272,26 @@ fn planner_utility_is_bounded_and_arcs_are_clear() {
     let pose = Pose2::new(15.4, 7.0, 0.0);
     assert!(!planner.arc_is_clear(&pose, 0.0));
 }
+
+#[test]
+fn a_longer_horizon_sees_at_least_as_much_and_never_more_than_there_is() {
+    let map = office();
+    let det = DetectionModel::default();
+    let g = uniform(&map);
+    let mut one = HeadingPlanner::new(PlatformModel::default(), &det, &map);
+    let mut three = HeadingPlanner::new(PlatformModel::default(), &det, &map).with_horizon(3);
+    for (x, y, th) in [(2.0, 7.0, 0.0), (8.0, 7.0, 1.57), (6.5, 10.0, -1.0)] {
+        let pose = Pose2::new(x, y, th);
+        for u in [-0.3, 0.0, 0.2] {
+            let j1 = one.utility(&det, &map, &g, &pose, u);
+            let j3 = three.utility(&det, &map, &g, &pose, u);
+            if let (Some(j1), Some(j3)) = (j1, j3) {
+                assert!(
+                    (one.detection_utility(&det, &map, &g, &pose, u) - j1).abs() < 1e-12,
+                    "one step is eq. 11"
+                );
+                assert!(j3 >= j1 - 1e-12 && j3 <= g.volume(), "J1 {j1} J3 {j3}");
+            }
+        }
+    }
+}

@@ -168,6 +168,13 @@ pub struct PlannerConfig {
     pub mode: PlannerMode,
     pub lookahead_weight: f64,
     pub half_distance_m: f64,
+    /// Steps a heading rate is held for when it is scored (1 = the paper's eq. 11).
+    #[serde(default = "one_step")]
+    pub horizon_steps: usize,
+}
+
+fn one_step() -> usize {
+    1
 }
 
 impl Default for PlannerConfig {
@@ -176,6 +183,7 @@ impl Default for PlannerConfig {
             mode: PlannerMode::Lookahead,
             lookahead_weight: 0.25,
             half_distance_m: 2.0,
+            horizon_steps: 1,
         }
     }
 }
