@@ -142,14 +142,7 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
             let p = t.slice_publisher::<GridHeader>("grid", CELLS, LIMITS)?;
             let n = t.notifier("grid", LIMITS)?;
             wait_for_peer(|| p.update_connections().is_ok() && n.notify().map(|c| c > 0).unwrap_or(false));
-            for _ in 0..messages {
-                std::thread::sleep(Duration::from_micros(500));
-                let s = p.loan_slice_uninit(CELLS).map_err(|e| UserError(format!("{e:?}")))?;
-                let mut s = s.write_from_slice(&grid);
-                s.user_header_mut().stamp_ns = monotonic_ns();
-                s.send().map_err(|e| UserError(format!("{e:?}")))?;
-                n.notify().map_err(|e| UserError(format!("{e:?}")))?;
-            }
+            send_grids(&p, &n, &grid, messages)?;
         }
         _ => {
             let node = NodeBuilder::new()
@@ -167,14 +160,7 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
                 .create()
                 .map_err(|e| UserError(format!("{e:?}")))?;
             wait_for_peer(|| p.update_connections().is_ok() && n.notify().map(|c| c > 0).unwrap_or(false));
-            for _ in 0..messages {
-                std::thread::sleep(Duration::from_micros(500));
-                let s = p.loan_slice_uninit(CELLS).map_err(|e| UserError(format!("{e:?}")))?;
-                let mut s = s.write_from_slice(&grid);
-                s.user_header_mut().stamp_ns = monotonic_ns();
-                s.send().map_err(|e| UserError(format!("{e:?}")))?;
-                n.notify().map_err(|e| UserError(format!("{e:?}")))?;
-            }
+            send_grids(&p, &n, &grid, messages)?;
         }
     }
     let sender_cpu = cpu_ns() - cpu0;
@@ -186,6 +172,24 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
 }
 
 use iceoryx2::port::update_connections::UpdateConnections;
+
+/// Sends `messages` grids at 2 kHz, stamped at publication, each followed by a wake-up event.
+fn send_grids(
+    p: &iceoryx2::port::publisher::Publisher<ipc::Service, [f32], GridHeader>,
+    n: &iceoryx2::port::notifier::Notifier<ipc::Service>,
+    grid: &[f32],
+    messages: usize,
+) -> Result<(), UserError> {
+    for _ in 0..messages {
+        std::thread::sleep(Duration::from_micros(500));
+        let s = p.loan_slice_uninit(CELLS).map_err(|e| UserError(format!("{e:?}")))?;
+        let mut s = s.write_from_slice(grid);
+        s.user_header_mut().stamp_ns = monotonic_ns();
+        s.send().map_err(|e| UserError(format!("{e:?}")))?;
+        n.notify().map_err(|e| UserError(format!("{e:?}")))?;
+    }
+    Ok(())
+}
 
 fn wait_for_peer(mut connected: impl FnMut() -> bool) {
     for _ in 0..5000 {

@@ -275,23 +275,13 @@ impl Stage<SearchNode> for Communication {
                 l.channel.receive(&mut n.grid, &n.incoming);
             }
         }
-        let g = n.grid.geom;
         for l in &mut n.io.links {
             if !l.channel.wants_to_send(&n.grid, n.d_thresh, c.cycle) {
                 continue;
             }
             let sample = l.tx.loan_slice_uninit(cells).map_err(|e| io_err("loan", e))?;
             let mut sample = sample.write_from_slice(n.grid.cells());
-            *sample.user_header_mut() = GridHeader {
-                sender: n.me,
-                width: g.width as u32,
-                cycle: c.cycle,
-                stamp_ns: c.stamp_ns,
-                height: g.height as u32,
-                resolution_m: g.resolution_m as f32,
-                origin_m: [g.origin_m[0] as f32, g.origin_m[1] as f32],
-                volume: n.grid.volume(),
-            };
+            *sample.user_header_mut() = grid_header(n.me, &n.grid, c);
             sample.send().map_err(|e| io_err("send grid", e))?;
             l.channel.sent(&n.grid);
             n.messages_sent += 1;
@@ -340,19 +330,25 @@ impl Stage<SearchNode> for Planning {
             let g = n.grid.geom;
             let sample = est.loan_slice_uninit(g.len()).map_err(|e| io_err("loan", e))?;
             let mut sample = sample.write_from_slice(n.grid.cells());
-            *sample.user_header_mut() = GridHeader {
-                sender: n.me,
-                width: g.width as u32,
-                cycle: c.cycle,
-                stamp_ns: c.stamp_ns,
-                height: g.height as u32,
-                resolution_m: g.resolution_m as f32,
-                origin_m: [g.origin_m[0] as f32, g.origin_m[1] as f32],
-                volume: n.grid.volume(),
-            };
+            *sample.user_header_mut() = grid_header(n.me, &n.grid, c);
             sample.send().map_err(|e| io_err("send estimate", e))?;
         }
         Ok(())
+    }
+}
+
+/// The header of a grid a node sends in cycle `c`.
+fn grid_header(sender: u32, grid: &DensityGrid, c: &CycleInfo) -> GridHeader {
+    let g = grid.geom;
+    GridHeader {
+        sender,
+        width: g.width as u32,
+        cycle: c.cycle,
+        stamp_ns: c.stamp_ns,
+        height: g.height as u32,
+        resolution_m: g.resolution_m as f32,
+        origin_m: [g.origin_m[0] as f32, g.origin_m[1] as f32],
+        volume: grid.volume(),
     }
 }
 

@@ -212,7 +212,12 @@ impl CycleClock for LockstepFollower {
             if stop_requested() {
                 return Ok(None);
             }
-            wait_event(&self.tick_event, Duration::from_millis(200))?;
+            let woke = wait_event(&self.tick_event, Duration::from_millis(200))?;
+            // Until the first tick, repeat READY: the driver's subscriber may not have existed when
+            // it was first sent, and samples are not kept for late subscribers.
+            if !woke && self.last_cycle.is_none() {
+                self.ready()?;
+            }
         }
     }
 

@@ -12,6 +12,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 pub type Ipc = ipc::Service;
+type PubSub<P, H> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, P, H>;
 
 #[derive(Debug, thiserror::Error)]
 #[error("transport: {0}")]
@@ -78,13 +79,12 @@ impl Transport {
         ServiceName::new(&format!("{}/{what}", self.prefix)).map_err(|e| err("service name", e))
     }
 
-    pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static>(
+    fn typed_service<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         what: &str,
         limits: Limits,
-    ) -> Result<Publisher<Ipc, T, ()>, TransportError> {
-        let svc = self
-            .node
+    ) -> Result<PubSub<T, ()>, TransportError> {
+        self.node
             .service_builder(&self.service_name(what)?)
             .publish_subscribe::<T>()
             .max_publishers(limits.max_publishers)
@@ -93,7 +93,33 @@ impl Transport {
             .subscriber_max_buffer_size(limits.buffer)
             .history_size(0)
             .open_or_create()
-            .map_err(|e| err(what, e))?;
+            .map_err(|e| err(what, e))
+    }
+
+    fn slice_service<H: Debug + Default + Copy + ZeroCopySend + 'static>(
+        &self,
+        what: &str,
+        limits: Limits,
+    ) -> Result<PubSub<[f32], H>, TransportError> {
+        self.node
+            .service_builder(&self.service_name(what)?)
+            .publish_subscribe::<[f32]>()
+            .user_header::<H>()
+            .max_publishers(limits.max_publishers)
+            .max_subscribers(limits.max_subscribers)
+            .max_nodes(limits.max_nodes)
+            .subscriber_max_buffer_size(limits.buffer)
+            .history_size(0)
+            .open_or_create()
+            .map_err(|e| err(what, e))
+    }
+
+    pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        what: &str,
+        limits: Limits,
+    ) -> Result<Publisher<Ipc, T, ()>, TransportError> {
+        let svc = self.typed_service::<T>(what, limits)?;
         svc.publisher_builder().create().map_err(|e| err(what, e))
     }
 
@@ -102,17 +128,7 @@ impl Transport {
         what: &str,
         limits: Limits,
     ) -> Result<Subscriber<Ipc, T, ()>, TransportError> {
-        let svc = self
-            .node
-            .service_builder(&self.service_name(what)?)
-            .publish_subscribe::<T>()
-            .max_publishers(limits.max_publishers)
-            .max_subscribers(limits.max_subscribers)
-            .max_nodes(limits.max_nodes)
-            .subscriber_max_buffer_size(limits.buffer)
-            .history_size(0)
-            .open_or_create()
-            .map_err(|e| err(what, e))?;
+        let svc = self.typed_service::<T>(what, limits)?;
         svc.subscriber_builder()
             .buffer_size(limits.buffer)
             .create()
@@ -126,18 +142,7 @@ impl Transport {
         len: usize,
         limits: Limits,
     ) -> Result<Publisher<Ipc, [f32], H>, TransportError> {
-        let svc = self
-            .node
-            .service_builder(&self.service_name(what)?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<H>()
-            .max_publishers(limits.max_publishers)
-            .max_subscribers(limits.max_subscribers)
-            .max_nodes(limits.max_nodes)
-            .subscriber_max_buffer_size(limits.buffer)
-            .history_size(0)
-            .open_or_create()
-            .map_err(|e| err(what, e))?;
+        let svc = self.slice_service::<H>(what, limits)?;
         svc.publisher_builder()
             .initial_max_slice_len(len)
             .create()
@@ -149,18 +154,7 @@ impl Transport {
         what: &str,
         limits: Limits,
     ) -> Result<Subscriber<Ipc, [f32], H>, TransportError> {
-        let svc = self
-            .node
-            .service_builder(&self.service_name(what)?)
-            .publish_subscribe::<[f32]>()
-            .user_header::<H>()
-            .max_publishers(limits.max_publishers)
-            .max_subscribers(limits.max_subscribers)
-            .max_nodes(limits.max_nodes)
-            .subscriber_max_buffer_size(limits.buffer)
-            .history_size(0)
-            .open_or_create()
-            .map_err(|e| err(what, e))?;
+        let svc = self.slice_service::<H>(what, limits)?;
         svc.subscriber_builder()
             .buffer_size(limits.buffer)
             .create()
