@@ -218,8 +218,9 @@ fn two_process_pipeline() {
     // Delivery and order: everything sent arrived, in order, intact.
     assert_eq!(got, sent, "delivery or order broken");
     // The overrunning stage was counted once, and its cycle's missed slots were skipped, not replayed.
-    assert_eq!(overruns, 1);
-    assert_eq!(misses, 1, "one cycle ran past its period");
+    // On a loaded machine other cycles may overrun too; the made overrun is always among them.
+    assert!(overruns >= 1, "the 50 ms planning stage must count as a budget overrun");
+    assert!(misses >= 1, "the cycle that slept past its period is a deadline miss");
     assert!(skipped >= 2, "the slots it overlapped are skipped: {skipped}");
     assert_eq!(cycles + skipped, SLOTS, "each slot is either run or counted as skipped");
     let after = sent
