@@ -217,7 +217,7 @@ fn two_process_pipeline() {
         .unwrap_or_default();
     // Delivery and order: everything sent arrived, in order, intact.
     assert_eq!(got, sent, "delivery or order broken");
-    // The overrunning stage was counted once, and its cycle's missed slots were skipped, not replayed.
+    // The overrunning stage is counted, and its cycle's missed slots are skipped, not replayed.
     // On a loaded machine other cycles may overrun too; the made overrun is always among them.
     assert!(overruns >= 1, "the 50 ms planning stage must count as a budget overrun");
     assert!(misses >= 1, "the cycle that slept past its period is a deadline miss");
