@@ -8,6 +8,7 @@ mod pictures;
 mod report;
 mod roles;
 mod run;
+mod stress;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -29,6 +30,8 @@ struct Cli {
 enum Command {
     /// Run a search scenario: simulator, one node process per robot, a monitor.
     Run(run::RunArgs),
+    /// Stress test: N node processes at a fixed rate on the wall clock; writes stress.json.
+    Stress(stress::StressArgs),
     /// The simulator alone, for nodes started by hand (`asn node`) on another terminal.
     Sim(roles::RoleArgs),
     /// One search node (a robot's onboard process).
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => run::run(a),
+        Command::Stress(a) => stress::run(a),
         Command::Sim(a) => roles::sim(a),
         Command::Node(a) => roles::node(a),
         Command::Monitor(a) => monitor::run(a),

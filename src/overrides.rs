@@ -16,6 +16,8 @@ pub struct Overrides {
     pub realtime: bool,
     pub map: Option<PathBuf>,
     pub robots: Option<usize>,
+    /// Least distance between placed robots' centres (default 1 m; a stress test packs them tighter).
+    pub spacing_m: Option<f64>,
 }
 
 const NAMES: [&str; 3] = ["hornet", "mozzy", "dragonfly"];
@@ -61,7 +63,7 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
                 .unwrap_or_else(|| format!("robot{i}"))
         })
         .collect();
-    s.robots = place_robots(&map, &names, s.platform.radius_m, s.seed)?;
+    s.robots = place_robots(&map, &names, s.platform.radius_m, o.spacing_m.unwrap_or(1.0), s.seed)?;
     s.network.hub = Some(names[0].clone());
     if s.network.topology == "edges" {
         s.network.topology = "star".into();
@@ -72,7 +74,13 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
 }
 
 /// Free start poses drawn from the seed: each robot fits with a margin and keeps 1 m from the others.
-fn place_robots(map: &OccupancyMap, names: &[String], radius_m: f64, seed: u64) -> Result<Vec<RobotConfig>, UserError> {
+fn place_robots(
+    map: &OccupancyMap,
+    names: &[String],
+    radius_m: f64,
+    spacing_m: f64,
+    seed: u64,
+) -> Result<Vec<RobotConfig>, UserError> {
     let mut rng = StdRng::seed_from_u64(seed ^ 0x005e_ed0f_5747);
     let mut out: Vec<RobotConfig> = Vec::new();
     for name in names {
@@ -80,10 +88,10 @@ fn place_robots(map: &OccupancyMap, names: &[String], radius_m: f64, seed: u64) 
         for _ in 0..200_000 {
             let x = map.origin_m[0] + rng.random_range(0.0..map.width_m());
             let y = map.origin_m[1] + rng.random_range(0.0..map.height_m());
-            if !asn_sim::person::body_fits(map, x, y, radius_m + 0.3) {
+            if !asn_sim::person::body_fits(map, x, y, radius_m + 0.3f64.min(spacing_m - 2.0 * radius_m).max(0.02)) {
                 continue;
             }
-            if out.iter().any(|r| (r.start[0] - x).hypot(r.start[1] - y) < 1.0) {
+            if out.iter().any(|r| (r.start[0] - x).hypot(r.start[1] - y) < spacing_m) {
                 continue;
             }
             let heading = rng.random_range(-180.0..180.0);

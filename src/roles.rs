@@ -162,7 +162,20 @@ struct NodeReport {
     bytes_sent: u64,
     bad_messages: u64,
     rt: asn_runtime::rt::RtReport,
+    cpu_s: f64,
+    max_rss_mb: f64,
     executor: asn_runtime::stage::ExecutorReport,
+}
+
+/// CPU seconds and peak resident memory of this process.
+fn usage() -> (f64, f64) {
+    use nix::sys::resource::{UsageWho, getrusage};
+    getrusage(UsageWho::RUSAGE_SELF)
+        .map(|u| {
+            let secs = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+            (secs(u.user_time()) + secs(u.system_time()), u.max_rss() as f64 / 1024.0)
+        })
+        .unwrap_or((0.0, 0.0))
 }
 
 pub fn node(a: NodeArgs) -> Result<u8, UserError> {
@@ -201,6 +214,8 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
         bytes_sent: node.bytes_sent,
         bad_messages: node.bad_messages,
         rt,
+        cpu_s: usage().0,
+        max_rss_mb: usage().1,
         executor: ex.report(),
     };
     let dir = a.role.out.join("nodes");

@@ -84,6 +84,7 @@ pub fn run(a: RunArgs) -> Result<u8, UserError> {
         realtime: a.realtime,
         map: a.map.clone(),
         robots: a.robots,
+        spacing_m: None,
     };
     let s = resolve(&a.scenario, &o)?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(timestamp()));
@@ -110,18 +111,20 @@ pub fn run(a: RunArgs) -> Result<u8, UserError> {
         out.display()
     );
     let t0 = Instant::now();
-    let launch = launch(&s, &config, &out, &a.rt)?;
+    let launch = launch(&s, &config, &out, &a.rt, true)?;
     let wall_s = t0.elapsed().as_secs_f64();
     let summary = crate::report::assemble(&s, &out, wall_s, &launch)?;
     crate::report::print_table(&summary, &out);
     Ok(launch.exit_code() as u8)
 }
 
-fn launch(
+/// Starts the simulator, one node per robot and (with `monitor`) the monitor; waits for the end.
+pub fn launch(
     s: &Scenario,
     config: &Path,
     out: &Path,
     rt: &crate::roles::RtArgs,
+    monitor: bool,
 ) -> Result<asn_runtime::launcher::LaunchReport, UserError> {
     let exe = std::env::current_exe().map_err(|e| UserError(format!("cannot find the asn executable: {e}")))?;
     let run = format!(
@@ -129,16 +132,25 @@ fn launch(
         std::process::id(),
         asn_runtime::clock::monotonic_ns() % 1_000_000_000
     );
+    let mut participants: Vec<String> = s.robots.iter().map(|r| r.name.clone()).collect();
+    if monitor {
+        participants.push("monitor".into());
+    }
     let common = |role: &str| -> Vec<String> {
-        vec![
+        let mut v = vec![
             role.to_string(),
             "--config".into(),
             config.display().to_string(),
             "--run".into(),
             run.clone(),
+        ];
+        v.extend([
             "--out".into(),
             out.display().to_string(),
-        ]
+            "--participants".into(),
+            participants.join(","),
+        ]);
+        v
     };
     let mut specs = vec![ChildSpec {
         name: "sim".into(),
@@ -149,7 +161,10 @@ fn launch(
     let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     for (i, r) in s.robots.iter().enumerate() {
         let mut args = common("node");
-        args.extend(["--name".into(), r.name.clone(), "--monitor".into()]);
+        args.extend(["--name".into(), r.name.clone()]);
+        if monitor {
+            args.push("--monitor".into());
+        }
         args.extend(rt.to_args(i % cpus));
         specs.push(ChildSpec {
             name: r.name.clone(),
@@ -158,17 +173,22 @@ fn launch(
             primary: false,
         });
     }
-    specs.push(ChildSpec {
-        name: "monitor".into(),
-        program: exe,
-        args: common("monitor"),
-        primary: false,
-    });
+    if monitor {
+        specs.push(ChildSpec {
+            name: "monitor".into(),
+            program: exe,
+            args: common("monitor"),
+            primary: false,
+        });
+    }
     let policy = match s.on_crash {
         OnCrash::StopAll => CrashPolicy::StopAll,
         OnCrash::KeepRunning => CrashPolicy::KeepRunning,
     };
-    let report = asn_runtime::launcher::run(&specs, policy, std::time::Duration::from_secs(5), || {})?;
-    // The monitor writes its outputs after the simulator's stop tick: give it time to finish.
-    Ok(report)
+    Ok(asn_runtime::launcher::run(
+        &specs,
+        policy,
+        std::time::Duration::from_secs(5),
+        || {},
+    )?)
 }

@@ -356,3 +356,54 @@ fn realtime_runs_on_the_wall_clock() {
     assert!(t0.elapsed() >= Duration::from_millis(1900), "{:?}", t0.elapsed());
     assert_no_children_left(&dir);
 }
+
+#[test]
+fn a_small_stress_run_reports_every_field_and_leaves_nothing() {
+    let dir = out_dir("stress");
+    let out = asn()
+        .args(["stress", "--nodes", "20", "--duration", "3", "--rate", "4", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(dir.join("stress.json")).unwrap_or_default();
+    let v: Value = serde_json::from_str(&text).unwrap_or(Value::Null);
+    for key in [
+        "nodes",
+        "topology",
+        "rate_hz",
+        "duration_s",
+        "cycles",
+        "deadline_misses",
+        "stage_overruns",
+        "cycle_ms",
+        "wakeup_lateness_ms",
+        "startup_s",
+        "cpu_percent",
+        "rss_mb_total",
+        "shm_mb",
+        "messages_sent",
+        "bytes_sent",
+        "pk_spread",
+    ] {
+        assert!(v.get(key).is_some(), "stress.json lacks {key}: {v}");
+    }
+    assert_eq!(v["nodes"], 20);
+    // Every node runs every one of the 12 cycles, or the cycles it missed are counted.
+    let run = v["cycles"].as_u64().unwrap_or(0) + v["deadline_misses"].as_u64().unwrap_or(0);
+    assert!(run >= 20 * 12, "{v}");
+    assert!(v["cycle_ms"]["p99"].as_f64().is_some_and(|x| x > 0.0));
+    assert!(dir.join("stress.hgrm").exists());
+    assert_no_children_left(&dir);
+}
+
+#[test]
+fn a_stress_the_machine_cannot_hold_is_refused_before_starting() {
+    let out = asn()
+        .args(["stress", "--nodes", "100000", "--duration", "1"])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("100000 nodes need"), "{err}");
+}

@@ -154,6 +154,7 @@ pub struct LockstepFollower {
     done: Publisher<Ipc, DoneMsg, ()>,
     done_event: Notifier<Ipc>,
     last_cycle: Option<u64>,
+    stop_pending: bool,
 }
 
 impl LockstepFollower {
@@ -166,6 +167,7 @@ impl LockstepFollower {
             done: t.publisher(DONE, done_l)?,
             done_event: t.notifier(DONE, done_l)?,
             last_cycle: None,
+            stop_pending: false,
         })
     }
 }
@@ -183,18 +185,24 @@ impl LockstepFollower {
 impl CycleClock for LockstepFollower {
     fn next_cycle(&mut self) -> Result<Option<Wakeup>, TransportError> {
         loop {
+            if self.stop_pending {
+                return Ok(None);
+            }
+            // The newest tick to run; a stop that came with it is acted on at the next call, so the
+            // last cycle still runs.
             let mut newest: Option<TickMsg> = None;
             while let Some(s) = self
                 .ticks
                 .receive()
                 .map_err(|e| TransportError(format!("tick: {e:?}")))?
             {
-                newest = Some(*s);
+                if s.stop != 0 {
+                    self.stop_pending = true;
+                } else if self.last_cycle.is_none_or(|l| s.cycle > l) {
+                    newest = Some(*s);
+                }
             }
             if let Some(t) = newest {
-                if t.stop != 0 {
-                    return Ok(None);
-                }
                 let lateness = Duration::from_nanos(monotonic_ns().saturating_sub(t.sent_ns));
                 // Ticks that came while the last cycle still ran (real time only) are skipped.
                 let skipped = self.last_cycle.map_or(0, |l| t.cycle.saturating_sub(l + 1));
@@ -208,6 +216,9 @@ impl CycleClock for LockstepFollower {
                     lateness,
                     skipped,
                 }));
+            }
+            if self.stop_pending {
+                return Ok(None);
             }
             if stop_requested() {
                 return Ok(None);

@@ -30,6 +30,22 @@ pub struct SimReport {
     pub gone_participants: Vec<String>,
     pub first_detectable_s: Option<f64>,
     pub wall_s: f64,
+    /// Monotonic time at which every follower was up and connected (the common start).
+    pub ready_monotonic_ns: u64,
+    /// iceoryx2 shared memory in use once everything was connected.
+    pub shm_mb: f64,
+}
+
+/// Bytes of iceoryx2 files in /dev/shm (all runs on the machine).
+fn shm_bytes() -> u64 {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with("iox2_"))
+                .filter_map(|e| e.metadata().ok().map(|m| m.len()))
+                .sum()
+        })
+        .unwrap_or(0)
 }
 
 /// Draws a person start from the scenario's prior (rejection sampling over free space).
@@ -130,6 +146,8 @@ impl SimProcess<'_> {
             driver.stop().map_err(te)?;
             return Err("interrupted before the run started".into());
         }
+        let ready_monotonic_ns = monotonic_ns();
+        let shm_mb = shm_bytes() as f64 / 1e6;
         let cycles = (s.duration_s / s.period_s).round() as u64;
         let period_ns = (s.period_s * 1e9) as u64;
         let realtime = s.clock == ClockMode::Realtime;
@@ -199,6 +217,8 @@ impl SimProcess<'_> {
             gone_participants,
             first_detectable_s: first_detectable,
             wall_s: t0.elapsed().as_secs_f64(),
+            ready_monotonic_ns,
+            shm_mb,
         })
     }
 

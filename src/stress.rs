@@ -1,0 +1,240 @@
+//! `asn stress`: N node processes and the simulator on the wall clock, all four stages each cycle,
+//! no monitor and no pictures; reports where the machine holds and where it breaks.
+
+use std::path::{Path, PathBuf};
+
+use asn_runtime::LatencyHistogram;
+use asn_runtime::clock::monotonic_ns;
+use asn_world::scenario::{ClockMode, PersonModel, Scenario};
+use clap::Args;
+use serde_json::{Value, json};
+
+use crate::UserError;
+use crate::overrides::Overrides;
+use crate::roles::{RtArgs, write_json};
+
+#[derive(Args)]
+pub struct StressArgs {
+    /// Number of node processes.
+    #[arg(long)]
+    pub nodes: usize,
+    /// chain, star or tree:K.
+    #[arg(long, default_value = "tree:3")]
+    pub topology: String,
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    /// Cycles per second.
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Filter cell size in metres.
+    #[arg(long, default_value_t = 0.1)]
+    pub grid_res: f64,
+    /// Scenario the robots, models and map come from.
+    #[arg(long, default_value = "configs/acfr.toml")]
+    pub scenario: PathBuf,
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub rt: RtArgs,
+}
+
+/// Resident memory a node needs (measured: faer transition, grids, planner tables), with margin.
+const NODE_MB: f64 = 30.0;
+/// Shared memory per node: its grid publishers (one per tree edge) and its robot's services.
+const NODE_SHM_MB: f64 = 1.0;
+
+fn available_mb(field: &str) -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with(field))?;
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<f64>()
+        .ok()
+        .map(|kb| kb / 1024.0)
+}
+
+/// Refuses, before starting anything, a size the machine cannot hold; says which limit and the figure.
+fn check_limits(n: usize) -> Result<(), UserError> {
+    use nix::sys::resource::{Resource, getrlimit};
+    let need_procs = (n as u64 + 2) * 3 + 64;
+    if let Ok((soft, _)) = getrlimit(Resource::RLIMIT_NPROC)
+        && soft < need_procs
+    {
+        return Err(UserError(format!(
+            "stress: {n} nodes need about {need_procs} processes and threads (RLIMIT_NPROC), the limit is {soft}; raise it with `ulimit -u`"
+        )));
+    }
+    let need_fds = 4 * n as u64 + 64;
+    if let Ok((soft, _)) = getrlimit(Resource::RLIMIT_NOFILE)
+        && soft < need_fds
+    {
+        return Err(UserError(format!(
+            "stress: {n} nodes need about {need_fds} file descriptors in the launcher (RLIMIT_NOFILE), the limit is {soft}; raise it with `ulimit -n`"
+        )));
+    }
+    let need_mb = n as f64 * NODE_MB;
+    if let Some(avail) = available_mb("MemAvailable:")
+        && avail < need_mb
+    {
+        return Err(UserError(format!(
+            "stress: {n} nodes need about {need_mb:.0} MB of memory ({NODE_MB} MB each), {avail:.0} MB is available"
+        )));
+    }
+    if let Ok(st) = nix::sys::statvfs::statvfs("/dev/shm") {
+        let free_mb = st.blocks_available() as f64 * st.fragment_size() as f64 / 1e6;
+        let need = n as f64 * NODE_SHM_MB;
+        if free_mb < need {
+            return Err(UserError(format!(
+                "stress: {n} nodes need about {need:.0} MB in /dev/shm, {free_mb:.0} MB is free"
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn read(path: &Path) -> Value {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(Value::Null)
+}
+
+fn counts(v: &Value) -> Vec<(u64, u64)> {
+    v.as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|p| Some((p.get(0)?.as_u64()?, p.get(1)?.as_u64()?)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+pub fn run(a: StressArgs) -> Result<u8, UserError> {
+    asn_runtime::signals::install_stop_handler();
+    if a.nodes == 0 {
+        return Err(UserError("--nodes must be at least 1".into()));
+    }
+    if !(a.rate.is_finite() && a.rate > 0.0) {
+        return Err(UserError(format!(
+            "--rate must be a positive number of cycles per second, got {}",
+            a.rate
+        )));
+    }
+    check_limits(a.nodes)?;
+    let o = Overrides {
+        seed: Some(a.seed),
+        duration_s: Some(a.duration),
+        realtime: true,
+        map: a.map.clone(),
+        robots: Some(a.nodes),
+        spacing_m: Some(0.6),
+    };
+    let mut s: Scenario = {
+        let mut s = Scenario::load(&a.scenario)?;
+        s.network.topology = a.topology.clone();
+        s.filter.resolution_m = a.grid_res;
+        s.period_s = 1.0 / a.rate;
+        // Budgets scale with the period: the same share of each cycle.
+        let k = s.period_s;
+        let b = &mut s.budgets_ms;
+        (b.sensing, b.fusion, b.communication, b.planning) =
+            (b.sensing * k, b.fusion * k, b.communication * k, b.planning * k);
+        s.person.model = PersonModel::None;
+        s.output.pictures = false;
+        let tmp = std::env::temp_dir().join(format!("asn-stress-{}.toml", std::process::id()));
+        // Loading made the map path relative to here; the copy below is read from elsewhere.
+        s.map = std::fs::canonicalize(&s.map).map_err(|e| UserError(format!("{}: {e}", s.map.display())))?;
+        std::fs::write(&tmp, toml::to_string(&s)?)?;
+        let resolved = crate::run::resolve(&tmp, &o);
+        let _ = std::fs::remove_file(&tmp);
+        resolved?
+    };
+    s.clock = ClockMode::Realtime;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("stress-{}", crate::run::timestamp())));
+    std::fs::create_dir_all(&out).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
+    let config = out.join("config.toml");
+    std::fs::write(&config, toml::to_string(&s)?)?;
+    asn_runtime::transport::remove_stale_resources();
+    println!(
+        "asn stress: {} nodes, {}, {} Hz, {} s, grid {} m; writing to {}",
+        a.nodes,
+        a.topology,
+        a.rate,
+        a.duration,
+        a.grid_res,
+        out.display()
+    );
+    let t0_ns = monotonic_ns();
+    let t0 = std::time::Instant::now();
+    let launch = crate::run::launch(&s, &config, &out, &a.rt, false)?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    let sim = read(&out.join("sim.json"));
+    let (mut cycle, mut wake) = (LatencyHistogram::new(), LatencyHistogram::new());
+    let (mut misses, mut overruns, mut cycles, mut cpu_s, mut rss, mut msgs, mut bytes) = (0, 0, 0, 0.0, 0.0, 0, 0);
+    let mut pks = Vec::new();
+    for r in &s.robots {
+        let n = read(&out.join("nodes").join(format!("{}.json", r.name)));
+        let ex = &n["executor"];
+        cycle.merge(&LatencyHistogram::from_counts(&counts(&ex["cycle_counts"])));
+        wake.merge(&LatencyHistogram::from_counts(&counts(&ex["wakeup_counts"])));
+        misses += ex["deadline_misses"].as_u64().unwrap_or(0) + ex["skipped_slots"].as_u64().unwrap_or(0);
+        overruns += ex["stage_overruns"].as_u64().unwrap_or(0);
+        cycles += ex["cycles"].as_u64().unwrap_or(0);
+        cpu_s += n["cpu_s"].as_f64().unwrap_or(0.0);
+        rss += n["max_rss_mb"].as_f64().unwrap_or(0.0);
+        msgs += n["messages_sent"].as_u64().unwrap_or(0);
+        bytes += n["bytes_sent"].as_u64().unwrap_or(0);
+        if let Some(pk) = n["pk_final"].as_f64() {
+            pks.push(pk);
+        }
+    }
+    let ms = |v: f64| v / 1000.0;
+    let (c, w) = (cycle.summary(), wake.summary());
+    let spread =
+        pks.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - pks.iter().cloned().fold(f64::INFINITY, f64::min);
+    let ready = sim["ready_monotonic_ns"].as_u64().unwrap_or(t0_ns);
+    let report = json!({
+        "nodes": a.nodes, "topology": a.topology, "rate_hz": a.rate, "duration_s": a.duration,
+        "cycles": cycles, "deadline_misses": misses, "stage_overruns": overruns,
+        "cycle_ms": {"p50": ms(c.p50_us), "p99": ms(c.p99_us), "p999": ms(c.p999_us), "max": ms(c.max_us)},
+        "wakeup_lateness_ms": {"p50": ms(w.p50_us), "p99": ms(w.p99_us), "max": ms(w.max_us)},
+        "startup_s": ready.saturating_sub(t0_ns) as f64 / 1e9,
+        "cpu_percent": 100.0 * cpu_s / wall_s.max(1e-9),
+        "rss_mb_total": rss, "rss_mb_per_node": rss / a.nodes as f64,
+        "shm_mb": sim["shm_mb"].as_f64().unwrap_or(0.0),
+        "messages_sent": msgs, "bytes_sent": bytes,
+        "pk_spread": if spread.is_finite() { spread } else { 0.0 },
+        "crashed": launch.crashed, "interrupted": launch.interrupted,
+    });
+    write_json(&out.join("stress.json"), &report)?;
+    let mut hgrm = Vec::new();
+    cycle.write_hgrm(&mut hgrm)?;
+    std::fs::write(out.join("stress.hgrm"), hgrm)?;
+    println!(
+        "  nodes {}  cycles {}  misses {}  overruns {}",
+        a.nodes, cycles, misses, overruns
+    );
+    println!(
+        "  cycle p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms",
+        ms(c.p50_us),
+        ms(c.p99_us),
+        ms(c.max_us)
+    );
+    println!(
+        "  start-up {:.1} s  CPU {:.0}%  RSS {:.0} MB ({:.1} MB/node)  shm {:.1} MB",
+        report["startup_s"].as_f64().unwrap_or(0.0),
+        report["cpu_percent"].as_f64().unwrap_or(0.0),
+        rss,
+        rss / a.nodes as f64,
+        report["shm_mb"].as_f64().unwrap_or(0.0)
+    );
+    println!("outputs in {}", out.display());
+    Ok(launch.exit_code() as u8)
+}
