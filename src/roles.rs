@@ -91,6 +91,9 @@ pub struct NodeArgs {
     /// Publish observations and estimates for the monitor.
     #[arg(long)]
     pub monitor: bool,
+    /// Real time only: run each cycle this many nanoseconds after its tick.
+    #[arg(long, default_value_t = 0)]
+    pub phase_ns: u64,
 }
 
 pub fn participants(s: &Scenario, given: &Option<Vec<String>>) -> Vec<String> {
@@ -192,6 +195,7 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
     let transport = Transport::new(&a.role.run, &a.name)?;
     let mut node = SearchNode::new(&s, robot, &transport, a.monitor).map_err(UserError)?;
     let mut clock = LockstepFollower::new(&transport, me as u32, parts.len())?;
+    clock.phase_ns = a.phase_ns;
     let rt = asn_runtime::rt::apply(&a.rt.settings()).map_err(UserError)?;
     for w in &rt.warnings {
         eprintln!("warning: {w}; running with {}", rt.policy);

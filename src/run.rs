@@ -111,7 +111,7 @@ pub fn run(a: RunArgs) -> Result<u8, UserError> {
         out.display()
     );
     let t0 = Instant::now();
-    let launch = launch(&s, &config, &out, &a.rt, true)?;
+    let launch = launch(&s, &config, &out, &a.rt, true, false)?;
     let wall_s = t0.elapsed().as_secs_f64();
     let summary = crate::report::assemble(&s, &out, wall_s, &launch)?;
     crate::report::print_table(&summary, &out);
@@ -125,6 +125,7 @@ pub fn launch(
     out: &Path,
     rt: &crate::roles::RtArgs,
     monitor: bool,
+    stagger: bool,
 ) -> Result<asn_runtime::launcher::LaunchReport, UserError> {
     let exe = std::env::current_exe().map_err(|e| UserError(format!("cannot find the asn executable: {e}")))?;
     let run = format!(
@@ -166,6 +167,11 @@ pub fn launch(
             args.push("--monitor".into());
         }
         args.extend(rt.to_args(i % cpus));
+        if stagger {
+            // Phases spread over the first 60% of the period, leaving the rest for the work.
+            let phase = (0.6 * s.period_s * 1e9 * i as f64 / s.robots.len() as f64) as u64;
+            args.extend(["--phase-ns".into(), phase.to_string()]);
+        }
         specs.push(ChildSpec {
             name: r.name.clone(),
             program: exe.clone(),

@@ -38,6 +38,9 @@ pub struct StressArgs {
     pub seed: u64,
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Spread the nodes' phases over the period instead of waking them all at the tick.
+    #[arg(long)]
+    pub stagger: bool,
     #[command(flatten)]
     pub rt: RtArgs,
 }
@@ -173,7 +176,7 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
     );
     let t0_ns = monotonic_ns();
     let t0 = std::time::Instant::now();
-    let launch = crate::run::launch(&s, &config, &out, &a.rt, false)?;
+    let launch = crate::run::launch(&s, &config, &out, &a.rt, false, a.stagger)?;
     let wall_s = t0.elapsed().as_secs_f64();
     let sim = read(&out.join("sim.json"));
     let (mut cycle, mut wake) = (LatencyHistogram::new(), LatencyHistogram::new());
@@ -201,7 +204,7 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         pks.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - pks.iter().cloned().fold(f64::INFINITY, f64::min);
     let ready = sim["ready_monotonic_ns"].as_u64().unwrap_or(t0_ns);
     let report = json!({
-        "nodes": a.nodes, "topology": a.topology, "rate_hz": a.rate, "duration_s": a.duration,
+        "nodes": a.nodes, "topology": a.topology, "stagger": a.stagger, "rate_hz": a.rate, "duration_s": a.duration,
         "cycles": cycles, "deadline_misses": misses, "stage_overruns": overruns,
         "cycle_ms": {"p50": ms(c.p50_us), "p99": ms(c.p99_us), "p999": ms(c.p999_us), "max": ms(c.max_us)},
         "wakeup_lateness_ms": {"p50": ms(w.p50_us), "p99": ms(w.p99_us), "max": ms(w.max_us)},

@@ -155,6 +155,9 @@ pub struct LockstepFollower {
     done_event: Notifier<Ipc>,
     last_cycle: Option<u64>,
     stop_pending: bool,
+    /// Real time only: run each cycle this long after its tick, so that many followers do not all
+    /// wake at once (`--stagger`).
+    pub phase_ns: u64,
 }
 
 impl LockstepFollower {
@@ -168,6 +171,7 @@ impl LockstepFollower {
             done_event: t.notifier(DONE, done_l)?,
             last_cycle: None,
             stop_pending: false,
+            phase_ns: 0,
         })
     }
 }
@@ -203,7 +207,12 @@ impl CycleClock for LockstepFollower {
                 }
             }
             if let Some(t) = newest {
-                let lateness = Duration::from_nanos(monotonic_ns().saturating_sub(t.sent_ns));
+                let due = t.sent_ns + self.phase_ns;
+                if self.phase_ns > 0 {
+                    let ts = TimeSpec::new((due / 1_000_000_000) as i64, (due % 1_000_000_000) as i64);
+                    let _ = clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts);
+                }
+                let lateness = Duration::from_nanos(monotonic_ns().saturating_sub(due));
                 // Ticks that came while the last cycle still ran (real time only) are skipped.
                 let skipped = self.last_cycle.map_or(0, |l| t.cycle.saturating_sub(l + 1));
                 self.last_cycle = Some(t.cycle);
