@@ -44,11 +44,12 @@ pub struct Summary {
     pub interrupted: bool,
 }
 
-fn read(path: &Path) -> Option<Value> {
+pub fn read(path: &Path) -> Option<Value> {
     serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }
 
-fn counts(v: &Value) -> Vec<(u64, u64)> {
+/// A histogram's recorded (value, count) pairs as a process wrote them.
+pub fn counts(v: &Value) -> Vec<(u64, u64)> {
     v.as_array()
         .map(|a| {
             a.iter()

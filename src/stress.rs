@@ -100,20 +100,7 @@ fn check_limits(n: usize) -> Result<(), UserError> {
 }
 
 fn read(path: &Path) -> Value {
-    std::fs::read_to_string(path)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(Value::Null)
-}
-
-fn counts(v: &Value) -> Vec<(u64, u64)> {
-    v.as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|p| Some((p.get(0)?.as_u64()?, p.get(1)?.as_u64()?)))
-                .collect()
-        })
-        .unwrap_or_default()
+    crate::report::read(path).unwrap_or(Value::Null)
 }
 
 pub fn run(a: StressArgs) -> Result<u8, UserError> {
@@ -185,8 +172,12 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
     for r in &s.robots {
         let n = read(&out.join("nodes").join(format!("{}.json", r.name)));
         let ex = &n["executor"];
-        cycle.merge(&LatencyHistogram::from_counts(&counts(&ex["cycle_counts"])));
-        wake.merge(&LatencyHistogram::from_counts(&counts(&ex["wakeup_counts"])));
+        cycle.merge(&LatencyHistogram::from_counts(&crate::report::counts(
+            &ex["cycle_counts"],
+        )));
+        wake.merge(&LatencyHistogram::from_counts(&crate::report::counts(
+            &ex["wakeup_counts"],
+        )));
         misses += ex["deadline_misses"].as_u64().unwrap_or(0) + ex["skipped_slots"].as_u64().unwrap_or(0);
         overruns += ex["stage_overruns"].as_u64().unwrap_or(0);
         cycles += ex["cycles"].as_u64().unwrap_or(0);
