@@ -146,6 +146,7 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
         }
         _ => {
             let node = NodeBuilder::new()
+                .name(&NodeName::new(&format!("{prefix}/sender")).map_err(|e| UserError(format!("{e:?}")))?)
                 .signal_handling_mode(SignalHandlingMode::Disabled)
                 .create::<ipc::Service>()
                 .map_err(|e| UserError(format!("{e:?}")))?;
@@ -270,6 +271,7 @@ pub fn peer(a: PeerArgs) -> Result<u8, UserError> {
                 (sub, listener, Some(t), None)
             } else {
                 let node = NodeBuilder::new()
+                    .name(&NodeName::new(&format!("{}/receiver", a.arg)).map_err(|e| UserError(format!("{e:?}")))?)
                     .signal_handling_mode(SignalHandlingMode::Disabled)
                     .create::<ipc::Service>()
                     .map_err(|e| UserError(format!("{e:?}")))?;
