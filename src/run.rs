@@ -113,6 +113,12 @@ pub fn run(a: RunArgs) -> Result<u8, UserError> {
     let t0 = Instant::now();
     let launch = launch(&s, &config, &out, &a.rt, true, false)?;
     let wall_s = t0.elapsed().as_secs_f64();
+    if launch.stale_nodes_removed > 0 {
+        eprintln!(
+            "[asn] removed the shared memory of {} iceoryx2 node(s) that died in this run",
+            launch.stale_nodes_removed
+        );
+    }
     let summary = crate::report::assemble(&s, &out, wall_s, &launch)?;
     crate::report::print_table(&summary, &out);
     Ok(launch.exit_code() as u8)

@@ -18,7 +18,7 @@ use crate::filter_map::FilterMap;
 use crate::grid::DensityGrid;
 use crate::legs::{LegDetector, LegDetectorConfig};
 use crate::motion::MotionModel;
-use crate::planner::{HeadingPlanner, Plan};
+use crate::planner::HeadingPlanner;
 use crate::setup;
 
 pub type GridPublisher = Publisher<Ipc, [f32], GridHeader>;
@@ -73,7 +73,6 @@ pub struct SearchNode {
     pub pose: Pose2,
     pub detected_now: bool,
     pub first_detection_cycle: Option<u64>,
-    pub last_plan: Option<Plan>,
     pub messages_sent: u64,
     pub bytes_sent: u64,
     pub bad_messages: u64,
@@ -152,7 +151,6 @@ impl SearchNode {
             pose: Pose2::new(r.start[0], r.start[1], r.start[2].to_radians()),
             detected_now: false,
             first_detection_cycle: None,
-            last_plan: None,
             messages_sent: 0,
             bytes_sent: 0,
             bad_messages: 0,
@@ -301,7 +299,6 @@ impl Stage<SearchNode> for Planning {
         n.motion.predict(&mut n.next_prior, &mut n.scratch);
         n.next_prior_valid = true;
         let plan = n.planner.plan(&n.detection, &n.map, &n.next_prior, &n.pose);
-        n.last_plan = Some(plan);
         n.io.cmd
             .send_copy(CmdMsg {
                 robot: n.me,

@@ -89,12 +89,10 @@ impl HeadingPlanner {
         pose: &Pose2,
         u: f64,
     ) -> f64 {
-        let p = self.platform;
         if self.horizon_steps == 1 {
-            self.footprint
-                .compute(model, map, &pose.advance_arc(p.speed_m_s, u, p.dt_s));
-            return self.footprint.expected_detection(predicted);
+            return self.detection_utility(model, map, predicted, pose, u);
         }
+        let p = self.platform;
         let w = self.geom.width;
         let (mut c0, mut r0, mut c1, mut r1) = (usize::MAX, usize::MAX, 0, 0);
         for k in 1..=self.horizon_steps {

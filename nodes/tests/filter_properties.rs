@@ -286,10 +286,6 @@ fn a_longer_horizon_sees_at_least_as_much_and_never_more_than_there_is() {
             let j1 = one.utility(&det, &map, &g, &pose, u);
             let j3 = three.utility(&det, &map, &g, &pose, u);
             if let (Some(j1), Some(j3)) = (j1, j3) {
-                assert!(
-                    (one.detection_utility(&det, &map, &g, &pose, u) - j1).abs() < 1e-12,
-                    "one step is eq. 11"
-                );
                 assert!(j3 >= j1 - 1e-12 && j3 <= g.volume(), "J1 {j1} J3 {j3}");
             }
         }
