@@ -9,7 +9,7 @@ use asn_nodes::detection::{DetectionModel, Footprint};
 use asn_nodes::filter_map::FilterMap;
 use asn_nodes::grid::{DensityGrid, hellinger};
 use asn_nodes::lookahead::LookaheadConfig;
-use asn_nodes::motion::{MotionModel, RandomWalk};
+use asn_nodes::motion::{MotionModel, RandomWalk, TabulatedMotion};
 use asn_nodes::planner::{HeadingPlanner, PlatformModel};
 use asn_world::{OccupancyMap, Pose2};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -34,10 +34,22 @@ fn bench_map(c: &mut Criterion, label: &str, map: &OccupancyMap, res: f64, pose:
     let det = DetectionModel::default();
     let mut fp = Footprint::new(&det, &fm);
     let mut g = uniform(&fm);
-    let mut scratch = vec![0.0; fm.geom.len()];
+    let mut scratch = model.scratch();
     let cells = format!("{label} {}x{}", fm.geom.width, fm.geom.height);
     c.bench_function(&format!("predict/{cells}"), |b| {
         b.iter(|| model.predict(black_box(&mut g), &mut scratch))
+    });
+    let tabulated = TabulatedMotion::new(
+        &fm,
+        RandomWalk {
+            sigma_m_s: 0.35,
+            dt_s: 1.0,
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let mut flat = vec![0.0; fm.geom.len()];
+    c.bench_function(&format!("predict_tabulated/{cells}"), |b| {
+        b.iter(|| tabulated.predict(black_box(&mut g), &mut flat))
     });
     c.bench_function(&format!("update/{cells}"), |b| {
         b.iter(|| {

@@ -6,7 +6,7 @@ use std::io::Write;
 
 use asn_nodes::detection::Footprint;
 use asn_nodes::grid::{DensityGrid, hellinger};
-use asn_nodes::motion::MotionModel;
+use asn_nodes::motion::TabulatedMotion;
 use asn_nodes::node::{GRID_LIMITS, GridSubscriber, ROBOT_LIMITS};
 use asn_nodes::setup;
 use asn_runtime::clock::CycleClock;
@@ -55,7 +55,7 @@ pub fn run(a: RoleArgs) -> Result<u8, UserError> {
     let (_, map) = setup::maps(&s).map_err(UserError)?;
     let prior = setup::prior(&s, &map).map_err(UserError)?;
     let det = setup::detection_model(&s).map_err(UserError)?;
-    let motion = MotionModel::new(&map, setup::random_walk(&s))?;
+    let motion = TabulatedMotion::new(&map, setup::random_walk(&s))?;
     let t = Transport::new(&a.run, "monitor")?;
     let parts = participants(&s, &a.participants);
     let me = parts
@@ -142,7 +142,7 @@ struct Monitor<'a> {
     s: &'a Scenario,
     map: &'a asn_nodes::filter_map::FilterMap,
     det: asn_nodes::detection::DetectionModel,
-    motion: MotionModel,
+    motion: TabulatedMotion,
     footprint: Footprint,
     central: DensityGrid,
     scratch: Vec<f32>,

@@ -41,6 +41,39 @@ fn taper(x: f64, full: f64, max: f64) -> f64 {
     }
 }
 
+/// atan2 within 1e-7 rad (a polynomial on [0, 1] and the octant symmetries), continuous like
+/// atan2 itself; several times cheaper than libm's, and a footprint needs one per cell.
+pub(crate) fn fast_atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    // Abramowitz & Stegun 4.4.49: |error| <= 2e-8 on [0, 1].
+    let c = [
+        -0.333_331_452_8,
+        0.199_935_508_5,
+        -0.142_088_994_4,
+        0.106_562_639_3,
+        -0.075_289_640_0,
+        0.042_909_613_8,
+        -0.016_165_736_7,
+        0.002_866_225_7,
+    ];
+    let poly = c.iter().rev().fold(0.0, |acc, &k| acc * s + k);
+    let mut r = a + a * s * poly;
+    if ay > ax {
+        r = FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = PI - r;
+    }
+    if y < 0.0 { -r } else { r }
+}
+
 impl DetectionModel {
     pub fn validate(&self) -> Result<(), String> {
         let ok = |v: f64| v.is_finite() && v >= 0.0;
@@ -87,18 +120,25 @@ pub struct Footprint {
 
 /// The model's tapers sampled finely, so a footprint costs no cosines.
 #[derive(Debug, Clone)]
-struct LikelihoodTable {
-    range: Vec<f64>,
-    bearing: Vec<f64>,
-    range_step: f64,
-    bearing_step: f64,
-    peak: f64,
+pub(crate) struct LikelihoodTable {
+    pub(crate) range: Vec<f64>,
+    pub(crate) bearing: Vec<f64>,
+    pub(crate) range_step: f64,
+    pub(crate) bearing_step: f64,
+    pub(crate) peak: f64,
 }
 
-const TABLE_LEN: usize = 2048;
+pub(crate) const TABLE_LEN: usize = 2048;
+
+/// Table `t` at fractional index `x`, linearly interpolated and clamped to the ends.
+pub(crate) fn lerp(t: &[f64], x: f64) -> f64 {
+    let i = (x.max(0.0) as usize).min(TABLE_LEN - 2);
+    let f = (x - i as f64).clamp(0.0, 1.0);
+    t[i] + f * (t[i + 1] - t[i])
+}
 
 impl LikelihoodTable {
-    fn new(m: &DetectionModel) -> Self {
+    pub(crate) fn new(m: &DetectionModel) -> Self {
         let range_step = m.range_max_m / (TABLE_LEN - 1) as f64;
         let bearing_step = m.bearing_max_rad / (TABLE_LEN - 1) as f64;
         Self {
@@ -116,11 +156,6 @@ impl LikelihoodTable {
 
     /// Linear interpolation in both tables: within 1e-6 of the model, and continuous like it.
     fn likelihood(&self, range_m: f64, bearing_rad: f64) -> f64 {
-        let lerp = |t: &[f64], x: f64| {
-            let i = (x.max(0.0) as usize).min(TABLE_LEN - 2);
-            let f = (x - i as f64).clamp(0.0, 1.0);
-            t[i] + f * (t[i + 1] - t[i])
-        };
         self.peak
             * lerp(&self.range, range_m / self.range_step)
             * lerp(&self.bearing, bearing_rad.abs() / self.bearing_step)
@@ -132,7 +167,7 @@ impl Footprint {
     pub fn new(model: &DetectionModel, map: &FilterMap) -> Self {
         let side = 2 * (model.range_max_m / map.geom.resolution_m).ceil() as usize + 3;
         // Rays half a cell apart at the far edge, so no cell falls between two rays.
-        let ray_step_rad = (0.5 * map.geom.resolution_m / model.range_max_m).min(1f64.to_radians());
+        let ray_step_rad = 0.5 * map.geom.resolution_m / model.range_max_m;
         let rays = (2.0 * model.bearing_max_rad / ray_step_rad).ceil() as usize + 1;
         Self {
             col0: 0,
@@ -154,9 +189,13 @@ impl Footprint {
     pub fn compute(&mut self, model: &DetectionModel, map: &FilterMap, pose: &Pose2) {
         let g = map.geom;
         let (x, y, th) = (pose.x_m, pose.y_m, pose.heading_rad);
-        for (i, v) in self.visible_m.iter_mut().enumerate() {
-            let bearing = -model.bearing_max_rad + i as f64 * self.ray_step_rad;
-            *v = map.cast(x, y, th + bearing, model.range_max_m);
+        // Step the ray direction by a fixed rotation: no trigonometry per ray.
+        let first = th - model.bearing_max_rad;
+        let (mut dc, mut ds) = (first.cos(), first.sin());
+        let (rc, rs) = (self.ray_step_rad.cos(), self.ray_step_rad.sin());
+        for v in self.visible_m.iter_mut() {
+            *v = map.cast_dir(x, y, [dc, ds], model.range_max_m);
+            (dc, ds) = (dc * rc - ds * rs, ds * rc + dc * rs);
         }
         let reach = model.range_max_m;
         let to_col = |v: f64| ((v - g.origin_m[0]) / g.resolution_m).floor();
@@ -187,8 +226,8 @@ impl Footprint {
                 let mut p = 0.0;
                 if r2 < r_max2 && ahead > cos_fov * r2.sqrt() && !map.is_blocked(col, row) {
                     let range = r2.sqrt();
-                    let bearing = (dy * ch - dx * sh).atan2(ahead);
-                    let ray = ((bearing + model.bearing_max_rad) / self.ray_step_rad).round() as usize;
+                    let bearing = fast_atan2(dy * ch - dx * sh, ahead);
+                    let ray = ((bearing + model.bearing_max_rad) / self.ray_step_rad + 0.5).max(0.0) as usize;
                     let free = self.visible_m[ray.min(self.visible_m.len() - 1)];
                     // The cell counts as seen when its centre lies before the first blocked cell on the ray.
                     if range <= free + 0.5 * g.resolution_m {
@@ -281,6 +320,17 @@ mod tests {
         for i in 0..400 {
             let (r, b) = (i as f64 * 0.0051, (i as f64 * 0.37).sin() * 1.6);
             assert!((t.likelihood(r, b) - m.likelihood(r, b)).abs() < 1e-5, "r {r} b {b}");
+        }
+    }
+
+    #[test]
+    fn fast_atan2_is_close_everywhere() {
+        for i in 0..10_000 {
+            let a = i as f64 * 0.000_7 - 3.5;
+            for r in [1e-3, 1.0, 7.0] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                assert!((fast_atan2(y, x) - y.atan2(x)).abs() < 1e-7, "angle {a}");
+            }
         }
     }
 

@@ -73,6 +73,12 @@ impl FilterMap {
             .cast(|c, r| self.is_blocked(c, r), x_m, y_m, angle_rad, max_range_m)
     }
 
+    /// `cast` along a unit direction vector.
+    pub fn cast_dir(&self, x_m: f64, y_m: f64, dir: [f64; 2], max_range_m: f64) -> f64 {
+        self.geom
+            .cast_dir(|c, r| self.is_blocked(c, r), x_m, y_m, dir, max_range_m)
+    }
+
     /// Clearance map: true where a disc of `radius_m` around the cell centre touches a blocked cell.
     pub fn inflate(&self, radius_m: f64) -> Vec<bool> {
         let (w, h) = (self.geom.width as i64, self.geom.height as i64);

@@ -12,9 +12,17 @@ pub struct DensityGrid {
     volume: f64,
 }
 
-/// Sum of f32 cells in f64.
+/// Sum of f32 cells in f64, in eight interleaved partial sums (a serial sum waits on every add).
 pub fn sum_f64(cells: &[f32]) -> f64 {
-    cells.iter().map(|&v| v as f64).sum()
+    let mut acc = [0.0f64; 8];
+    let mut chunks = cells.chunks_exact(8);
+    for c in &mut chunks {
+        for l in 0..8 {
+            acc[l] += c[l] as f64;
+        }
+    }
+    let tail: f64 = chunks.remainder().iter().map(|&v| v as f64).sum();
+    acc.iter().sum::<f64>() + tail
 }
 
 impl DensityGrid {
@@ -95,7 +103,20 @@ impl DensityGrid {
 /// −∞ when disjoint.
 pub fn hellinger(p: &[f32], q: &[f32]) -> f64 {
     debug_assert_eq!(p.len(), q.len());
-    let bc: f64 = p.iter().zip(q).map(|(&a, &b)| ((a as f64) * (b as f64)).sqrt()).sum();
+    let mut acc = [0.0f64; 8];
+    let (pc, qc) = (p.chunks_exact(8), q.chunks_exact(8));
+    let tail: f64 = pc
+        .remainder()
+        .iter()
+        .zip(qc.remainder())
+        .map(|(&a, &b)| ((a as f64) * (b as f64)).sqrt())
+        .sum();
+    for (a, b) in pc.zip(qc) {
+        for l in 0..8 {
+            acc[l] += ((a[l] as f64) * (b[l] as f64)).sqrt();
+        }
+    }
+    let bc = acc.iter().sum::<f64>() + tail;
     if bc <= 0.0 {
         f64::NEG_INFINITY
     } else {

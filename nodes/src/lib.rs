@@ -11,3 +11,4 @@ pub mod motion;
 pub mod node;
 pub mod planner;
 pub mod setup;
+pub mod sweep;

@@ -84,13 +84,14 @@ impl Lookahead {
         };
         let ln2 = std::f64::consts::LN_2;
         let mut best = (0.0, None);
-        for r in 0..h {
-            for c in 0..w {
+        // Candidate targets every other cell: the boxes are tens of cells wide, so nothing is missed.
+        for r in (0..h).step_by(2) {
+            for c in (0..w).step_by(2) {
                 if !self.passable[r * w + c] {
                     continue;
                 }
                 let [x, y] = g.cell_center(c, r);
-                let d = (x - pose.x_m).hypot(y - pose.y_m);
+                let d = ((x - pose.x_m).powi(2) + (y - pose.y_m).powi(2)).sqrt();
                 let mut score = box_mass(c, r) * (-ln2 * d / self.config.half_distance_m).exp();
                 // A little loyalty to the current target, so robots do not dither between two.
                 if self.target == Some(r * w + c) {

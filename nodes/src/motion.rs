@@ -1,18 +1,23 @@
-//! Constrained random-walk prediction (eq. 1) as a tabulated sparse transition.
+//! Constrained random-walk prediction (eq. 1).
 //!
-//! The target's zero-mean Gaussian walk (σ per axis) is separable, so the transition is applied as two
-//! 1-D passes, along rows then along columns, each a sparse matrix built once from the map. In a pass,
-//! mass from a free cell spreads with a sampled Gaussian only over the run of free cells that contains
-//! it, renormalised over that run: no mass reaches a blocked cell, none jumps through a wall (even one
-//! cell thick), and every column of the matrix sums to one, so mass is conserved. In open space the
-//! product of the passes is the 2-D Gaussian kernel itself. Choice and measured error: ARCHITECTURE.md.
+//! The target's zero-mean Gaussian walk (σ per axis) is separable, so the transition is two 1-D passes,
+//! along rows then along columns. In a pass, mass from a free cell spreads with a sampled Gaussian only
+//! over the run of free cells that contains it, renormalised over that run: no mass reaches a blocked
+//! cell, none jumps through a wall (even one cell thick), and mass is conserved. In open space the
+//! product of the passes is the 2-D Gaussian kernel itself.
+//!
+//! A pass is a diagonal scaling (each source's 1 / kept kernel mass) followed by a plain convolution
+//! inside each run, so it runs as a short fixed-tap loop the compiler vectorises; the column pass runs
+//! on a transposed copy so that both passes stream through memory. `tabulated` holds the same operator
+//! as explicit sparse matrices (faer), the independent reference that the monitor's centralized filter
+//! uses. Choice and measured error: ARCHITECTURE.md.
 
-use faer::sparse::linalg::matmul::sparse_dense_matmul;
-use faer::sparse::{SparseColMat, Triplet};
-use faer::{Accum, MatMut, MatRef, Par};
+pub mod tabulated;
 
 use crate::filter_map::FilterMap;
 use crate::grid::{DensityGrid, sum_f64};
+
+pub use tabulated::TabulatedMotion;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RandomWalk {
@@ -20,40 +25,179 @@ pub struct RandomWalk {
     pub dt_s: f64,
 }
 
-pub struct MotionModel {
-    along_rows: SparseColMat<u32, f32>,
-    along_cols: SparseColMat<u32, f32>,
-    pub sigma_cells: f64,
-}
-
 #[derive(Debug, thiserror::Error)]
 #[error("motion model: {0}")]
-pub struct MotionError(String);
+pub struct MotionError(pub(crate) String);
+
+/// The sampled kernel g(d), d = 0..=radius, radius 3.5σ (the tails beyond hold 5e-4 of the mass).
+pub(crate) fn kernel(map: &FilterMap, walk: RandomWalk) -> Result<(Vec<f64>, f64), MotionError> {
+    let sigma_cells = walk.sigma_m_s * walk.dt_s / map.geom.resolution_m;
+    if !(sigma_cells.is_finite() && sigma_cells > 0.0) {
+        return Err(MotionError(format!(
+            "sigma per step must be positive, got {sigma_cells} cells"
+        )));
+    }
+    let radius = (3.5 * sigma_cells).ceil() as usize;
+    let k = (0..=radius)
+        .map(|d| (-0.5 * (d as f64 / sigma_cells).powi(2)).exp())
+        .collect();
+    Ok((k, sigma_cells))
+}
+
+/// Free runs of the lines of one pass, and the per-source scaling that keeps each run's mass.
+struct Pass {
+    /// `[start, end)` flat indices in the pass's layout, in increasing order.
+    runs: Vec<(u32, u32)>,
+    inv_kept: Vec<f32>,
+}
+
+impl Pass {
+    /// `lines` lines of `len` cells; `blocked(line, k)` for cell k of a line.
+    fn new(len: usize, lines: usize, kernel: &[f64], blocked: impl Fn(usize, usize) -> bool) -> Self {
+        let radius = kernel.len() - 1;
+        let mut runs = Vec::new();
+        let mut inv_kept = vec![0.0; len * lines];
+        for line in 0..lines {
+            let mut k = 0;
+            while k < len {
+                if blocked(line, k) {
+                    k += 1;
+                    continue;
+                }
+                let start = k;
+                while k < len && !blocked(line, k) {
+                    k += 1;
+                }
+                for src in start..k {
+                    let lo = src.saturating_sub(radius).max(start);
+                    let hi = (src + radius).min(k - 1);
+                    let kept: f64 = (lo..=hi).map(|t| kernel[t.abs_diff(src)]).sum();
+                    inv_kept[line * len + src] = (1.0 / kept) as f32;
+                }
+                runs.push(((line * len + start) as u32, (line * len + k) as u32));
+            }
+        }
+        Self { runs, inv_kept }
+    }
+
+    /// One pass in place; blocked cells come out zero whatever they held.
+    fn apply(&self, data: &mut [f32], taps: &[f32], pad: &mut [f32], avx2: bool) {
+        let r = taps.len() / 2;
+        let mut next = 0;
+        for &(a, b) in &self.runs {
+            let (a, b) = (a as usize, b as usize);
+            data[next..a].fill(0.0);
+            next = b;
+            let n = b - a;
+            let (src, scale) = (&data[a..b], &self.inv_kept[a..b]);
+            let (lead, rest) = pad.split_at_mut(r);
+            let (body, rest) = rest.split_at_mut(n);
+            lead.fill(0.0);
+            rest[..r + BLOCK_AVX2].fill(0.0);
+            body.iter_mut()
+                .zip(src.iter().zip(scale))
+                .for_each(|(p, (&v, &s))| *p = v * s);
+            convolve(pad, taps, &mut data[a..b], avx2);
+        }
+        data[next..].fill(0.0);
+    }
+}
+
+/// Outputs computed together: enough independent sums to hide the adder's latency, few enough that
+/// short runs waste little (64 with AVX2 measured no faster on the office map).
+const BLOCK: usize = 32;
+const BLOCK_AVX2: usize = 32;
+
+/// `out[j] = Σ_k taps[k] pad[j + k]` in blocks of `B` outputs held in registers across the taps.
+/// `pad` extends at least `B` zeros past the last tap of the last output.
+#[inline(always)]
+fn convolve_in<const B: usize>(pad: &[f32], taps: &[f32], out: &mut [f32]) {
+    let n = out.len();
+    let r = taps.len() / 2;
+    // Taps farther than the run is long only ever meet the zero padding.
+    let reach = r.min(n - 1);
+    let live = &taps[r - reach..=r + reach];
+    let pad = &pad[r - reach..];
+    for (jb, chunk) in out.chunks_mut(B).enumerate() {
+        let j = jb * B;
+        let mut acc = [0.0f32; B];
+        for (k, &t) in live.iter().enumerate() {
+            let p = &pad[j + k..j + k + B];
+            for l in 0..B {
+                acc[l] += t * p[l];
+            }
+        }
+        chunk.copy_from_slice(&acc[..chunk.len()]);
+    }
+}
+
+/// The same code compiled for AVX2: twice the lanes. Without FMA, so results are bit-identical to the
+/// baseline build.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn convolve_avx2(pad: &[f32], taps: &[f32], out: &mut [f32]) {
+    convolve_in::<BLOCK_AVX2>(pad, taps, out)
+}
+
+fn convolve(pad: &[f32], taps: &[f32], out: &mut [f32], avx2: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is only true when the CPU reported the feature (see `MotionModel::new`).
+        return unsafe { convolve_avx2(pad, taps, out) };
+    }
+    let _ = avx2;
+    convolve_in::<BLOCK>(pad, taps, out)
+}
+
+pub struct MotionModel {
+    width: usize,
+    height: usize,
+    /// The full symmetric kernel, 2 radius + 1 taps.
+    taps: Vec<f32>,
+    rows: Pass,
+    /// Runs of the columns, indexed in the transposed layout.
+    cols: Pass,
+    pub sigma_cells: f64,
+    avx2: bool,
+}
+
+/// Buffers a prediction needs besides the grid; one per caller, reused every cycle.
+pub struct MotionScratch {
+    transposed: Vec<f32>,
+    pad: Vec<f32>,
+}
 
 impl MotionModel {
     pub fn new(map: &FilterMap, walk: RandomWalk) -> Result<Self, MotionError> {
-        let sigma_cells = walk.sigma_m_s * walk.dt_s / map.geom.resolution_m;
-        if !(sigma_cells.is_finite() && sigma_cells > 0.0) {
-            return Err(MotionError(format!(
-                "sigma per step must be positive, got {sigma_cells} cells"
-            )));
-        }
-        let radius = (3.5 * sigma_cells).ceil() as usize;
-        let kernel: Vec<f64> = (0..=radius)
-            .map(|d| (-0.5 * (d as f64 / sigma_cells).powi(2)).exp())
-            .collect();
+        let (kernel, sigma_cells) = kernel(map, walk)?;
         let (w, h) = (map.geom.width, map.geom.height);
-        let row_pass = pass_matrix(w, h, &kernel, |line, k| line * w + k, w * h, |i| map.blocked()[i]);
-        let col_pass = pass_matrix(h, w, &kernel, |line, k| k * w + line, w * h, |i| map.blocked()[i]);
+        let radius = kernel.len() - 1;
+        let taps = (0..=2 * radius).map(|i| kernel[i.abs_diff(radius)] as f32).collect();
+        let b = map.blocked();
         Ok(Self {
-            along_rows: row_pass?,
-            along_cols: col_pass?,
+            width: w,
+            height: h,
+            taps,
+            rows: Pass::new(w, h, &kernel, |line, k| b[line * w + k]),
+            cols: Pass::new(h, w, &kernel, |line, k| b[k * w + line]),
             sigma_cells,
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(not(target_arch = "x86_64"))]
+            avx2: false,
         })
     }
 
-    /// Predicts `grid` one step in place; `scratch` must have the grid's length.
-    pub fn predict(&self, grid: &mut DensityGrid, scratch: &mut [f32]) {
+    pub fn scratch(&self) -> MotionScratch {
+        let line = self.width.max(self.height) + self.taps.len() + 2 * BLOCK_AVX2;
+        MotionScratch {
+            transposed: vec![0.0; self.width * self.height],
+            pad: vec![0.0; line],
+        }
+    }
+
+    /// Predicts `grid` one step in place.
+    pub fn predict(&self, grid: &mut DensityGrid, scratch: &mut MotionScratch) {
         self.apply(grid.cells_mut(), scratch);
         let s = sum_f64(grid.cells());
         if s > 0.0 {
@@ -63,68 +207,29 @@ impl MotionModel {
         }
     }
 
-    /// The raw transition, in place: rows pass into `scratch`, columns pass back.
-    pub fn apply(&self, cells: &mut [f32], scratch: &mut [f32]) {
-        let n = cells.len();
-        sparse_dense_matmul(
-            MatMut::from_column_major_slice_mut(scratch, n, 1),
-            Accum::Replace,
-            self.along_rows.as_ref(),
-            MatRef::from_column_major_slice(cells, n, 1),
-            1.0f32,
-            Par::Seq,
-        );
-        sparse_dense_matmul(
-            MatMut::from_column_major_slice_mut(cells, n, 1),
-            Accum::Replace,
-            self.along_cols.as_ref(),
-            MatRef::from_column_major_slice(scratch, n, 1),
-            1.0f32,
-            Par::Seq,
-        );
-    }
-
-    pub fn nonzeros(&self) -> usize {
-        self.along_rows.compute_nnz() + self.along_cols.compute_nnz()
+    /// The raw transition in place: rows, then columns on a transposed copy.
+    pub fn apply(&self, cells: &mut [f32], scratch: &mut MotionScratch) {
+        let (w, h) = (self.width, self.height);
+        self.rows.apply(cells, &self.taps, &mut scratch.pad, self.avx2);
+        transpose(cells, w, h, &mut scratch.transposed);
+        self.cols
+            .apply(&mut scratch.transposed, &self.taps, &mut scratch.pad, self.avx2);
+        transpose(&scratch.transposed, h, w, cells);
     }
 }
 
-/// One 1-D pass: `lines` lines of `len` cells, `index(line, k)` the flat index of cell k of a line.
-fn pass_matrix(
-    len: usize,
-    lines: usize,
-    kernel: &[f64],
-    index: impl Fn(usize, usize) -> usize,
-    n: usize,
-    blocked: impl Fn(usize) -> bool,
-) -> Result<SparseColMat<u32, f32>, MotionError> {
-    let radius = kernel.len() - 1;
-    let mut triplets = Vec::new();
-    for line in 0..lines {
-        let mut k = 0;
-        while k < len {
-            if blocked(index(line, k)) {
-                k += 1;
-                continue;
-            }
-            let start = k;
-            while k < len && !blocked(index(line, k)) {
-                k += 1;
-            }
-            // Free run [start, k): spread each source over the run, renormalised.
-            for src in start..k {
-                let lo = src.saturating_sub(radius).max(start);
-                let hi = (src + radius).min(k - 1);
-                let total: f64 = (lo..=hi).map(|t| kernel[t.abs_diff(src)]).sum();
-                for t in lo..=hi {
-                    let wgt = (kernel[t.abs_diff(src)] / total) as f32;
-                    triplets.push(Triplet::new(index(line, t) as u32, index(line, src) as u32, wgt));
+/// `src` is `rows x cols` row-major; `dst` becomes its transpose. Tiled so both sides stay in cache.
+fn transpose(src: &[f32], cols: usize, rows: usize, dst: &mut [f32]) {
+    const T: usize = 16;
+    for r0 in (0..rows).step_by(T) {
+        for c0 in (0..cols).step_by(T) {
+            for r in r0..(r0 + T).min(rows) {
+                for c in c0..(c0 + T).min(cols) {
+                    dst[c * rows + r] = src[r * cols + c];
                 }
             }
         }
     }
-    SparseColMat::try_new_from_triplets(n, n, &triplets)
-        .map_err(|e| MotionError(format!("cannot build the transition: {e:?}")))
 }
 
 #[cfg(test)]
@@ -132,15 +237,19 @@ mod tests {
     use super::*;
     use asn_world::GridGeometry;
 
-    fn open(n: usize) -> FilterMap {
-        let geom = GridGeometry {
-            width: n,
-            height: n,
+    fn geom(w: usize, h: usize) -> GridGeometry {
+        GridGeometry {
+            width: w,
+            height: h,
             resolution_m: 0.1,
             origin_m: [0.0, 0.0],
-        };
-        FilterMap::from_mask(geom, vec![false; n * n])
+        }
     }
+
+    const WALK: RandomWalk = RandomWalk {
+        sigma_m_s: 0.35,
+        dt_s: 1.0,
+    };
 
     fn delta(map: &FilterMap, col: usize, row: usize) -> DensityGrid {
         let mut w = vec![0.0; map.geom.len()];
@@ -148,32 +257,24 @@ mod tests {
         DensityGrid::from_weights(map.geom, w)
     }
 
-    fn variance_x(g: &DensityGrid, mean_col: f64) -> f64 {
-        let w = g.geom.width;
-        g.cells()
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| v as f64 * ((i % w) as f64 - mean_col).powi(2))
-            .sum()
-    }
-
     #[test]
     fn open_space_matches_the_gaussian() {
-        let map = open(81);
-        let walk = RandomWalk {
-            sigma_m_s: 0.35,
-            dt_s: 1.0,
-        };
-        let model = MotionModel::new(&map, walk).unwrap_or_else(|e| panic!("{e}"));
+        let map = FilterMap::from_mask(geom(81, 81), vec![false; 81 * 81]);
+        let model = MotionModel::new(&map, WALK).unwrap_or_else(|e| panic!("{e}"));
         let mut g = delta(&map, 40, 40);
-        let mut scratch = vec![0.0; map.geom.len()];
+        let mut scratch = model.scratch();
         let steps = 4;
         for _ in 0..steps {
             model.predict(&mut g, &mut scratch);
         }
         let s2 = steps as f64 * 3.5f64.powi(2);
-        let var = variance_x(&g, 40.0);
-        assert!((var / s2 - 1.0).abs() < 0.01, "variance {var} vs {s2}");
+        let (mut var_x, mut var_y) = (0.0, 0.0);
+        for (i, &v) in g.cells().iter().enumerate() {
+            var_x += v as f64 * ((i % 81) as f64 - 40.0).powi(2);
+            var_y += v as f64 * ((i / 81) as f64 - 40.0).powi(2);
+        }
+        assert!((var_x / s2 - 1.0).abs() < 0.01, "variance x {var_x} vs {s2}");
+        assert!((var_y / s2 - 1.0).abs() < 0.01, "variance y {var_y} vs {s2}");
         // L1 distance to the analytic Gaussian sampled at cell centres.
         let mut analytic: Vec<f64> = (0..map.geom.len())
             .map(|i| {
@@ -199,23 +300,10 @@ mod tests {
         for r in 0..n {
             blocked[r * n + 20] = true;
         }
-        let geom = GridGeometry {
-            width: n,
-            height: n,
-            resolution_m: 0.1,
-            origin_m: [0.0, 0.0],
-        };
-        let map = FilterMap::from_mask(geom, blocked);
-        let model = MotionModel::new(
-            &map,
-            RandomWalk {
-                sigma_m_s: 0.35,
-                dt_s: 1.0,
-            },
-        )
-        .unwrap_or_else(|e| panic!("{e}"));
+        let map = FilterMap::from_mask(geom(n, n), blocked);
+        let model = MotionModel::new(&map, WALK).unwrap_or_else(|e| panic!("{e}"));
         let mut g = delta(&map, 19, 20);
-        let mut scratch = vec![0.0; n * n];
+        let mut scratch = model.scratch();
         for _ in 0..50 {
             let before = sum_f64(g.cells());
             model.apply(g.cells_mut(), &mut scratch);
@@ -225,6 +313,54 @@ mod tests {
         for r in 0..n {
             for c in 20..n {
                 assert_eq!(g.cells()[r * n + c], 0.0, "mass crossed the wall at ({c}, {r})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_avx2_build_gives_the_same_bits() {
+        let taps: Vec<f32> = (0..25).map(|i| 1.0 / (1.0 + i as f32)).collect();
+        for n in [1, 3, 31, 32, 33, 100] {
+            let mut pad = vec![0.0f32; n + taps.len() + 2 * BLOCK_AVX2];
+            for (i, p) in pad.iter_mut().enumerate().skip(12).take(n) {
+                *p = (i as f32 * 0.37).sin().abs();
+            }
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            convolve(&pad, &taps, &mut a, false);
+            convolve(&pad, &taps, &mut b, std::arch::is_x86_feature_detected!("avx2"));
+            assert_eq!(a, b, "run of {n}");
+        }
+    }
+
+    #[test]
+    fn equals_the_tabulated_matrices_on_a_cluttered_map() {
+        // A non-square map with scattered obstacles, runs of every length, and mass on blocked cells
+        // (which both forms must drop).
+        let (w, h) = (53, 37);
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as f64 / (1u64 << 31) as f64
+        };
+        let blocked: Vec<bool> = (0..w * h).map(|_| next() < 0.2).collect();
+        let map = FilterMap::from_mask(geom(w, h), blocked);
+        let fast = MotionModel::new(&map, WALK).unwrap_or_else(|e| panic!("{e}"));
+        let reference = TabulatedMotion::new(&map, WALK).unwrap_or_else(|e| panic!("{e}"));
+        let cells: Vec<f32> = (0..w * h).map(|_| next() as f32).collect();
+        let (mut a, mut b) = (cells.clone(), cells);
+        let mut scratch = fast.scratch();
+        let mut flat = vec![0.0; w * h];
+        for _ in 0..5 {
+            fast.apply(&mut a, &mut scratch);
+            reference.apply(&mut b, &mut flat);
+        }
+        let scale = b.iter().fold(0.0f32, |m, &v| m.max(v));
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!((x - y).abs() <= 1e-5 * scale, "cell {i}: {x} vs {y}");
+            if map.blocked()[i] {
+                assert_eq!(*x, 0.0, "mass left on blocked cell {i}");
             }
         }
     }

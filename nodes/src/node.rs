@@ -17,7 +17,7 @@ use crate::detection::{DetectionModel, Footprint};
 use crate::filter_map::FilterMap;
 use crate::grid::DensityGrid;
 use crate::legs::{LegDetector, LegDetectorConfig};
-use crate::motion::MotionModel;
+use crate::motion::{MotionModel, MotionScratch};
 use crate::planner::HeadingPlanner;
 use crate::setup;
 
@@ -69,7 +69,7 @@ pub struct SearchNode {
     next_prior: DensityGrid,
     next_prior_valid: bool,
     incoming: DensityGrid,
-    scratch: Vec<f32>,
+    scratch: MotionScratch,
     pub pose: Pose2,
     pub detected_now: bool,
     pub first_detection_cycle: Option<u64>,
@@ -146,7 +146,7 @@ impl SearchNode {
             next_prior: prior.clone(),
             next_prior_valid: false,
             incoming: prior.clone(),
-            scratch: vec![0.0; n],
+            scratch: motion.scratch(),
             grid: prior,
             pose: Pose2::new(r.start[0], r.start[1], r.start[2].to_radians()),
             detected_now: false,

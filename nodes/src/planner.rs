@@ -7,6 +7,7 @@ use crate::detection::{DetectionModel, Footprint};
 use crate::filter_map::FilterMap;
 use crate::grid::DensityGrid;
 use crate::lookahead::{Lookahead, LookaheadConfig};
+use crate::sweep::HeadingSweep;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlatformModel {
@@ -57,6 +58,8 @@ pub struct HeadingPlanner {
     pub horizon_steps: usize,
     /// Per-cell probability of missing the target over the horizon; one outside the last evaluation.
     miss: Vec<f32>,
+    /// One-step scoring of every heading from one position, set up by `prepare`.
+    sweep: HeadingSweep,
 }
 
 impl HeadingPlanner {
@@ -72,6 +75,7 @@ impl HeadingPlanner {
             lookahead: None,
             horizon_steps: 1,
             miss: vec![1.0; map.geom.len()],
+            sweep: HeadingSweep::new(model, map),
         }
     }
 
@@ -90,7 +94,7 @@ impl HeadingPlanner {
         u: f64,
     ) -> f64 {
         if self.horizon_steps == 1 {
-            return self.detection_utility(model, map, predicted, pose, u);
+            return self.sweep.utility(pose.heading_rad + u * self.platform.dt_s);
         }
         let p = self.platform;
         let w = self.geom.width;
@@ -154,7 +158,21 @@ impl HeadingPlanner {
         })
     }
 
-    /// J(u) for one candidate, or None when its arc is not clear.
+    /// Sets up scoring for a robot at `pose` with `predicted` as the estimate; `plan` does it itself.
+    pub fn prepare(&mut self, model: &DetectionModel, map: &FilterMap, predicted: &DensityGrid, pose: &Pose2) {
+        if let Some(la) = &mut self.lookahead {
+            la.update(predicted, pose);
+        }
+        if self.horizon_steps == 1 {
+            let p = self.platform;
+            let straight = pose.advance_arc(p.speed_m_s, 0.0, p.dt_s);
+            self.sweep
+                .prepare(model, map, predicted, &straight, p.max_rate_rad_s * p.dt_s);
+        }
+    }
+
+    /// J(u) for one candidate, or None when its arc is not clear; after `prepare` for this pose and
+    /// estimate.
     pub fn utility(
         &mut self,
         model: &DetectionModel,
@@ -181,7 +199,8 @@ impl HeadingPlanner {
         )
     }
 
-    /// The one-step detection probability alone (eq. 11), without any lookahead term.
+    /// The one-step detection probability alone (eq. 11), without any lookahead term, evaluated exactly
+    /// at the arc's end.
     pub fn detection_utility(
         &mut self,
         model: &DetectionModel,
@@ -197,9 +216,7 @@ impl HeadingPlanner {
     }
 
     pub fn plan(&mut self, model: &DetectionModel, map: &FilterMap, predicted: &DensityGrid, pose: &Pose2) -> Plan {
-        if let Some(la) = &mut self.lookahead {
-            la.update(predicted, pose);
-        }
+        self.prepare(model, map, predicted, pose);
         let u_max = self.platform.max_rate_rad_s;
         let n = self.coarse;
         let step = 2.0 * u_max / (n - 1) as f64;

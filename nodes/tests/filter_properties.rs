@@ -34,7 +34,7 @@ fn a_thousand_predictions_conserve_mass_and_keep_walls_empty() {
     let (c, r) = map.geom.cell_of(1.0, 9.0).unwrap_or((0, 0));
     w[r * map.geom.width + c] = 1.0;
     let mut g = DensityGrid::from_weights(map.geom, w);
-    let mut scratch = vec![0.0; map.geom.len()];
+    let mut scratch = model.scratch();
     for _ in 0..1000 {
         let before = sum_f64(g.cells());
         model.apply(g.cells_mut(), &mut scratch);
@@ -59,7 +59,7 @@ fn an_hour_of_search_keeps_the_identities() {
     let det = DetectionModel::default();
     let mut fp = Footprint::new(&det, &map);
     let mut g = uniform(&map);
-    let mut scratch = vec![0.0; map.geom.len()];
+    let mut scratch = model.scratch();
     let mut pk_prev = g.pk();
     let mut pose = Pose2::new(2.0, 7.0, 0.0);
     for k in 0..3600 {
@@ -205,7 +205,7 @@ fn decentralized_equals_centralized_with_a_moving_target() {
     let prior = uniform(&map);
     let mut net = network(&prior);
     let mut central = prior.clone();
-    let mut scratch = vec![0.0; map.geom.len()];
+    let mut scratch = model.scratch();
     for step in 0..20 {
         model.predict(&mut central, &mut scratch);
         for node in net.iter_mut() {
@@ -268,6 +268,20 @@ fn planner_utility_is_bounded_and_arcs_are_clear() {
             }
         }
     }
+    // Scoring from the straight arc's end is within 3% of eq. 11 evaluated at each arc's own end.
+    for (x, y, th) in [(2.0, 7.0, 0.0), (8.0, 7.0, 1.57), (6.5, 9.0, -1.0), (1.0, 12.9, 3.0)] {
+        let pose = Pose2::new(x, y, th);
+        planner.prepare(&det, &map, &g, &pose);
+        for u in [-0.349, -0.2, 0.0, 0.1, 0.349] {
+            if let Some(j) = planner.utility(&det, &map, &g, &pose, u) {
+                let exact = planner.detection_utility(&det, &map, &g, &pose, u);
+                assert!(
+                    (j - exact).abs() <= 0.03 * exact + 1e-9,
+                    "J({u}) {j} vs exact {exact} at {pose:?}"
+                );
+            }
+        }
+    }
     // Facing a wall at close range: going straight on is not clear.
     let pose = Pose2::new(15.4, 7.0, 0.0);
     assert!(!planner.arc_is_clear(&pose, 0.0));
@@ -282,6 +296,8 @@ fn a_longer_horizon_sees_at_least_as_much_and_never_more_than_there_is() {
     let mut three = HeadingPlanner::new(PlatformModel::default(), &det, &map).with_horizon(3);
     for (x, y, th) in [(2.0, 7.0, 0.0), (8.0, 7.0, 1.57), (6.5, 10.0, -1.0)] {
         let pose = Pose2::new(x, y, th);
+        one.prepare(&det, &map, &g, &pose);
+        three.prepare(&det, &map, &g, &pose);
         for u in [-0.3, 0.0, 0.2] {
             let j1 = one.utility(&det, &map, &g, &pose, u);
             let j3 = three.utility(&det, &map, &g, &pose, u);

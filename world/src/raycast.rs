@@ -47,8 +47,20 @@ impl GridGeometry {
         angle_rad: f64,
         max_range_m: f64,
     ) -> f64 {
+        self.cast_dir(blocked, x_m, y_m, [angle_rad.cos(), angle_rad.sin()], max_range_m)
+    }
+
+    /// `cast` along a unit direction vector, for callers that step through angles without trigonometry.
+    pub fn cast_dir(
+        &self,
+        blocked: impl Fn(usize, usize) -> bool,
+        x_m: f64,
+        y_m: f64,
+        dir: [f64; 2],
+        max_range_m: f64,
+    ) -> f64 {
         let res = self.resolution_m;
-        let (dx, dy) = (angle_rad.cos(), angle_rad.sin());
+        let [dx, dy] = dir;
         let gx = (x_m - self.origin_m[0]) / res;
         let gy = (y_m - self.origin_m[1]) / res;
         let (w, h) = (self.width as i64, self.height as i64);
