@@ -167,7 +167,26 @@ struct NodeReport {
     rt: asn_runtime::rt::RtReport,
     cpu_s: f64,
     max_rss_mb: f64,
+    /// This process's share of the pages it maps (shared pages split among their users) and its
+    /// private pages, at the end of the run.
+    pss_mb: f64,
+    private_mb: f64,
     executor: asn_runtime::stage::ExecutorReport,
+}
+
+/// (PSS, private) in MB from /proc/self/smaps_rollup; zeros where the kernel does not provide it.
+fn memory_shares() -> (f64, f64) {
+    let text = std::fs::read_to_string("/proc/self/smaps_rollup").unwrap_or_default();
+    let kb = |key: &str| -> f64 {
+        text.lines()
+            .filter_map(|l| l.strip_prefix(key))
+            .filter_map(|rest| rest.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .sum()
+    };
+    (
+        kb("Pss:") / 1024.0,
+        (kb("Private_Clean:") + kb("Private_Dirty:")) / 1024.0,
+    )
 }
 
 /// CPU seconds and peak resident memory of this process.
@@ -220,6 +239,8 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
         rt,
         cpu_s: usage().0,
         max_rss_mb: usage().1,
+        pss_mb: memory_shares().0,
+        private_mb: memory_shares().1,
         executor: ex.report(),
     };
     let dir = a.role.out.join("nodes");

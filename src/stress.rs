@@ -168,6 +168,7 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
     let sim = read(&out.join("sim.json"));
     let (mut cycle, mut wake) = (LatencyHistogram::new(), LatencyHistogram::new());
     let (mut misses, mut overruns, mut cycles, mut cpu_s, mut rss, mut msgs, mut bytes) = (0, 0, 0, 0.0, 0.0, 0, 0);
+    let (mut pss, mut private) = (0.0, 0.0);
     let mut pks = Vec::new();
     for r in &s.robots {
         let n = read(&out.join("nodes").join(format!("{}.json", r.name)));
@@ -183,6 +184,8 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         cycles += ex["cycles"].as_u64().unwrap_or(0);
         cpu_s += n["cpu_s"].as_f64().unwrap_or(0.0);
         rss += n["max_rss_mb"].as_f64().unwrap_or(0.0);
+        pss += n["pss_mb"].as_f64().unwrap_or(0.0);
+        private += n["private_mb"].as_f64().unwrap_or(0.0);
         msgs += n["messages_sent"].as_u64().unwrap_or(0);
         bytes += n["bytes_sent"].as_u64().unwrap_or(0);
         if let Some(pk) = n["pk_final"].as_f64() {
@@ -202,6 +205,7 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         "startup_s": ready.saturating_sub(t0_ns) as f64 / 1e9,
         "cpu_percent": 100.0 * cpu_s / wall_s.max(1e-9),
         "rss_mb_total": rss, "rss_mb_per_node": rss / a.nodes as f64,
+        "pss_mb_per_node": pss / a.nodes as f64, "private_mb_per_node": private / a.nodes as f64,
         "shm_mb": sim["shm_mb"].as_f64().unwrap_or(0.0),
         "messages_sent": msgs, "bytes_sent": bytes,
         "pk_spread": if spread.is_finite() { spread } else { 0.0 },
@@ -222,11 +226,13 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         ms(c.max_us)
     );
     println!(
-        "  start-up {:.1} s  CPU {:.0}%  RSS {:.0} MB ({:.1} MB/node)  shm {:.1} MB",
+        "  start-up {:.1} s  CPU {:.0}%  RSS {:.0} MB ({:.1} MB/node; PSS {:.1}, private {:.1})  shm {:.1} MB",
         report["startup_s"].as_f64().unwrap_or(0.0),
         report["cpu_percent"].as_f64().unwrap_or(0.0),
         rss,
         rss / a.nodes as f64,
+        pss / a.nodes as f64,
+        private / a.nodes as f64,
         report["shm_mb"].as_f64().unwrap_or(0.0)
     );
     println!("outputs in {}", out.display());

@@ -3,8 +3,6 @@
 //! shared estimate with the most reachable mass (mass within sensor range, discounted by distance) and
 //! keeps a geodesic distance field to it; the planner adds progress along that field to eq. 11.
 
-use std::collections::VecDeque;
-
 use asn_world::{GridGeometry, Pose2};
 
 use crate::grid::DensityGrid;
@@ -36,7 +34,9 @@ pub struct Lookahead {
     integral: Vec<f64>,
     /// Geodesic distance to the target in chamfer units (2 per straight cell, 3 per diagonal).
     dist: Vec<u32>,
-    buckets: [VecDeque<usize>; 4],
+    /// Dial's buckets as stacks: any order within a bucket is fine (all entries share one distance),
+    /// and a stack only ever touches as much memory as its deepest frontier.
+    buckets: [Vec<usize>; 4],
     pub target: Option<usize>,
     pub target_mass: f64,
 }
@@ -53,7 +53,7 @@ impl Lookahead {
             passable,
             integral: vec![0.0; (geom.width + 1) * (geom.height + 1)],
             dist: vec![FAR; n],
-            buckets: std::array::from_fn(|_| VecDeque::with_capacity(n)),
+            buckets: std::array::from_fn(|_| Vec::with_capacity(n)),
             target: None,
             target_mass: 0.0,
         }
@@ -117,12 +117,12 @@ impl Lookahead {
         self.dist.iter_mut().for_each(|d| *d = FAR);
         self.buckets.iter_mut().for_each(|b| b.clear());
         self.dist[target] = 0;
-        self.buckets[0].push_back(target);
+        self.buckets[0].push(target);
         let mut current = 0u32;
         let mut empty_rounds = 0;
         while empty_rounds < 4 {
             let slot = (current % 4) as usize;
-            let Some(i) = self.buckets[slot].pop_front() else {
+            let Some(i) = self.buckets[slot].pop() else {
                 current += 1;
                 empty_rounds += 1;
                 continue;
@@ -150,7 +150,7 @@ impl Lookahead {
                 let nd = current + cost;
                 if self.passable[j] && nd < self.dist[j] {
                     self.dist[j] = nd;
-                    self.buckets[(nd % 4) as usize].push_back(j);
+                    self.buckets[(nd % 4) as usize].push(j);
                 }
             }
         }

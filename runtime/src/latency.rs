@@ -10,7 +10,8 @@ const MAX_NS: u64 = 60_000_000_000;
 
 #[derive(Debug, Clone)]
 pub struct LatencyHistogram {
-    hist: Histogram<u64>,
+    /// u32 counts: half the memory of u64, and 4 billion samples per bucket is over a century at 1 Hz.
+    hist: Histogram<u32>,
 }
 
 /// The figures users read, in microseconds.
@@ -84,14 +85,16 @@ impl LatencyHistogram {
     pub fn counts(&self) -> Vec<(u64, u64)> {
         self.hist
             .iter_recorded()
-            .map(|v| (v.value_iterated_to(), v.count_at_value()))
+            .map(|v| (v.value_iterated_to(), u64::from(v.count_at_value())))
             .collect()
     }
 
     pub fn from_counts(counts: &[(u64, u64)]) -> Self {
         let mut h = Self::new();
         for &(v, c) in counts {
-            let _ = h.hist.record_n(v.clamp(1, MAX_NS), c);
+            let _ = h
+                .hist
+                .record_n(v.clamp(1, MAX_NS), u32::try_from(c).unwrap_or(u32::MAX));
         }
         h
     }

@@ -59,7 +59,13 @@ impl Transport {
     pub fn new(run_prefix: &str, participant: &str) -> Result<Self, TransportError> {
         init_logging();
         let name = NodeName::new(&format!("{run_prefix}/{participant}")).map_err(|e| err("node name", e))?;
+        let mut config = Config::global_config().clone();
+        // Room for connections of publishers that went away while their samples were still held. The
+        // default (128) costs each subscriber half a megabyte of heap; our subscribers hold at most
+        // two samples and publishers live as long as the run.
+        config.defaults.publish_subscribe.subscriber_expired_connection_buffer = 4;
         let node = NodeBuilder::new()
+            .config(&config)
             .name(&name)
             // The process decides how to stop; iceoryx2 should not swallow Ctrl-C for it.
             .signal_handling_mode(SignalHandlingMode::Disabled)
