@@ -25,6 +25,8 @@ const LIMITS: Limits = Limits {
     max_subscribers: 1,
     max_nodes: 2,
     buffer: 4,
+    max_held: 2,
+    max_loaned: 2,
 };
 
 #[derive(Subcommand)]

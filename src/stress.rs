@@ -45,10 +45,12 @@ pub struct StressArgs {
     pub rt: RtArgs,
 }
 
-/// Resident memory a node needs (measured: faer transition, grids, planner tables), with margin.
-const NODE_MB: f64 = 30.0;
-/// Shared memory per node: its grid publishers (one per tree edge) and its robot's services.
-const NODE_SHM_MB: f64 = 1.0;
+/// Memory a node needs beyond the pages it shares with the others: measured 3.1 MB private on the
+/// office grid (89.6 KB) and 4.7 MB on the depot grid (186 KB), so about 1.5 MB plus 18 grids;
+/// estimated here with margin.
+fn node_mb(grid_mb: f64) -> f64 {
+    4.0 + 30.0 * grid_mb
+}
 
 fn available_mb(field: &str) -> Option<f64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
@@ -61,7 +63,7 @@ fn available_mb(field: &str) -> Option<f64> {
 }
 
 /// Refuses, before starting anything, a size the machine cannot hold; says which limit and the figure.
-fn check_limits(n: usize) -> Result<(), UserError> {
+fn check_limits(n: usize, grid_mb: f64) -> Result<(), UserError> {
     use nix::sys::resource::{Resource, getrlimit};
     let need_procs = (n as u64 + 2) * 3 + 64;
     if let Ok((soft, _)) = getrlimit(Resource::RLIMIT_NPROC)
@@ -79,17 +81,19 @@ fn check_limits(n: usize) -> Result<(), UserError> {
             "stress: {n} nodes need about {need_fds} file descriptors in the launcher (RLIMIT_NOFILE), the limit is {soft}; raise it with `ulimit -n`"
         )));
     }
-    let need_mb = n as f64 * NODE_MB;
+    let each = node_mb(grid_mb);
+    let need_mb = n as f64 * each;
     if let Some(avail) = available_mb("MemAvailable:")
         && avail < need_mb
     {
         return Err(UserError(format!(
-            "stress: {n} nodes need about {need_mb:.0} MB of memory ({NODE_MB} MB each), {avail:.0} MB is available"
+            "stress: {n} nodes need about {need_mb:.0} MB of memory ({each:.1} MB each), {avail:.0} MB is available"
         )));
     }
     if let Ok(st) = nix::sys::statvfs::statvfs("/dev/shm") {
         let free_mb = st.blocks_available() as f64 * st.fragment_size() as f64 / 1e6;
-        let need = n as f64 * NODE_SHM_MB;
+        // Four grids per directed tree edge (see GRID_LIMITS), with room for the small robot services.
+        let need = (8 * n) as f64 * grid_mb * 1.25;
         if free_mb < need {
             return Err(UserError(format!(
                 "stress: {n} nodes need about {need:.0} MB in /dev/shm, {free_mb:.0} MB is free"
@@ -114,7 +118,6 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
             a.rate
         )));
     }
-    check_limits(a.nodes)?;
     let o = Overrides {
         seed: Some(a.seed),
         duration_s: Some(a.duration),
@@ -144,6 +147,8 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         resolved?
     };
     s.clock = ClockMode::Realtime;
+    let (_, fm) = asn_nodes::setup::maps(&s).map_err(UserError)?;
+    check_limits(a.nodes, fm.geom.len() as f64 * 4.0 / 1e6)?;
     let out = a
         .out
         .clone()

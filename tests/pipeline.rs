@@ -21,6 +21,8 @@ const LIMITS: Limits = Limits {
     max_subscribers: 2,
     max_nodes: 4,
     buffer: 16,
+    max_held: 2,
+    max_loaned: 2,
 };
 
 struct Producer {

@@ -25,8 +25,15 @@ pub type GridPublisher = Publisher<Ipc, [f32], GridHeader>;
 pub type GridSubscriber = Subscriber<Ipc, [f32], GridHeader>;
 
 /// Grid channels hold one sample in flight and one being read.
+/// Grid channels: two queued (a reader that skipped a cycle loses nothing), one held, one loaned:
+/// four grids of shared memory per directed channel.
 pub const GRID_LIMITS: Limits = Limits::one_to_one(2);
-pub const ROBOT_LIMITS: Limits = Limits::one_to_one(2);
+/// Robot services (scan, pose, cmd, observation): small samples; a reader keeps the newest while
+/// checking for a newer one, so it holds two. The simulator declares the same figures.
+pub const ROBOT_LIMITS: Limits = Limits {
+    max_held: 2,
+    ..Limits::one_to_one(2)
+};
 
 /// A leg centre closer than this to a mapped obstacle is taken for furniture.
 const STATIC_CLEARANCE_M: f64 = 0.1;

@@ -136,12 +136,16 @@ pub fn control_limits(participants: usize) -> (Limits, Limits) {
         max_subscribers: participants + 1,
         max_nodes: participants + 2,
         buffer: 4,
+        max_held: 2,
+        max_loaned: 2,
     };
     let done = Limits {
         max_publishers: participants + 1,
         max_subscribers: 1,
         max_nodes: participants + 2,
         buffer: 4,
+        max_held: 2,
+        max_loaned: 2,
     };
     (tick, done)
 }

@@ -30,15 +30,22 @@ pub struct Limits {
     pub max_nodes: usize,
     /// Samples queued per subscriber.
     pub buffer: usize,
+    /// Samples a subscriber holds at once, and a publisher loans at once. With the buffer they size
+    /// the publisher's shared memory: subscribers x (buffer + held) + loaned samples.
+    pub max_held: usize,
+    pub max_loaned: usize,
 }
 
 impl Limits {
+    /// One publisher, one subscriber holding at most one sample: buffer + 2 samples of shared memory.
     pub const fn one_to_one(buffer: usize) -> Self {
         Self {
             max_publishers: 1,
-            max_subscribers: 2,
+            max_subscribers: 1,
             max_nodes: 4,
             buffer,
+            max_held: 1,
+            max_loaned: 1,
         }
     }
 }
@@ -97,6 +104,7 @@ impl Transport {
             .max_subscribers(limits.max_subscribers)
             .max_nodes(limits.max_nodes)
             .subscriber_max_buffer_size(limits.buffer)
+            .subscriber_max_borrowed_samples(limits.max_held)
             .history_size(0)
             .open_or_create()
             .map_err(|e| err(what, e))
@@ -115,6 +123,7 @@ impl Transport {
             .max_subscribers(limits.max_subscribers)
             .max_nodes(limits.max_nodes)
             .subscriber_max_buffer_size(limits.buffer)
+            .subscriber_max_borrowed_samples(limits.max_held)
             .history_size(0)
             .open_or_create()
             .map_err(|e| err(what, e))
@@ -126,7 +135,10 @@ impl Transport {
         limits: Limits,
     ) -> Result<Publisher<Ipc, T, ()>, TransportError> {
         let svc = self.typed_service::<T>(what, limits)?;
-        svc.publisher_builder().create().map_err(|e| err(what, e))
+        svc.publisher_builder()
+            .max_loaned_samples(limits.max_loaned)
+            .create()
+            .map_err(|e| err(what, e))
     }
 
     pub fn subscriber<T: Debug + Copy + ZeroCopySend + 'static>(
@@ -151,6 +163,7 @@ impl Transport {
         let svc = self.slice_service::<H>(what, limits)?;
         svc.publisher_builder()
             .initial_max_slice_len(len)
+            .max_loaned_samples(limits.max_loaned)
             .create()
             .map_err(|e| err(what, e))
     }

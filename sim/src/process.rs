@@ -20,7 +20,12 @@ use serde::Serialize;
 use crate::person::Person;
 use crate::world::SimWorld;
 
-pub const ROBOT_LIMITS: Limits = Limits::one_to_one(2);
+/// Robot services (scan, pose, cmd, observation): small samples; a reader keeps the newest while
+/// checking for a newer one, so it holds two. The simulator declares the same figures.
+pub const ROBOT_LIMITS: Limits = Limits {
+    max_held: 2,
+    ..Limits::one_to_one(2)
+};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SimReport {
