@@ -104,6 +104,10 @@ fn place_robots(
             break;
         }
         if !placed {
+            // Random placement jams at about half the density a lattice reaches; try the lattice.
+            if let Some(lattice) = lattice_poses(map, names, radius_m, spacing_m, &mut rng) {
+                return Ok(lattice);
+            }
             return Err(UserError(format!(
                 "{}: found no free start pose for robot `{name}` ({} robots may not fit)",
                 map.source.display(),
@@ -112,4 +116,44 @@ fn place_robots(
         }
     }
     Ok(out)
+}
+
+/// Start poses on a square lattice of `spacing_m` over the free space, in a seeded random order;
+/// None when even the lattice has too few free points.
+fn lattice_poses(
+    map: &OccupancyMap,
+    names: &[String],
+    radius_m: f64,
+    spacing_m: f64,
+    rng: &mut StdRng,
+) -> Option<Vec<RobotConfig>> {
+    use rand::seq::SliceRandom;
+    let margin = radius_m + 0.3f64.min(spacing_m - 2.0 * radius_m).max(0.02);
+    let (nx, ny) = (
+        (map.width_m() / spacing_m) as usize,
+        (map.height_m() / spacing_m) as usize,
+    );
+    let mut points: Vec<(f64, f64)> = (0..nx * ny)
+        .map(|i| {
+            let x = map.origin_m[0] + (0.5 + (i % nx) as f64) * spacing_m;
+            let y = map.origin_m[1] + (0.5 + (i / nx) as f64) * spacing_m;
+            (x, y)
+        })
+        .filter(|&(x, y)| asn_sim::person::body_fits(map, x, y, margin))
+        .collect();
+    if points.len() < names.len() {
+        return None;
+    }
+    points.shuffle(rng);
+    Some(
+        names
+            .iter()
+            .zip(points)
+            .map(|(name, (x, y))| RobotConfig {
+                name: name.clone(),
+                start: [x, y, rng.random_range(-180.0..180.0)],
+                speed_m_s: None,
+            })
+            .collect(),
+    )
 }

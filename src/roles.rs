@@ -172,6 +172,45 @@ struct NodeReport {
     pss_mb: f64,
     private_mb: f64,
     executor: asn_runtime::stage::ExecutorReport,
+    /// Wall and CPU milliseconds of each start-up step, in order, and the peak RSS after it: where a
+    /// slow or heavy start goes.
+    startup_ms: Vec<(&'static str, f64, f64, f64)>,
+}
+
+/// Laps of a stopwatch started when the process began its start-up: (step, wall ms, CPU ms, peak
+/// RSS MB).
+struct StartupTimes {
+    last: (std::time::Instant, f64),
+    laps: Vec<(&'static str, f64, f64, f64)>,
+}
+
+fn process_cpu_ms() -> f64 {
+    use nix::time::{ClockId, clock_gettime};
+    clock_gettime(ClockId::CLOCK_PROCESS_CPUTIME_ID)
+        .map(|t| t.tv_sec() as f64 * 1e3 + t.tv_nsec() as f64 * 1e-6)
+        .unwrap_or(0.0)
+}
+
+impl Default for StartupTimes {
+    fn default() -> Self {
+        Self {
+            last: (std::time::Instant::now(), process_cpu_ms()),
+            laps: Vec::new(),
+        }
+    }
+}
+
+impl StartupTimes {
+    fn lap(&mut self, step: &'static str) {
+        let now = (std::time::Instant::now(), process_cpu_ms());
+        self.laps.push((
+            step,
+            (now.0 - self.last.0).as_secs_f64() * 1e3,
+            now.1 - self.last.1,
+            usage().1,
+        ));
+        self.last = now;
+    }
 }
 
 /// (PSS, private) in MB from /proc/self/smaps_rollup; zeros where the kernel does not provide it.
@@ -189,20 +228,33 @@ fn memory_shares() -> (f64, f64) {
     )
 }
 
-/// CPU seconds and peak resident memory of this process.
+/// CPU seconds and peak resident memory of this process. The peak is the kernel's high-water mark
+/// of this program's own address space (VmHWM): getrusage's figure survives exec and so would count
+/// the launcher's memory at the fork.
 fn usage() -> (f64, f64) {
     use nix::sys::resource::{UsageWho, getrusage};
+    let hwm_mb = std::fs::read_to_string("/proc/self/status").ok().and_then(|t| {
+        t.lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .map(|kb| kb / 1024.0)
+    });
     getrusage(UsageWho::RUSAGE_SELF)
         .map(|u| {
             let secs = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
-            (secs(u.user_time()) + secs(u.system_time()), u.max_rss() as f64 / 1024.0)
+            (
+                secs(u.user_time()) + secs(u.system_time()),
+                hwm_mb.unwrap_or(u.max_rss() as f64 / 1024.0),
+            )
         })
-        .unwrap_or((0.0, 0.0))
+        .unwrap_or((0.0, hwm_mb.unwrap_or(0.0)))
 }
 
 pub fn node(a: NodeArgs) -> Result<u8, UserError> {
     let stop = asn_runtime::signals::install_stop_handler();
+    let mut startup = StartupTimes::default();
     let s = Scenario::load(&a.role.config)?;
+    startup.lap("scenario");
     let robot = s
         .robot_index(&a.name)
         .ok_or_else(|| UserError(format!("{}: no robot named `{}`", a.role.config.display(), a.name)))?;
@@ -212,8 +264,11 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
         .position(|p| *p == a.name)
         .ok_or_else(|| UserError(format!("`{}` is not among the participants", a.name)))?;
     let transport = Transport::new(&a.role.run, &a.name)?;
+    startup.lap("transport");
     let mut node = SearchNode::new(&s, robot, &transport, a.monitor).map_err(UserError)?;
+    startup.lap("node");
     let mut clock = LockstepFollower::new(&transport, me as u32, parts.len())?;
+    startup.lap("clock");
     clock.phase_ns = a.phase_ns;
     let rt = asn_runtime::rt::apply(&a.rt.settings()).map_err(UserError)?;
     for w in &rt.warnings {
@@ -223,6 +278,7 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
     let done = Arc::new(AtomicBool::new(false));
     let logger = spawn_event_logger(a.name.clone(), ex.events(), done.clone());
     ex.start(&mut node)?;
+    startup.lap("stages");
     clock.ready()?;
     let result = asn_runtime::run_cycles(&mut ex, &mut node, &mut clock as &mut dyn CycleClock, stop);
     ex.stop(&mut node);
@@ -242,6 +298,7 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
         pss_mb: memory_shares().0,
         private_mb: memory_shares().1,
         executor: ex.report(),
+        startup_ms: startup.laps,
     };
     let dir = a.role.out.join("nodes");
     std::fs::create_dir_all(&dir).map_err(|e| UserError(format!("{}: {e}", dir.display())))?;

@@ -36,6 +36,9 @@ pub struct StressArgs {
     pub map: Option<PathBuf>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Least distance between robots' start positions, in metres.
+    #[arg(long, default_value_t = 0.6)]
+    pub spacing: f64,
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Spread the nodes' phases over the period instead of waking them all at the tick.
@@ -63,7 +66,8 @@ fn available_mb(field: &str) -> Option<f64> {
 }
 
 /// Refuses, before starting anything, a size the machine cannot hold; says which limit and the figure.
-fn check_limits(n: usize, grid_mb: f64) -> Result<(), UserError> {
+/// Process and file limits: known before the scenario (and its robots' places) is worked out.
+fn check_process_limits(n: usize) -> Result<(), UserError> {
     use nix::sys::resource::{Resource, getrlimit};
     let need_procs = (n as u64 + 2) * 3 + 64;
     if let Ok((soft, _)) = getrlimit(Resource::RLIMIT_NPROC)
@@ -81,6 +85,11 @@ fn check_limits(n: usize, grid_mb: f64) -> Result<(), UserError> {
             "stress: {n} nodes need about {need_fds} file descriptors in the launcher (RLIMIT_NOFILE), the limit is {soft}; raise it with `ulimit -n`"
         )));
     }
+    Ok(())
+}
+
+/// Memory and shared memory, which depend on the filter grid's size.
+fn check_memory_limits(n: usize, grid_mb: f64) -> Result<(), UserError> {
     let each = node_mb(grid_mb);
     let need_mb = n as f64 * each;
     if let Some(avail) = available_mb("MemAvailable:")
@@ -118,13 +127,14 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
             a.rate
         )));
     }
+    check_process_limits(a.nodes)?;
     let o = Overrides {
         seed: Some(a.seed),
         duration_s: Some(a.duration),
         realtime: true,
         map: a.map.clone(),
         robots: Some(a.nodes),
-        spacing_m: Some(0.6),
+        spacing_m: Some(a.spacing),
     };
     let mut s: Scenario = {
         let mut s = Scenario::load(&a.scenario)?;
@@ -148,7 +158,7 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
     };
     s.clock = ClockMode::Realtime;
     let (_, fm) = asn_nodes::setup::maps(&s).map_err(UserError)?;
-    check_limits(a.nodes, fm.geom.len() as f64 * 4.0 / 1e6)?;
+    check_memory_limits(a.nodes, fm.geom.len() as f64 * 4.0 / 1e6)?;
     let out = a
         .out
         .clone()

@@ -90,13 +90,16 @@ impl Lookahead {
                 if !self.passable[r * w + c] {
                     continue;
                 }
+                // A little loyalty to the current target, so robots do not dither between two.
+                let loyalty = if self.target == Some(r * w + c) { 1.2 } else { 1.0 };
+                let mass = box_mass(c, r) * loyalty;
+                // The distance discount is at most 1: a box lighter than the best score cannot win.
+                if mass <= best.0 {
+                    continue;
+                }
                 let [x, y] = g.cell_center(c, r);
                 let d = ((x - pose.x_m).powi(2) + (y - pose.y_m).powi(2)).sqrt();
-                let mut score = box_mass(c, r) * (-ln2 * d / self.config.half_distance_m).exp();
-                // A little loyalty to the current target, so robots do not dither between two.
-                if self.target == Some(r * w + c) {
-                    score *= 1.2;
-                }
+                let score = mass * (-ln2 * d / self.config.half_distance_m).exp();
                 if score > best.0 {
                     best = (score, Some(r * w + c));
                 }

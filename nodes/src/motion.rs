@@ -108,7 +108,7 @@ impl Pass {
 const BLOCK: usize = 32;
 const BLOCK_AVX2: usize = 32;
 
-/// `out[j] = Σ_k taps[k] pad[j + k]` in blocks of `B` outputs held in registers across the taps.
+/// `out[j] = Σ_k taps[k] pad[j + k]` (taps symmetric about the centre) in blocks of `B` outputs held in registers across the taps.
 /// `pad` extends at least `B` zeros past the last tap of the last output.
 #[inline(always)]
 fn convolve_in<const B: usize>(pad: &[f32], taps: &[f32], out: &mut [f32]) {
@@ -116,15 +116,20 @@ fn convolve_in<const B: usize>(pad: &[f32], taps: &[f32], out: &mut [f32]) {
     let r = taps.len() / 2;
     // Taps farther than the run is long only ever meet the zero padding.
     let reach = r.min(n - 1);
-    let live = &taps[r - reach..=r + reach];
+    // The kernel is symmetric: one product per pair of taps at ±d.
+    let half = &taps[r..=r + reach];
     let pad = &pad[r - reach..];
     for (jb, chunk) in out.chunks_mut(B).enumerate() {
-        let j = jb * B;
+        let j = jb * B + reach;
         let mut acc = [0.0f32; B];
-        for (k, &t) in live.iter().enumerate() {
-            let p = &pad[j + k..j + k + B];
+        let centre = &pad[j..j + B];
+        for l in 0..B {
+            acc[l] = half[0] * centre[l];
+        }
+        for (d, &t) in half.iter().enumerate().skip(1) {
+            let (lo, hi) = (&pad[j - d..j - d + B], &pad[j + d..j + d + B]);
             for l in 0..B {
-                acc[l] += t * p[l];
+                acc[l] += t * (lo[l] + hi[l]);
             }
         }
         chunk.copy_from_slice(&acc[..chunk.len()]);
@@ -211,25 +216,85 @@ impl MotionModel {
     pub fn apply(&self, cells: &mut [f32], scratch: &mut MotionScratch) {
         let (w, h) = (self.width, self.height);
         self.rows.apply(cells, &self.taps, &mut scratch.pad, self.avx2);
-        transpose(cells, w, h, &mut scratch.transposed);
+        transpose(cells, w, h, &mut scratch.transposed, self.avx2);
         self.cols
             .apply(&mut scratch.transposed, &self.taps, &mut scratch.pad, self.avx2);
-        transpose(&scratch.transposed, h, w, cells);
+        transpose(&scratch.transposed, h, w, cells, self.avx2);
     }
 }
 
 /// `src` is `rows x cols` row-major; `dst` becomes its transpose. Tiled so both sides stay in cache.
-fn transpose(src: &[f32], cols: usize, rows: usize, dst: &mut [f32]) {
+fn transpose(src: &[f32], cols: usize, rows: usize, dst: &mut [f32], avx2: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is only true when the CPU reported the feature (see `MotionModel::new`).
+        return unsafe { transpose_avx2(src, cols, rows, dst) };
+    }
+    let _ = avx2;
+    transpose_tiles(src, cols, rows, dst, 0, 0)
+}
+
+/// The scalar transpose of the rows from `r_from` on, and of the columns from `c_from` on above them.
+fn transpose_tiles(src: &[f32], cols: usize, rows: usize, dst: &mut [f32], r_from: usize, c_from: usize) {
     const T: usize = 16;
-    for r0 in (0..rows).step_by(T) {
-        for c0 in (0..cols).step_by(T) {
-            for r in r0..(r0 + T).min(rows) {
-                for c in c0..(c0 + T).min(cols) {
-                    dst[c * rows + r] = src[r * cols + c];
+    let mut tiles = |rs: std::ops::Range<usize>, cs: std::ops::Range<usize>| {
+        for r0 in rs.clone().step_by(T) {
+            for c0 in cs.clone().step_by(T) {
+                for r in r0..(r0 + T).min(rs.end) {
+                    for c in c0..(c0 + T).min(cs.end) {
+                        dst[c * rows + r] = src[r * cols + c];
+                    }
+                }
+            }
+        }
+    };
+    tiles(r_from..rows, 0..cols);
+    tiles(0..r_from, c_from..cols);
+}
+
+/// 8 x 8 blocks in registers (a pure data move, so the bits equal the scalar version's); the
+/// ragged edges go through the scalar loop.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn transpose_avx2(src: &[f32], cols: usize, rows: usize, dst: &mut [f32]) {
+    use std::arch::x86_64::*;
+    assert!(src.len() >= rows * cols && dst.len() >= rows * cols);
+    let (rb, cb) = (rows / 8 * 8, cols / 8 * 8);
+    for r0 in (0..rb).step_by(8) {
+        for c0 in (0..cb).step_by(8) {
+            // SAFETY: rows r0..r0+8 and columns c0..c0+8 lie inside both slices (asserted above).
+            unsafe {
+                let row = |i: usize| _mm256_loadu_ps(src.as_ptr().add((r0 + i) * cols + c0));
+                let (a0, a1, a2, a3, a4, a5, a6, a7) = (row(0), row(1), row(2), row(3), row(4), row(5), row(6), row(7));
+                let (b0, b1) = (_mm256_unpacklo_ps(a0, a1), _mm256_unpackhi_ps(a0, a1));
+                let (b2, b3) = (_mm256_unpacklo_ps(a2, a3), _mm256_unpackhi_ps(a2, a3));
+                let (b4, b5) = (_mm256_unpacklo_ps(a4, a5), _mm256_unpackhi_ps(a4, a5));
+                let (b6, b7) = (_mm256_unpacklo_ps(a6, a7), _mm256_unpackhi_ps(a6, a7));
+                let c0_ = _mm256_shuffle_ps::<0x44>(b0, b2);
+                let c1_ = _mm256_shuffle_ps::<0xEE>(b0, b2);
+                let c2_ = _mm256_shuffle_ps::<0x44>(b1, b3);
+                let c3_ = _mm256_shuffle_ps::<0xEE>(b1, b3);
+                let c4_ = _mm256_shuffle_ps::<0x44>(b4, b6);
+                let c5_ = _mm256_shuffle_ps::<0xEE>(b4, b6);
+                let c6_ = _mm256_shuffle_ps::<0x44>(b5, b7);
+                let c7_ = _mm256_shuffle_ps::<0xEE>(b5, b7);
+                let out = [
+                    _mm256_permute2f128_ps::<0x20>(c0_, c4_),
+                    _mm256_permute2f128_ps::<0x20>(c1_, c5_),
+                    _mm256_permute2f128_ps::<0x20>(c2_, c6_),
+                    _mm256_permute2f128_ps::<0x20>(c3_, c7_),
+                    _mm256_permute2f128_ps::<0x31>(c0_, c4_),
+                    _mm256_permute2f128_ps::<0x31>(c1_, c5_),
+                    _mm256_permute2f128_ps::<0x31>(c2_, c6_),
+                    _mm256_permute2f128_ps::<0x31>(c3_, c7_),
+                ];
+                for (i, v) in out.into_iter().enumerate() {
+                    _mm256_storeu_ps(dst.as_mut_ptr().add((c0 + i) * rows + r0), v);
                 }
             }
         }
     }
+    transpose_tiles(src, cols, rows, dst, rb, cb)
 }
 
 #[cfg(test)]
@@ -319,7 +384,7 @@ mod tests {
 
     #[test]
     fn the_avx2_build_gives_the_same_bits() {
-        let taps: Vec<f32> = (0..25).map(|i| 1.0 / (1.0 + i as f32)).collect();
+        let taps: Vec<f32> = (0..25).map(|i: i32| 1.0 / (1.0 + (i - 12).abs() as f32)).collect();
         for n in [1, 3, 31, 32, 33, 100] {
             let mut pad = vec![0.0f32; n + taps.len() + 2 * BLOCK_AVX2];
             for (i, p) in pad.iter_mut().enumerate().skip(12).take(n) {
@@ -329,6 +394,19 @@ mod tests {
             convolve(&pad, &taps, &mut a, false);
             convolve(&pad, &taps, &mut b, std::arch::is_x86_feature_detected!("avx2"));
             assert_eq!(a, b, "run of {n}");
+        }
+    }
+
+    #[test]
+    fn the_avx2_transpose_equals_the_scalar_one() {
+        for (cols, rows) in [(8, 8), (53, 37), (16, 9), (7, 20), (160, 140)] {
+            let src: Vec<f32> = (0..cols * rows).map(|i| i as f32).collect();
+            let (mut a, mut b) = (vec![-1.0; cols * rows], vec![-1.0; cols * rows]);
+            transpose(&src, cols, rows, &mut a, false);
+            transpose(&src, cols, rows, &mut b, std::arch::is_x86_feature_detected!("avx2"));
+            assert_eq!(a, b, "{cols} x {rows}");
+            assert_eq!(a[cols * rows - 1], src[cols * rows - 1]);
+            assert_eq!(a[1], src[cols], "{cols} x {rows}");
         }
     }
 

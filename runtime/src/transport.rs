@@ -71,6 +71,12 @@ impl Transport {
         // default (128) costs each subscriber half a megabyte of heap; our subscribers hold at most
         // two samples and publishers live as long as the run.
         config.defaults.publish_subscribe.subscriber_expired_connection_buffer = 4;
+        // Each process checking every other node's liveness when it is born, opens a service or dies
+        // makes a thousand-node start quadratic; the launcher cleans dead nodes once, before and after
+        // the run.
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        config.global.service.cleanup_dead_nodes_on_open = false;
         let node = NodeBuilder::new()
             .config(&config)
             .name(&name)

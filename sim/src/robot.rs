@@ -27,6 +27,8 @@ pub struct SimRobot {
 const FAN_RAYS: usize = 37;
 /// Extra clearance kept around the body while driving.
 const MARGIN_M: f64 = 0.05;
+/// How far the avoidance looks along each ray.
+const CLEARANCE_MAX_M: f64 = 2.5;
 
 impl SimRobot {
     pub fn new(name: &str, pose: Pose2, speed_m_s: f64, radius_m: f64, max_rate_rad_s: f64) -> Self {
@@ -49,6 +51,11 @@ impl SimRobot {
             center: [self.pose.x_m, self.pose.y_m],
             radius_m: self.radius_m,
         }
+    }
+
+    /// How far from its start centre this cycle's avoidance rays and moves can reach.
+    pub fn reach_m(&self, dt_s: f64) -> f64 {
+        CLEARANCE_MAX_M + self.speed_m_s.abs() * dt_s + self.radius_m + MARGIN_M
     }
 
     /// A fresh command for this cycle, or none: the last one is held one cycle, then the robot stops turning and waits.
@@ -100,7 +107,7 @@ impl SimRobot {
         let (mut ahead, mut left, mut right) = (f64::INFINITY, 0.0, 0.0);
         for i in 0..FAN_RAYS {
             let ang = -std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * i as f64 / (FAN_RAYS - 1) as f64;
-            let d = self.clearance(map, others, ang, 2.5);
+            let d = self.clearance(map, others, ang, CLEARANCE_MAX_M);
             let lateral = d * ang.sin();
             if lateral.abs() < r && ang.cos() > 0.0 {
                 ahead = ahead.min((d * ang.cos() - (r * r - lateral * lateral).sqrt()).max(0.0));

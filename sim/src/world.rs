@@ -114,22 +114,26 @@ impl SimWorld {
         })
     }
 
-    /// Bodies other than robot `skip` (its own body does not block its beams).
-    fn bodies_except(&mut self, skip: Option<usize>, with_person: bool) {
+    /// Bodies other than robot `skip` (its own body does not block its beams) that come within
+    /// `reach_m` of its centre: farther ones cannot touch its rays, and skipping them keeps a
+    /// thousand-robot world linear per robot.
+    fn bodies_near(&mut self, skip: usize, reach_m: f64) {
         self.circles.clear();
+        let c = self.robots[skip].pose;
+        let near = |b: &Circle| (b.center[0] - c.x_m).hypot(b.center[1] - c.y_m) <= reach_m + b.radius_m;
         for (i, r) in self.robots.iter().enumerate() {
-            if Some(i) != skip {
+            if i != skip && near(&r.body()) {
                 self.circles.push(r.body());
             }
         }
-        if with_person && let Some(p) = &self.person {
-            self.circles.extend(p.legs());
+        if let Some(p) = &self.person {
+            self.circles.extend(p.legs().into_iter().filter(|b| near(b)));
         }
     }
 
     /// Robot `i`'s scan into `out`.
     pub fn scan(&mut self, i: usize, out: &mut [f32]) {
-        self.bodies_except(Some(i), true);
+        self.bodies_near(i, self.laser.range_max_m);
         let pose = self.robots[i].pose;
         scan(&self.map, &self.laser, &pose, &self.circles, &mut self.rng, out);
     }
@@ -150,7 +154,8 @@ impl SimWorld {
     pub fn step(&mut self, dt_s: f64) {
         for i in 0..self.robots.len() {
             // Robots move in order; each sees the others where they are now.
-            self.bodies_except(Some(i), true);
+            let r = &self.robots[i];
+            self.bodies_near(i, r.reach_m(dt_s));
             let circles = std::mem::take(&mut self.circles);
             self.robots[i].step(&self.map, &circles, dt_s);
             self.circles = circles;

@@ -249,15 +249,25 @@ struct Pixel {
     value: u16,
 }
 
+/// The decoded image; pixels are interpreted one at a time, so a large map is held only once.
 struct Pixels {
     width: usize,
     height: usize,
-    data: Vec<Pixel>,
+    rgba: image::ImageBuffer<image::Rgba<u16>, Vec<u16>>,
+    has_alpha: bool,
 }
 
 impl Pixels {
     fn at(&self, col: usize, row: usize) -> Pixel {
-        self.data[row * self.width + col]
+        let p = self.rgba.get_pixel(col as u32, row as u32);
+        let [r, g, b, a] = p.0.map(|v| v as f64 / 65535.0);
+        let shade = (r + g + b) / 3.0;
+        Pixel {
+            shade,
+            shade_with_alpha: if self.has_alpha { (r + g + b + a) / 4.0 } else { shade },
+            alpha: a,
+            value: (p.0[0] as u32 * 255 / 65535) as u16,
+        }
     }
 }
 
@@ -273,23 +283,12 @@ fn read_image(path: &Path) -> Result<Pixels, MapError> {
     if width == 0 || height == 0 {
         return Err(map_err(path, "map image is empty"));
     }
-    let has_alpha = img.color().has_alpha();
-    let rgba = img.to_rgba16();
-    let data = rgba
-        .pixels()
-        .map(|p| {
-            let [r, g, b, a] = p.0.map(|v| v as f64 / 65535.0);
-            let shade = (r + g + b) / 3.0;
-            let shade_with_alpha = if has_alpha { (r + g + b + a) / 4.0 } else { shade };
-            Pixel {
-                shade,
-                shade_with_alpha,
-                alpha: a,
-                value: (p.0[0] as u32 * 255 / 65535) as u16,
-            }
-        })
-        .collect();
-    Ok(Pixels { width, height, data })
+    Ok(Pixels {
+        width,
+        height,
+        has_alpha: img.color().has_alpha(),
+        rgba: img.to_rgba16(),
+    })
 }
 
 /// The decoder tolerates trailing bytes; ROS maps should not have them, so a size that disagrees with
