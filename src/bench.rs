@@ -33,6 +33,8 @@ const LIMITS: Limits = Limits {
 pub enum BenchCommand {
     /// Transport latency and CPU: asn vs raw iceoryx2 vs TCP loopback.
     Transport(TransportArgs),
+    /// The README's performance table in one run: transport, lockstep speed, scaling, highest rate.
+    All(crate::bench_all::AllArgs),
 }
 
 #[derive(Args)]
@@ -74,7 +76,10 @@ fn summary(h: &LatencyHistogram) -> Value {
 }
 
 pub fn run(cmd: BenchCommand) -> Result<u8, UserError> {
-    let BenchCommand::Transport(a) = cmd;
+    let a = match cmd {
+        BenchCommand::Transport(a) => a,
+        BenchCommand::All(a) => return crate::bench_all::run(a),
+    };
     let exe = std::env::current_exe()?;
     let mut result = serde_json::Map::new();
     result.insert("payload_bytes".into(), json!(CELLS * 4));

@@ -2,6 +2,7 @@
 //! process per robot and a monitor, all over iceoryx2 shared memory.
 
 mod bench;
+mod bench_all;
 mod monitor;
 mod overrides;
 mod pictures;
@@ -38,7 +39,7 @@ enum Command {
     Node(roles::NodeArgs),
     /// The monitor: a centralized reference filter over every node's observations; writes the outputs.
     Monitor(roles::RoleArgs),
-    /// Benchmarks: `asn bench transport [--out FILE]`.
+    /// Benchmarks: `asn bench transport [--out FILE]`, `asn bench all [--out DIR]`.
     Bench {
         #[command(subcommand)]
         what: bench::BenchCommand,

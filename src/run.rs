@@ -174,8 +174,9 @@ pub fn launch(
         }
         args.extend(rt.to_args(i % cpus));
         if stagger {
-            // Phases spread over the first 60% of the period, leaving the rest for the work.
-            let phase = (0.6 * s.period_s * 1e9 * i as f64 / s.robots.len() as f64) as u64;
+            // Phases spread over 90% of the period: the load stays even while the simulator's own
+            // burst of work (all robots' scans, before the tick) holds one core.
+            let phase = (0.9 * s.period_s * 1e9 * i as f64 / s.robots.len() as f64) as u64;
             args.extend(["--phase-ns".into(), phase.to_string()]);
         }
         specs.push(ChildSpec {

@@ -82,6 +82,11 @@ impl Pass {
 
     /// One pass in place; blocked cells come out zero whatever they held.
     fn apply(&self, data: &mut [f32], taps: &[f32], pad: &mut [f32], avx2: bool) {
+        self.apply_from(None, data, taps, pad, avx2)
+    }
+
+    /// One pass from `src` (or from `data` itself) into `data`.
+    fn apply_from(&self, src: Option<&[f32]>, data: &mut [f32], taps: &[f32], pad: &mut [f32], avx2: bool) {
         let r = taps.len() / 2;
         let mut next = 0;
         for &(a, b) in &self.runs {
@@ -89,7 +94,11 @@ impl Pass {
             data[next..a].fill(0.0);
             next = b;
             let n = b - a;
-            let (src, scale) = (&data[a..b], &self.inv_kept[a..b]);
+            let scale = &self.inv_kept[a..b];
+            let src = match src {
+                Some(s) => &s[a..b],
+                None => &data[a..b],
+            };
             let (lead, rest) = pad.split_at_mut(r);
             let (body, rest) = rest.split_at_mut(n);
             lead.fill(0.0);
@@ -204,6 +213,10 @@ impl MotionModel {
     /// Predicts `grid` one step in place.
     pub fn predict(&self, grid: &mut DensityGrid, scratch: &mut MotionScratch) {
         self.apply(grid.cells_mut(), scratch);
+        self.normalise(grid);
+    }
+
+    fn normalise(&self, grid: &mut DensityGrid) {
         let s = sum_f64(grid.cells());
         if s > 0.0 {
             // Only rounding separates s from one: the mass itself is conserved by the transition.
@@ -212,10 +225,23 @@ impl MotionModel {
         }
     }
 
+    /// Predicts `src` (cells of a grid of this map, e.g. a message read in place from shared
+    /// memory) one step into `grid`, with `volume` as its volume: no copy of `src` first.
+    pub fn predict_from(&self, src: &[f32], volume: f64, grid: &mut DensityGrid, scratch: &mut MotionScratch) {
+        self.apply_from(Some(src), grid.cells_mut(), scratch);
+        grid.set_volume(volume);
+        self.normalise(grid);
+    }
+
     /// The raw transition in place: rows, then columns on a transposed copy.
     pub fn apply(&self, cells: &mut [f32], scratch: &mut MotionScratch) {
+        self.apply_from(None, cells, scratch)
+    }
+
+    fn apply_from(&self, src: Option<&[f32]>, cells: &mut [f32], scratch: &mut MotionScratch) {
         let (w, h) = (self.width, self.height);
-        self.rows.apply(cells, &self.taps, &mut scratch.pad, self.avx2);
+        self.rows
+            .apply_from(src, cells, &self.taps, &mut scratch.pad, self.avx2);
         transpose(cells, w, h, &mut scratch.transposed, self.avx2);
         self.cols
             .apply(&mut scratch.transposed, &self.taps, &mut scratch.pad, self.avx2);
@@ -395,6 +421,29 @@ mod tests {
             convolve(&pad, &taps, &mut b, std::arch::is_x86_feature_detected!("avx2"));
             assert_eq!(a, b, "run of {n}");
         }
+    }
+
+    #[test]
+    fn predicting_from_a_slice_equals_copying_then_predicting() {
+        let (w, h) = (41, 23);
+        let blocked: Vec<bool> = (0..w * h).map(|i| i % 7 == 3 || (i / w == 11 && i % w != 20)).collect();
+        let map = FilterMap::from_mask(geom(w, h), blocked);
+        let model = MotionModel::new(
+            &map,
+            RandomWalk {
+                sigma_m_s: 0.35,
+                dt_s: 1.0,
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let src: Vec<f32> = (0..w * h).map(|i| ((i * 37) % 101) as f32 / 5000.0).collect();
+        let mut a = DensityGrid::from_parts(map.geom, src.clone(), 0.7);
+        let mut b = DensityGrid::from_parts(map.geom, vec![0.0; w * h], 0.0);
+        let mut scratch = model.scratch();
+        model.predict(&mut a, &mut scratch);
+        model.predict_from(&src, 0.7, &mut b, &mut scratch);
+        assert_eq!(a.cells(), b.cells());
+        assert_eq!(a.volume(), b.volume());
     }
 
     #[test]

@@ -272,9 +272,15 @@ impl Stage<SearchNode> for Communication {
                     n.bad_messages += 1;
                     continue;
                 }
-                n.incoming.copy_from_slice(sample.payload(), h.volume);
+                // The message is one or more cycles old: its first prediction reads it in place.
+                if h.cycle < c.cycle {
+                    n.motion
+                        .predict_from(sample.payload(), h.volume, &mut n.incoming, &mut n.scratch);
+                } else {
+                    n.incoming.copy_from_slice(sample.payload(), h.volume);
+                }
                 drop(sample);
-                for _ in h.cycle..c.cycle {
+                for _ in (h.cycle + 1)..c.cycle {
                     n.motion.predict(&mut n.incoming, &mut n.scratch);
                 }
                 l.channel.receive(&mut n.grid, &n.incoming);

@@ -150,6 +150,9 @@ pub fn control_limits(participants: usize) -> (Limits, Limits) {
     (tick, done)
 }
 
+/// The longest a staggered follower sleeps without listening for ticks (see `sleep_to_expected_slot`).
+const MAX_BLIND_SLEEP_NS: u64 = 2_000_000_000;
+
 /// A participant's side of lockstep: sleeps on the tick event, reports done.
 pub struct LockstepFollower {
     participant: u32,
@@ -158,6 +161,8 @@ pub struct LockstepFollower {
     done: Publisher<Ipc, DoneMsg, ()>,
     done_event: Notifier<Ipc>,
     last_cycle: Option<u64>,
+    /// The last tick run, for guessing when the next one comes (staggered real time).
+    last_tick: Option<TickMsg>,
     stop_pending: bool,
     /// Real time only: run each cycle this long after its tick, so that many followers do not all
     /// wake at once (`--stagger`).
@@ -174,6 +179,7 @@ impl LockstepFollower {
             done: t.publisher(DONE, done_l)?,
             done_event: t.notifier(DONE, done_l)?,
             last_cycle: None,
+            last_tick: None,
             stop_pending: false,
             phase_ns: 0,
         })
@@ -181,6 +187,25 @@ impl LockstepFollower {
 }
 
 impl LockstepFollower {
+    /// Staggered real time: sleep until this follower's slot after the tick expected next (the last
+    /// tick's send time plus one period), so that a thousand followers are not all woken by the tick
+    /// event only to sleep again. A tick later than expected is still waited for on the event.
+    fn sleep_to_expected_slot(&self) {
+        let Some(t) = self.last_tick.filter(|t| self.phase_ns > 0 && t.cycle > 0) else {
+            return;
+        };
+        let period_ns = t.stamp_ns / t.cycle;
+        if period_ns > MAX_BLIND_SLEEP_NS {
+            // A stop sent meanwhile would be seen only after the sleep: too late for the launcher.
+            return;
+        }
+        let due = t.sent_ns + period_ns + self.phase_ns;
+        if due > monotonic_ns() {
+            let ts = TimeSpec::new((due / 1_000_000_000) as i64, (due % 1_000_000_000) as i64);
+            let _ = clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts);
+        }
+    }
+
     /// Reports that every port of this participant exists.
     pub fn ready(&mut self) -> Result<(), TransportError> {
         self.cycle_done(&CycleInfo {
@@ -192,6 +217,7 @@ impl LockstepFollower {
 
 impl CycleClock for LockstepFollower {
     fn next_cycle(&mut self) -> Result<Option<Wakeup>, TransportError> {
+        self.sleep_to_expected_slot();
         loop {
             if self.stop_pending {
                 return Ok(None);
@@ -220,6 +246,7 @@ impl CycleClock for LockstepFollower {
                 // Ticks that came while the last cycle still ran (real time only) are skipped.
                 let skipped = self.last_cycle.map_or(0, |l| t.cycle.saturating_sub(l + 1));
                 self.last_cycle = Some(t.cycle);
+                self.last_tick = Some(t);
                 let info = CycleInfo {
                     cycle: t.cycle,
                     stamp_ns: t.stamp_ns,

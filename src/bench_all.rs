@@ -1,0 +1,270 @@
+//! `asn bench all`: the README's performance table, measured side by side in one run. Each part is
+//! this program run as a child (`bench transport`, `run`, `stress`), so every figure comes from the
+//! same code users run; the JSON each child writes is kept next to the table.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use clap::Args;
+use serde_json::{Value, json};
+
+use crate::UserError;
+
+#[derive(Args)]
+pub struct AllArgs {
+    /// Folder for the table (`performance.md`), `all.json` and every child's outputs.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Map of the scaling runs (default: the scenario's, the acfr office).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Filter cell size of the scaling runs, in metres.
+    #[arg(long, default_value_t = 0.1)]
+    pub grid_res: f64,
+    /// Node counts of the scaling table.
+    #[arg(long, value_delimiter = ',', default_value = "3,10,100,300,1000")]
+    pub nodes: Vec<usize>,
+    /// Seconds of each scaling run.
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    /// Least distance between robots' start positions in the scaling runs, in metres.
+    #[arg(long, default_value_t = 0.6)]
+    pub spacing: f64,
+    /// Rates tried with 3 nodes (each 10 s), lowest first.
+    #[arg(long, value_delimiter = ',', default_value = "10,50,100,200,400")]
+    pub rates: Vec<f64>,
+    /// Seconds of the idle-loop wake-up measurement.
+    #[arg(long, default_value_t = 60.0)]
+    pub lateness_s: f64,
+}
+
+/// Runs this program with `args`; Ok(wall seconds) when it exited 0, else its last error line.
+fn child(args: &[String]) -> Result<f64, String> {
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    eprintln!("asn bench all: asn {}", args.join(" "));
+    let t0 = Instant::now();
+    let out = Command::new(exe).args(args).output().map_err(|e| e.to_string())?;
+    let wall = t0.elapsed().as_secs_f64();
+    if out.status.success() {
+        return Ok(wall);
+    }
+    let err = String::from_utf8_lossy(&out.stderr);
+    Err(err
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("error"))
+        .unwrap_or("failed without an error line")
+        .to_string())
+}
+
+fn read(path: &Path) -> Value {
+    crate::report::read(path).unwrap_or(Value::Null)
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find_map(|l| l.strip_prefix("model name"))
+                .map(|v| v.trim_start_matches([' ', '\t', ':']).to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
+    let mem_gib = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find_map(|l| l.strip_prefix("MemTotal:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        })
+        .map_or(0.0, |kb| kb / 1024.0 / 1024.0);
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
+    format!("{cores} x {cpu}, {mem_gib:.0} GiB, Linux {}", kernel.trim())
+}
+
+fn f(v: &Value) -> String {
+    v.as_f64().map_or("–".into(), |x| {
+        if x >= 100.0 {
+            format!("{x:.0}")
+        } else if x >= 10.0 {
+            format!("{x:.1}")
+        } else {
+            format!("{x:.2}")
+        }
+    })
+}
+
+pub fn run(a: AllArgs) -> Result<u8, UserError> {
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("bench-{}", crate::run::timestamp())));
+    std::fs::create_dir_all(&out).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
+    let p = |name: &str| out.join(name).display().to_string();
+    let mut md = vec![format!("Machine: {}.\n", machine())];
+    let mut all = serde_json::Map::new();
+
+    // Transport: asn vs raw iceoryx2 vs TCP loopback.
+    let tr = p("transport.json");
+    let lat = a.lateness_s.to_string();
+    let t = child(&["bench", "transport", "--out", &tr, "--lateness-s", &lat].map(String::from));
+    let t = t.map(|_| read(Path::new(&tr)));
+    md.push(
+        "| transport, 89.6 KB grid | polled p50 / p99 / max (µs) | woken p50 / p99 / max (µs) | CPU per grid |".into(),
+    );
+    md.push("|---|---|---|---|".into());
+    if let Ok(t) = &t {
+        for kind in ["asn", "iceoryx2", "tcp"] {
+            let e = &t[kind];
+            let trio = |m: &str| {
+                format!(
+                    "{} / {} / {}",
+                    f(&e[m]["p50_us"]),
+                    f(&e[m]["p99_us"]),
+                    f(&e[m]["max_us"])
+                )
+            };
+            md.push(format!(
+                "| {kind} | {} | {} | {} µs |",
+                trio("polled"),
+                trio("woken"),
+                f(&e["cpu_us_per_grid"])
+            ));
+        }
+        all.insert("transport".into(), t.clone());
+    } else if let Err(e) = &t {
+        md.push(format!("| transport | {e} | | |"));
+    }
+
+    // The paper's scenario in lockstep: speed and stage costs.
+    let run_dir = p("run");
+    let r = child(&["run", "configs/acfr.toml", "--out", &run_dir].map(String::from));
+    md.push(String::new());
+    match r {
+        Ok(wall) => {
+            let s = read(&out.join("run").join("summary.json"));
+            let sim_s = s["duration_s"].as_f64().unwrap_or(0.0);
+            md.push(format!(
+                "Lockstep, the paper's scenario (3 robots, {sim_s} s): {wall:.2} s wall, {:.0} simulated s per wall s; P_k {}; node cycle p50 {} ms, p99 {} ms; stage p50: sensing {} ms, fusion {} ms, communication {} ms, planning {} ms.",
+                sim_s / wall.max(1e-9),
+                f(&s["pk_final"]),
+                f(&s["cycle_ms"]["p50"]),
+                f(&s["cycle_ms"]["p99"]),
+                f(&s["stage_ms"]["sensing"]["p50"]),
+                f(&s["stage_ms"]["fusion"]["p50"]),
+                f(&s["stage_ms"]["communication"]["p50"]),
+                f(&s["stage_ms"]["planning"]["p50"]),
+            ));
+            all.insert("lockstep".into(), json!({"wall_s": wall, "summary": s}));
+        }
+        Err(e) => md.push(format!("Lockstep run failed: {e}")),
+    }
+
+    // The scaling table.
+    md.push(String::new());
+    md.push("| N | cycles | misses | overruns | cycle p50 / p99 / p99.9 / max (ms) | start-up | CPU | RSS / PSS / private per node | shm |".into());
+    md.push("|---|---|---|---|---|---|---|---|---|".into());
+    let mut scaling = Vec::new();
+    for &n in &a.nodes {
+        let dir = p(&format!("stress-{n}"));
+        let mut args: Vec<String> = [
+            "stress",
+            "--nodes",
+            &n.to_string(),
+            "--duration",
+            &a.duration.to_string(),
+        ]
+        .map(String::from)
+        .to_vec();
+        args.extend(
+            [
+                "--stagger",
+                "--grid-res",
+                &a.grid_res.to_string(),
+                "--spacing",
+                &a.spacing.to_string(),
+            ]
+            .map(String::from),
+        );
+        args.extend(["--out".to_string(), dir.clone()]);
+        if let Some(m) = &a.map {
+            args.extend(["--map".to_string(), m.display().to_string()]);
+        }
+        match child(&args) {
+            Ok(_) => {
+                let s = read(&Path::new(&dir).join("stress.json"));
+                let c = &s["cycle_ms"];
+                md.push(format!(
+                    "| {n} | {} | {} | {} | {} / {} / {} / {} | {} s | {}% | {} / {} / {} MB | {} MB |",
+                    s["cycles"],
+                    s["deadline_misses"],
+                    s["stage_overruns"],
+                    f(&c["p50"]),
+                    f(&c["p99"]),
+                    f(&c["p999"]),
+                    f(&c["max"]),
+                    f(&s["startup_s"]),
+                    f(&s["cpu_percent"]),
+                    f(&s["rss_mb_per_node"]),
+                    f(&s["pss_mb_per_node"]),
+                    f(&s["private_mb_per_node"]),
+                    f(&s["shm_mb"]),
+                ));
+                scaling.push(s);
+            }
+            Err(e) => {
+                md.push(format!("| {n} | {e} | | | | | | | |"));
+                scaling.push(json!({"nodes": n, "error": e}));
+            }
+        }
+    }
+    all.insert("scaling".into(), Value::Array(scaling));
+
+    // The highest rate 3 nodes hold: raise it until a cycle is missed.
+    let mut held = None;
+    let mut rates = Vec::new();
+    for &rate in &a.rates {
+        let dir = p(&format!("rate-{rate}"));
+        let args = [
+            "stress",
+            "--nodes",
+            "3",
+            "--topology",
+            "star",
+            "--duration",
+            "10",
+            "--rate",
+            &rate.to_string(),
+            "--out",
+            &dir,
+        ]
+        .map(String::from);
+        let s = child(&args).map(|_| read(&Path::new(&dir).join("stress.json")));
+        let ok = s.as_ref().is_ok_and(|s| s["deadline_misses"].as_u64() == Some(0));
+        rates.push(json!({"rate_hz": rate, "held": ok, "report": s.as_ref().ok()}));
+        if !ok {
+            break;
+        }
+        held = Some((rate, s.unwrap_or(Value::Null)));
+    }
+    md.push(String::new());
+    md.push(match &held {
+        Some((rate, s)) => format!(
+            "Highest rate tried that 3 nodes hold (star, 10 s, 0 misses): {rate} Hz, cycle p50 {} ms, p99 {} ms.",
+            f(&s["cycle_ms"]["p50"]),
+            f(&s["cycle_ms"]["p99"])
+        ),
+        None => "3 nodes held none of the rates tried.".into(),
+    });
+    all.insert("rates".into(), Value::Array(rates));
+    all.insert("machine".into(), json!(machine()));
+
+    let table = md.join("\n") + "\n";
+    std::fs::write(out.join("performance.md"), &table)?;
+    crate::roles::write_json(&out.join("all.json"), &Value::Object(all))?;
+    println!("{table}");
+    println!("outputs in {}", out.display());
+    Ok(0)
+}
