@@ -164,7 +164,7 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
 
     // The scaling table.
     md.push(String::new());
-    md.push("| N | cycles | misses | overruns | cycle p50 / p99 / p99.9 / max (ms) | start-up | CPU | RSS / PSS / private per node | shm |".into());
+    md.push("| N | cycles | misses | overruns | cycle p50 / p99 / p99.9 / max (ms) | start-up | CPU nodes / simulator (% of a core) | RSS / PSS / private per node | shm |".into());
     md.push("|---|---|---|---|---|---|---|---|---|".into());
     let mut scaling = Vec::new();
     for &n in &a.nodes {
@@ -197,7 +197,7 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
                 let s = read(&Path::new(&dir).join("stress.json"));
                 let c = &s["cycle_ms"];
                 md.push(format!(
-                    "| {n} | {} | {} | {} | {} / {} / {} / {} | {} s | {}% | {} / {} / {} MB | {} MB |",
+                    "| {n} | {} | {} | {} | {} / {} / {} / {} | {} s | {} / {} | {} / {} / {} MB | {} MB |",
                     s["cycles"],
                     s["deadline_misses"],
                     s["stage_overruns"],
@@ -207,6 +207,7 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
                     f(&c["max"]),
                     f(&s["startup_s"]),
                     f(&s["cpu_percent"]),
+                    f(&s["sim_cpu_percent"]),
                     f(&s["rss_mb_per_node"]),
                     f(&s["pss_mb_per_node"]),
                     f(&s["private_mb_per_node"]),

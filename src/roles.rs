@@ -166,7 +166,11 @@ struct NodeReport {
     bad_messages: u64,
     rt: asn_runtime::rt::RtReport,
     cpu_s: f64,
+    /// CPU seconds from this node's ready report to its end: the run without the start-up.
+    run_cpu_s: f64,
     max_rss_mb: f64,
+    /// Resident memory at the end of the run (start-up transients, such as decoding the map, gone).
+    rss_mb: f64,
     /// This process's share of the pages it maps (shared pages split among their users) and its
     /// private pages, at the end of the run.
     pss_mb: f64,
@@ -213,8 +217,8 @@ impl StartupTimes {
     }
 }
 
-/// (PSS, private) in MB from /proc/self/smaps_rollup; zeros where the kernel does not provide it.
-fn memory_shares() -> (f64, f64) {
+/// (RSS, PSS, private) in MB from /proc/self/smaps_rollup; zeros where the kernel does not provide it.
+fn memory_shares() -> (f64, f64, f64) {
     let text = std::fs::read_to_string("/proc/self/smaps_rollup").unwrap_or_default();
     let kb = |key: &str| -> f64 {
         text.lines()
@@ -223,6 +227,7 @@ fn memory_shares() -> (f64, f64) {
             .sum()
     };
     (
+        kb("Rss:") / 1024.0,
         kb("Pss:") / 1024.0,
         (kb("Private_Clean:") + kb("Private_Dirty:")) / 1024.0,
     )
@@ -280,10 +285,12 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
     ex.start(&mut node)?;
     startup.lap("stages");
     clock.ready()?;
+    let cpu_at_ready = asn_runtime::clock::process_cpu_s();
     let result = asn_runtime::run_cycles(&mut ex, &mut node, &mut clock as &mut dyn CycleClock, stop);
     ex.stop(&mut node);
     done.store(true, Ordering::SeqCst);
     let _ = logger.join();
+    let memory = memory_shares();
     let report = NodeReport {
         name: a.name.clone(),
         pk_final: node.grid.pk(),
@@ -294,9 +301,11 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
         bad_messages: node.bad_messages,
         rt,
         cpu_s: usage().0,
+        run_cpu_s: asn_runtime::clock::process_cpu_s() - cpu_at_ready,
         max_rss_mb: usage().1,
-        pss_mb: memory_shares().0,
-        private_mb: memory_shares().1,
+        rss_mb: memory.0,
+        pss_mb: memory.1,
+        private_mb: memory.2,
         executor: ex.report(),
         startup_ms: startup.laps,
     };

@@ -183,7 +183,7 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
     let sim = read(&out.join("sim.json"));
     let (mut cycle, mut wake) = (LatencyHistogram::new(), LatencyHistogram::new());
     let (mut misses, mut overruns, mut cycles, mut cpu_s, mut rss, mut msgs, mut bytes) = (0, 0, 0, 0.0, 0.0, 0, 0);
-    let (mut pss, mut private) = (0.0, 0.0);
+    let (mut pss, mut private, mut peak) = (0.0, 0.0, 0.0f64);
     let mut pks = Vec::new();
     for r in &s.robots {
         let n = read(&out.join("nodes").join(format!("{}.json", r.name)));
@@ -197,8 +197,9 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         misses += ex["deadline_misses"].as_u64().unwrap_or(0) + ex["skipped_slots"].as_u64().unwrap_or(0);
         overruns += ex["stage_overruns"].as_u64().unwrap_or(0);
         cycles += ex["cycles"].as_u64().unwrap_or(0);
-        cpu_s += n["cpu_s"].as_f64().unwrap_or(0.0);
-        rss += n["max_rss_mb"].as_f64().unwrap_or(0.0);
+        cpu_s += n["run_cpu_s"].as_f64().unwrap_or(0.0);
+        rss += n["rss_mb"].as_f64().unwrap_or(0.0);
+        peak = f64::max(peak, n["max_rss_mb"].as_f64().unwrap_or(0.0));
         pss += n["pss_mb"].as_f64().unwrap_or(0.0);
         private += n["private_mb"].as_f64().unwrap_or(0.0);
         msgs += n["messages_sent"].as_u64().unwrap_or(0);
@@ -217,9 +218,11 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         "cycles": cycles, "deadline_misses": misses, "stage_overruns": overruns,
         "cycle_ms": {"p50": ms(c.p50_us), "p99": ms(c.p99_us), "p999": ms(c.p999_us), "max": ms(c.max_us)},
         "wakeup_lateness_ms": {"p50": ms(w.p50_us), "p99": ms(w.p99_us), "max": ms(w.max_us)},
-        "startup_s": ready.saturating_sub(t0_ns) as f64 / 1e9,
-        "cpu_percent": 100.0 * cpu_s / wall_s.max(1e-9),
-        "rss_mb_total": rss, "rss_mb_per_node": rss / a.nodes as f64,
+        "startup_s": ready.saturating_sub(t0_ns) as f64 / 1e9, "wall_s": wall_s,
+        // Percent of one core over the run proper (start-up excluded); the simulator's apart.
+        "cpu_percent": 100.0 * cpu_s / a.duration.max(1e-9),
+        "sim_cpu_percent": 100.0 * sim["run_cpu_s"].as_f64().unwrap_or(0.0) / a.duration.max(1e-9),
+        "rss_mb_total": rss, "rss_mb_per_node": rss / a.nodes as f64, "rss_peak_mb_max": peak,
         "pss_mb_per_node": pss / a.nodes as f64, "private_mb_per_node": private / a.nodes as f64,
         "shm_mb": sim["shm_mb"].as_f64().unwrap_or(0.0),
         "messages_sent": msgs, "bytes_sent": bytes,
@@ -241,11 +244,13 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
         ms(c.max_us)
     );
     println!(
-        "  start-up {:.1} s  CPU {:.0}%  RSS {:.0} MB ({:.1} MB/node; PSS {:.1}, private {:.1})  shm {:.1} MB",
+        "  start-up {:.1} s  CPU {:.0}% (simulator {:.0}%)  RSS {:.0} MB ({:.1} MB/node, peak {:.1}; PSS {:.1}, private {:.1})  shm {:.1} MB",
         report["startup_s"].as_f64().unwrap_or(0.0),
         report["cpu_percent"].as_f64().unwrap_or(0.0),
+        report["sim_cpu_percent"].as_f64().unwrap_or(0.0),
         rss,
         rss / a.nodes as f64,
+        peak,
         pss / a.nodes as f64,
         private / a.nodes as f64,
         report["shm_mb"].as_f64().unwrap_or(0.0)

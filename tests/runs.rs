@@ -385,15 +385,49 @@ fn a_small_stress_run_reports_every_field_and_leaves_nothing() {
         "messages_sent",
         "bytes_sent",
         "pk_spread",
+        "sim_cpu_percent",
+        "pss_mb_per_node",
+        "rss_peak_mb_max",
     ] {
         assert!(v.get(key).is_some(), "stress.json lacks {key}: {v}");
     }
     assert_eq!(v["nodes"], 20);
+    assert!(v["cpu_percent"].as_f64().is_some_and(|c| c > 0.0), "{v}");
+    let (rss, pss) = (v["rss_mb_per_node"].as_f64(), v["pss_mb_per_node"].as_f64());
+    assert!(matches!((rss, pss), (Some(r), Some(p)) if p > 0.0 && p <= r), "{v}");
     // Every node runs every one of the 12 cycles, or the cycles it missed are counted.
     let run = v["cycles"].as_u64().unwrap_or(0) + v["deadline_misses"].as_u64().unwrap_or(0);
     assert!(run >= 20 * 12, "{v}");
     assert!(v["cycle_ms"]["p99"].as_f64().is_some_and(|x| x > 0.0));
     assert!(dir.join("stress.hgrm").exists());
+    assert_no_children_left(&dir);
+}
+
+#[test]
+fn a_staggered_stress_runs_every_cycle_and_leaves_nothing() {
+    // Staggered followers sleep to their own slot after the expected tick instead of waking on it.
+    let dir = out_dir("stress-stagger");
+    let out = asn()
+        .args([
+            "stress",
+            "--nodes",
+            "6",
+            "--duration",
+            "3",
+            "--rate",
+            "4",
+            "--stagger",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("stress.json")).unwrap_or_default())
+        .unwrap_or(Value::Null);
+    assert_eq!(v["stagger"], true, "{v}");
+    let run = v["cycles"].as_u64().unwrap_or(0) + v["deadline_misses"].as_u64().unwrap_or(0);
+    assert!(run >= 6 * 12, "{v}");
     assert_no_children_left(&dir);
 }
 

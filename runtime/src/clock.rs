@@ -22,6 +22,13 @@ pub fn monotonic_ns() -> u64 {
         .unwrap_or(0)
 }
 
+/// CPU time this process has used, all threads, in seconds.
+pub fn process_cpu_s() -> f64 {
+    clock_gettime(ClockId::CLOCK_PROCESS_CPUTIME_ID)
+        .map(|t| t.tv_sec() as f64 + t.tv_nsec() as f64 * 1e-9)
+        .unwrap_or(0.0)
+}
+
 /// A cycle the clock hands out, with how late it woke and how many slots it skipped to get there.
 #[derive(Debug, Clone, Copy)]
 pub struct Wakeup {

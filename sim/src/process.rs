@@ -37,6 +37,8 @@ pub struct SimReport {
     pub wall_s: f64,
     /// Monotonic time at which every follower was up and connected (the common start).
     pub ready_monotonic_ns: u64,
+    /// CPU seconds from the common start to the end (start-up excluded).
+    pub run_cpu_s: f64,
     /// iceoryx2 shared memory in use once everything was connected.
     pub shm_mb: f64,
 }
@@ -152,6 +154,7 @@ impl SimProcess<'_> {
             return Err("interrupted before the run started".into());
         }
         let ready_monotonic_ns = monotonic_ns();
+        let cpu_at_ready = asn_runtime::clock::process_cpu_s();
         let shm_mb = shm_bytes() as f64 / 1e6;
         let cycles = (s.duration_s / s.period_s).round() as u64;
         let period_ns = (s.period_s * 1e9) as u64;
@@ -223,6 +226,7 @@ impl SimProcess<'_> {
             first_detectable_s: first_detectable,
             wall_s: t0.elapsed().as_secs_f64(),
             ready_monotonic_ns,
+            run_cpu_s: asn_runtime::clock::process_cpu_s() - cpu_at_ready,
             shm_mb,
         })
     }

@@ -249,24 +249,40 @@ struct Pixel {
     value: u16,
 }
 
-/// The decoded image; pixels are interpreted one at a time, so a large map is held only once.
+/// The decoded image; pixels are interpreted one at a time, so a large map is held only once (a
+/// greyscale map, the usual kind, in its own 8 bits).
 struct Pixels {
     width: usize,
     height: usize,
-    rgba: image::ImageBuffer<image::Rgba<u16>, Vec<u16>>,
-    has_alpha: bool,
+    data: PixelData,
+}
+
+enum PixelData {
+    Grey8(image::GrayImage),
+    Rgba16 {
+        rgba: image::ImageBuffer<image::Rgba<u16>, Vec<u16>>,
+        has_alpha: bool,
+    },
 }
 
 impl Pixels {
     fn at(&self, col: usize, row: usize) -> Pixel {
-        let p = self.rgba.get_pixel(col as u32, row as u32);
-        let [r, g, b, a] = p.0.map(|v| v as f64 / 65535.0);
+        let (c, r) = (col as u32, row as u32);
+        // 8 bits widen to 16 as the image crate does (x 257), so both paths agree exactly.
+        let (raw, has_alpha) = match &self.data {
+            PixelData::Grey8(g) => {
+                let v = g.get_pixel(c, r).0[0] as u16 * 257;
+                ([v, v, v, u16::MAX], false)
+            }
+            PixelData::Rgba16 { rgba, has_alpha } => (rgba.get_pixel(c, r).0, *has_alpha),
+        };
+        let [r, g, b, a] = raw.map(|v| v as f64 / 65535.0);
         let shade = (r + g + b) / 3.0;
         Pixel {
             shade,
-            shade_with_alpha: if self.has_alpha { (r + g + b + a) / 4.0 } else { shade },
+            shade_with_alpha: if has_alpha { (r + g + b + a) / 4.0 } else { shade },
             alpha: a,
-            value: (p.0[0] as u32 * 255 / 65535) as u16,
+            value: (raw[0] as u32 * 255 / 65535) as u16,
         }
     }
 }
@@ -283,12 +299,14 @@ fn read_image(path: &Path) -> Result<Pixels, MapError> {
     if width == 0 || height == 0 {
         return Err(map_err(path, "map image is empty"));
     }
-    Ok(Pixels {
-        width,
-        height,
-        has_alpha: img.color().has_alpha(),
-        rgba: img.to_rgba16(),
-    })
+    let data = match img {
+        image::DynamicImage::ImageLuma8(g) => PixelData::Grey8(g),
+        other => PixelData::Rgba16 {
+            has_alpha: other.color().has_alpha(),
+            rgba: other.to_rgba16(),
+        },
+    };
+    Ok(Pixels { width, height, data })
 }
 
 /// The decoder tolerates trailing bytes; ROS maps should not have them, so a size that disagrees with
