@@ -31,7 +31,7 @@ pub struct AllArgs {
     /// Least distance between robots' start positions in the scaling runs, in metres.
     #[arg(long, default_value_t = 0.6)]
     pub spacing: f64,
-    /// Rates tried with 3 nodes (each 10 s), lowest first.
+    /// Rates tried with 3 nodes (each 10 s).
     #[arg(long, value_delimiter = ',', default_value = "10,50,100,200,400")]
     pub rates: Vec<f64>,
     /// Seconds of the idle-loop wake-up measurement.
@@ -101,6 +101,12 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("bench-{}", crate::run::timestamp())));
+    if std::fs::read_dir(&out).is_ok_and(|mut d| d.next().is_some()) {
+        return Err(UserError(format!(
+            "{}: already holds files; choose another --out",
+            out.display()
+        )));
+    }
     std::fs::create_dir_all(&out).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
     let p = |name: &str| out.join(name).display().to_string();
     let mut md = vec![format!("Machine: {}.\n", machine())];
@@ -223,9 +229,11 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
     }
     all.insert("scaling".into(), Value::Array(scaling));
 
-    // The highest rate 3 nodes hold: raise it until a cycle is missed.
+    // The highest rate 3 nodes hold (0 misses). Every rate is tried: on a shared VM one stray miss at a
+    // lower rate does not mean a higher one fails too.
     let mut held = None;
     let mut rates = Vec::new();
+    let mut tried = Vec::new();
     for &rate in &a.rates {
         let dir = p(&format!("rate-{rate}"));
         let args = [
@@ -243,12 +251,15 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
         ]
         .map(String::from);
         let s = child(&args).map(|_| read(&Path::new(&dir).join("stress.json")));
-        let ok = s.as_ref().is_ok_and(|s| s["deadline_misses"].as_u64() == Some(0));
-        rates.push(json!({"rate_hz": rate, "held": ok, "report": s.as_ref().ok()}));
-        if !ok {
-            break;
+        let misses = s.as_ref().ok().and_then(|s| s["deadline_misses"].as_u64());
+        rates.push(json!({"rate_hz": rate, "held": misses == Some(0), "report": s.as_ref().ok()}));
+        tried.push(format!(
+            "{rate} Hz: {}",
+            misses.map_or("failed".into(), |m| format!("{m} misses"))
+        ));
+        if misses == Some(0) {
+            held = Some((rate, s.unwrap_or(Value::Null)));
         }
-        held = Some((rate, s.unwrap_or(Value::Null)));
     }
     md.push(String::new());
     md.push(match &held {
@@ -259,6 +270,7 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
         ),
         None => "3 nodes held none of the rates tried.".into(),
     });
+    md.push(format!("Rates tried: {}.", tried.join(", ")));
     all.insert("rates".into(), Value::Array(rates));
     all.insert("machine".into(), json!(machine()));
 
