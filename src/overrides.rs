@@ -157,3 +157,51 @@ fn lattice_poses(
             .collect(),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_apart_and_clear(map: &OccupancyMap, placed: &[RobotConfig], radius: f64, spacing: f64) {
+        for (i, a) in placed.iter().enumerate() {
+            assert!(asn_sim::person::body_fits(map, a.start[0], a.start[1], radius));
+            for b in &placed[i + 1..] {
+                let d = (a.start[0] - b.start[0]).hypot(a.start[1] - b.start[1]);
+                assert!(d >= spacing - 1e-9, "{} and {} are {d} m apart", a.name, b.name);
+            }
+        }
+    }
+
+    #[test]
+    fn lattice_poses_are_apart_clear_and_seeded() {
+        let map = asn_world::acfr::draw();
+        let names: Vec<String> = (0..400).map(|i| format!("robot{i}")).collect();
+        let (radius, spacing) = (0.25, 0.5);
+        let lattice = |seed| lattice_poses(&map, &names, radius, spacing, &mut StdRng::seed_from_u64(seed));
+        let placed = lattice(1).unwrap_or_default();
+        assert_eq!(placed.len(), 400);
+        assert_apart_and_clear(&map, &placed, radius, spacing);
+        let again = lattice(1).unwrap_or_default();
+        assert!(placed.iter().zip(&again).all(|(a, b)| a.start == b.start));
+    }
+
+    #[test]
+    fn many_robots_are_placed_apart_and_clear() {
+        let map = asn_world::acfr::draw();
+        let names: Vec<String> = (0..300).map(|i| format!("robot{i}")).collect();
+        let placed = place_robots(&map, &names, 0.25, 0.5, 1).unwrap_or_else(|e| panic!("{}", e.0));
+        assert_eq!(placed.len(), 300);
+        assert_apart_and_clear(&map, &placed, 0.25, 0.5);
+    }
+
+    #[test]
+    fn robots_that_cannot_fit_even_on_the_lattice_are_refused() {
+        let map = asn_world::acfr::draw();
+        let names: Vec<String> = (0..2000).map(|i| format!("robot{i}")).collect();
+        let err = place_robots(&map, &names, 0.25, 0.5, 1)
+            .err()
+            .map(|e| e.0)
+            .unwrap_or_default();
+        assert!(err.contains("may not fit"), "{err}");
+    }
+}
