@@ -72,14 +72,7 @@ fn machine() -> String {
         })
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
-    let mem_gib = std::fs::read_to_string("/proc/meminfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find_map(|l| l.strip_prefix("MemTotal:"))
-                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        })
-        .map_or(0.0, |kb| kb / 1024.0 / 1024.0);
+    let mem_gib = crate::report::proc_field_mb("/proc/meminfo", "MemTotal:").map_or(0.0, |mb| mb / 1024.0);
     let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
     format!("{cores} x {cpu}, {mem_gib:.0} GiB, Linux {}", kernel.trim())
 }
@@ -115,33 +108,34 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
     // Transport: asn vs raw iceoryx2 vs TCP loopback.
     let tr = p("transport.json");
     let lat = a.lateness_s.to_string();
-    let t = child(&["bench", "transport", "--out", &tr, "--lateness-s", &lat].map(String::from));
-    let t = t.map(|_| read(Path::new(&tr)));
+    let t = child(&["bench", "transport", "--out", &tr, "--lateness-s", &lat].map(String::from))
+        .map(|_| read(Path::new(&tr)));
     md.push(
         "| transport, 89.6 KB grid | polled p50 / p99 / max (µs) | woken p50 / p99 / max (µs) | CPU per grid |".into(),
     );
     md.push("|---|---|---|---|".into());
-    if let Ok(t) = &t {
-        for kind in ["asn", "iceoryx2", "tcp"] {
-            let e = &t[kind];
-            let trio = |m: &str| {
-                format!(
-                    "{} / {} / {}",
-                    f(&e[m]["p50_us"]),
-                    f(&e[m]["p99_us"]),
-                    f(&e[m]["max_us"])
-                )
-            };
-            md.push(format!(
-                "| {kind} | {} | {} | {} µs |",
-                trio("polled"),
-                trio("woken"),
-                f(&e["cpu_us_per_grid"])
-            ));
+    match &t {
+        Ok(t) => {
+            for kind in ["asn", "iceoryx2", "tcp"] {
+                let e = &t[kind];
+                let trio = |m: &str| {
+                    format!(
+                        "{} / {} / {}",
+                        f(&e[m]["p50_us"]),
+                        f(&e[m]["p99_us"]),
+                        f(&e[m]["max_us"])
+                    )
+                };
+                md.push(format!(
+                    "| {kind} | {} | {} | {} µs |",
+                    trio("polled"),
+                    trio("woken"),
+                    f(&e["cpu_us_per_grid"])
+                ));
+            }
+            all.insert("transport".into(), t.clone());
         }
-        all.insert("transport".into(), t.clone());
-    } else if let Err(e) = &t {
-        md.push(format!("| transport | {e} | | |"));
+        Err(e) => md.push(format!("| transport | {e} | | |")),
     }
 
     // The paper's scenario in lockstep: speed and stage costs.
@@ -150,7 +144,7 @@ pub fn run(a: AllArgs) -> Result<u8, UserError> {
     md.push(String::new());
     match r {
         Ok(wall) => {
-            let s = read(&out.join("run").join("summary.json"));
+            let s = read(&Path::new(&run_dir).join("summary.json"));
             let sim_s = s["duration_s"].as_f64().unwrap_or(0.0);
             md.push(format!(
                 "Lockstep, the paper's scenario (3 robots, {sim_s} s): {wall:.2} s wall, {:.0} simulated s per wall s; P_k {}; node cycle p50 {} ms, p99 {} ms; stage p50: sensing {} ms, fusion {} ms, communication {} ms, planning {} ms.",

@@ -44,6 +44,18 @@ pub struct Summary {
     pub interrupted: bool,
 }
 
+/// A `Key:  N kB` field of a /proc file (meminfo, status), in MB.
+pub fn proc_field_mb(path: &str, key: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let kb = text.lines().find_map(|l| l.strip_prefix(key))?;
+    kb.trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse::<f64>()
+        .ok()
+        .map(|kb| kb / 1024.0)
+}
+
 pub fn read(path: &Path) -> Option<Value> {
     serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
 }

@@ -188,17 +188,10 @@ struct StartupTimes {
     laps: Vec<(&'static str, f64, f64, f64)>,
 }
 
-fn process_cpu_ms() -> f64 {
-    use nix::time::{ClockId, clock_gettime};
-    clock_gettime(ClockId::CLOCK_PROCESS_CPUTIME_ID)
-        .map(|t| t.tv_sec() as f64 * 1e3 + t.tv_nsec() as f64 * 1e-6)
-        .unwrap_or(0.0)
-}
-
 impl Default for StartupTimes {
     fn default() -> Self {
         Self {
-            last: (std::time::Instant::now(), process_cpu_ms()),
+            last: (std::time::Instant::now(), asn_runtime::clock::process_cpu_s() * 1e3),
             laps: Vec::new(),
         }
     }
@@ -206,7 +199,7 @@ impl Default for StartupTimes {
 
 impl StartupTimes {
     fn lap(&mut self, step: &'static str) {
-        let now = (std::time::Instant::now(), process_cpu_ms());
+        let now = (std::time::Instant::now(), asn_runtime::clock::process_cpu_s() * 1e3);
         self.laps.push((
             step,
             (now.0 - self.last.0).as_secs_f64() * 1e3,
@@ -238,12 +231,7 @@ fn memory_shares() -> (f64, f64, f64) {
 /// the launcher's memory at the fork.
 fn usage() -> (f64, f64) {
     use nix::sys::resource::{UsageWho, getrusage};
-    let hwm_mb = std::fs::read_to_string("/proc/self/status").ok().and_then(|t| {
-        t.lines()
-            .find_map(|l| l.strip_prefix("VmHWM:"))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-            .map(|kb| kb / 1024.0)
-    });
+    let hwm_mb = crate::report::proc_field_mb("/proc/self/status", "VmHWM:");
     getrusage(UsageWho::RUSAGE_SELF)
         .map(|u| {
             let secs = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
@@ -291,6 +279,7 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
     done.store(true, Ordering::SeqCst);
     let _ = logger.join();
     let memory = memory_shares();
+    let (cpu_s, max_rss_mb) = usage();
     let report = NodeReport {
         name: a.name.clone(),
         pk_final: node.grid.pk(),
@@ -300,9 +289,9 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
         bytes_sent: node.bytes_sent,
         bad_messages: node.bad_messages,
         rt,
-        cpu_s: usage().0,
+        cpu_s,
         run_cpu_s: asn_runtime::clock::process_cpu_s() - cpu_at_ready,
-        max_rss_mb: usage().1,
+        max_rss_mb,
         rss_mb: memory.0,
         pss_mb: memory.1,
         private_mb: memory.2,

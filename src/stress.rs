@@ -55,18 +55,8 @@ fn node_mb(grid_mb: f64) -> f64 {
     4.0 + 30.0 * grid_mb
 }
 
-fn available_mb(field: &str) -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with(field))?;
-    line.split_whitespace()
-        .nth(1)?
-        .parse::<f64>()
-        .ok()
-        .map(|kb| kb / 1024.0)
-}
-
 /// Refuses, before starting anything, a size the machine cannot hold; says which limit and the figure.
-/// Process and file limits: known before the scenario (and its robots' places) is worked out.
+/// Processes and files first: they are known before the robots' places are worked out.
 fn check_process_limits(n: usize) -> Result<(), UserError> {
     use nix::sys::resource::{Resource, getrlimit};
     let need_procs = (n as u64 + 2) * 3 + 64;
@@ -92,7 +82,7 @@ fn check_process_limits(n: usize) -> Result<(), UserError> {
 fn check_memory_limits(n: usize, grid_mb: f64) -> Result<(), UserError> {
     let each = node_mb(grid_mb);
     let need_mb = n as f64 * each;
-    if let Some(avail) = available_mb("MemAvailable:")
+    if let Some(avail) = crate::report::proc_field_mb("/proc/meminfo", "MemAvailable:")
         && avail < need_mb
     {
         return Err(UserError(format!(

@@ -117,7 +117,8 @@ impl Pass {
 const BLOCK: usize = 32;
 const BLOCK_AVX2: usize = 32;
 
-/// `out[j] = Σ_k taps[k] pad[j + k]` (taps symmetric about the centre) in blocks of `B` outputs held in registers across the taps.
+/// `out[j] = Σ_k taps[k] pad[j + k]` (taps symmetric about the centre) in blocks of `B` outputs
+/// held in registers across the taps.
 /// `pad` extends at least `B` zeros past the last tap of the last output.
 #[inline(always)]
 fn convolve_in<const B: usize>(pad: &[f32], taps: &[f32], out: &mut [f32]) {
@@ -428,14 +429,7 @@ mod tests {
         let (w, h) = (41, 23);
         let blocked: Vec<bool> = (0..w * h).map(|i| i % 7 == 3 || (i / w == 11 && i % w != 20)).collect();
         let map = FilterMap::from_mask(geom(w, h), blocked);
-        let model = MotionModel::new(
-            &map,
-            RandomWalk {
-                sigma_m_s: 0.35,
-                dt_s: 1.0,
-            },
-        )
-        .unwrap_or_else(|e| panic!("{e}"));
+        let model = MotionModel::new(&map, WALK).unwrap_or_else(|e| panic!("{e}"));
         let src: Vec<f32> = (0..w * h).map(|i| ((i * 37) % 101) as f32 / 5000.0).collect();
         let mut a = DensityGrid::from_parts(map.geom, src.clone(), 0.7);
         let mut b = DensityGrid::from_parts(map.geom, vec![0.0; w * h], 0.0);

@@ -154,8 +154,8 @@ impl SimWorld {
     pub fn step(&mut self, dt_s: f64) {
         for i in 0..self.robots.len() {
             // Robots move in order; each sees the others where they are now.
-            let r = &self.robots[i];
-            self.bodies_near(i, r.reach_m(dt_s));
+            let reach = self.robots[i].reach_m(dt_s);
+            self.bodies_near(i, reach);
             let circles = std::mem::take(&mut self.circles);
             self.robots[i].step(&self.map, &circles, dt_s);
             self.circles = circles;
