@@ -146,7 +146,7 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
         }
         "asn" => {
             let t = Transport::new(&prefix, "sender")?;
-            let p = t.slice_publisher::<GridHeader>("grid", CELLS, LIMITS)?;
+            let p = t.slice_publisher::<f32, GridHeader>("grid", CELLS, LIMITS)?;
             let n = t.notifier("grid", LIMITS)?;
             wait_for_peer(|| p.update_connections().is_ok() && n.notify().map(|c| c > 0).unwrap_or(false));
             send_grids(&p, &n, &grid, messages)?;
@@ -273,7 +273,7 @@ pub fn peer(a: PeerArgs) -> Result<u8, UserError> {
             // Keep whichever node owns the ports alive for the whole measurement.
             let (sub, listener, _asn, _raw) = if kind == "asn" {
                 let t = Transport::new(&a.arg, "receiver")?;
-                let sub = t.slice_subscriber::<GridHeader>("grid", LIMITS)?;
+                let sub = t.slice_subscriber::<f32, GridHeader>("grid", LIMITS)?;
                 let listener = t.listener("grid", LIMITS)?;
                 (sub, listener, Some(t), None)
             } else {

@@ -164,6 +164,8 @@ struct NodeReport {
     messages_sent: u64,
     bytes_sent: u64,
     bad_messages: u64,
+    /// Teammates whose position reached this node through the tree (none without coordination).
+    teammates_known: usize,
     rt: asn_runtime::rt::RtReport,
     cpu_s: f64,
     /// CPU seconds from this node's ready report to its end: the run without the start-up.
@@ -288,6 +290,7 @@ pub fn node(a: NodeArgs) -> Result<u8, UserError> {
         messages_sent: node.messages_sent,
         bytes_sent: node.bytes_sent,
         bad_messages: node.bad_messages,
+        teammates_known: node.teammates_known(),
         rt,
         cpu_s,
         run_cpu_s: asn_runtime::clock::process_cpu_s() - cpu_at_ready,

@@ -79,7 +79,7 @@ fn check_process_limits(n: usize) -> Result<(), UserError> {
 }
 
 /// Memory and shared memory, which depend on the filter grid's size.
-fn check_memory_limits(n: usize, grid_mb: f64) -> Result<(), UserError> {
+fn check_memory_limits(n: usize, grid_mb: f64, team_tables: bool) -> Result<(), UserError> {
     let each = node_mb(grid_mb);
     let need_mb = n as f64 * each;
     if let Some(avail) = crate::report::proc_field_mb("/proc/meminfo", "MemAvailable:")
@@ -91,8 +91,14 @@ fn check_memory_limits(n: usize, grid_mb: f64) -> Result<(), UserError> {
     }
     if let Ok(st) = nix::sys::statvfs::statvfs("/dev/shm") {
         let free_mb = st.blocks_available() as f64 * st.fragment_size() as f64 / 1e6;
-        // Four grids per directed tree edge (see GRID_LIMITS), with room for the small robot services.
-        let need = (8 * n) as f64 * grid_mb * 1.25;
+        // Four grids per directed tree edge (see GRID_LIMITS), with room for the small robot services;
+        // as many team tables of n entries when robots share positions.
+        let team_mb = if team_tables {
+            (n * std::mem::size_of::<asn_world::msg::TeamEntry>()) as f64 / 1e6
+        } else {
+            0.0
+        };
+        let need = (8 * n) as f64 * (grid_mb + team_mb) * 1.25;
         if free_mb < need {
             return Err(UserError(format!(
                 "stress: {n} nodes need about {need:.0} MB in /dev/shm, {free_mb:.0} MB is free"
@@ -148,7 +154,7 @@ pub fn run(a: StressArgs) -> Result<u8, UserError> {
     };
     s.clock = ClockMode::Realtime;
     let (_, fm) = asn_nodes::setup::maps(&s).map_err(UserError)?;
-    check_memory_limits(a.nodes, fm.geom.len() as f64 * 4.0 / 1e6)?;
+    check_memory_limits(a.nodes, fm.geom.len() as f64 * 4.0 / 1e6, s.shares_positions())?;
     let out = a
         .out
         .clone()

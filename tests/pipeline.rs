@@ -91,7 +91,7 @@ impl Stage<Producer> for Plan {
 fn producer(prefix: &str, start_ns: u64) {
     let t = Transport::new(prefix, "producer").unwrap_or_else(|e| panic!("{e}"));
     let grids = t
-        .slice_publisher::<GridHeader>("grid/a/b", CELLS, LIMITS)
+        .slice_publisher::<f32, GridHeader>("grid/a/b", CELLS, LIMITS)
         .unwrap_or_else(|e| panic!("{e}"));
     let mut ctx = Producer {
         grids,
@@ -125,7 +125,7 @@ fn producer(prefix: &str, start_ns: u64) {
 fn consumer(prefix: &str) {
     let t = Transport::new(prefix, "consumer").unwrap_or_else(|e| panic!("{e}"));
     let sub = t
-        .slice_subscriber::<GridHeader>("grid/a/b", LIMITS)
+        .slice_subscriber::<f32, GridHeader>("grid/a/b", LIMITS)
         .unwrap_or_else(|e| panic!("{e}"));
     println!("READY");
     let mut got = Vec::new();

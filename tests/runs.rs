@@ -117,6 +117,14 @@ fn short_paper_scenario_writes_every_output() {
     }
     let pk_rows = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
     assert_eq!(pk_rows.lines().count(), 1 + 45 * 3);
+    // The team table crossed the star both ways: every node heard of both others, and no table was bad.
+    for name in ["hornet", "mozzy", "dragonfly"] {
+        let n: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("nodes/{name}.json"))).unwrap_or_default())
+                .unwrap_or(Value::Null);
+        assert_eq!(n["teammates_known"], 2, "{name}");
+        assert_eq!(n["bad_messages"], 0, "{name}");
+    }
     assert!(
         std::fs::read_to_string(dir.join("latency.hgrm"))
             .unwrap_or_default()

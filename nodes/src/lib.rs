@@ -12,3 +12,4 @@ pub mod node;
 pub mod planner;
 pub mod setup;
 pub mod sweep;
+pub mod team;

@@ -2,6 +2,7 @@
 //! of getting out and visiting another room with higher payoff". Each cycle this picks the region of the
 //! shared estimate with the most reachable mass (mass within sensor range, discounted by distance) and
 //! keeps a geodesic distance field to it; the planner adds progress along that field to eq. 11.
+//! Regions nearer to a teammate than to this robot are left to the teammate (see `team.rs`).
 
 use asn_world::{GridGeometry, Pose2};
 
@@ -21,7 +22,7 @@ impl Default for LookaheadConfig {
     fn default() -> Self {
         Self {
             weight: 0.25,
-            half_distance_m: 2.0,
+            half_distance_m: 10.0,
             window_m: 2.0,
         }
     }
@@ -39,6 +40,8 @@ pub struct Lookahead {
     buckets: [Vec<usize>; 4],
     pub target: Option<usize>,
     pub target_mass: f64,
+    /// Where the nearest teammates were last heard of; empty without a team table.
+    pub others: Vec<[f64; 2]>,
 }
 
 const FAR: u32 = u32::MAX;
@@ -56,6 +59,7 @@ impl Lookahead {
             buckets: std::array::from_fn(|_| Vec::with_capacity(n)),
             target: None,
             target_mass: 0.0,
+            others: Vec::with_capacity(crate::team::NEAREST),
         }
     }
 
@@ -98,7 +102,11 @@ impl Lookahead {
                     continue;
                 }
                 let [x, y] = g.cell_center(c, r);
-                let d = ((x - pose.x_m).powi(2) + (y - pose.y_m).powi(2)).sqrt();
+                let d2 = (x - pose.x_m).powi(2) + (y - pose.y_m).powi(2);
+                if self.others.iter().any(|o| (x - o[0]).powi(2) + (y - o[1]).powi(2) < d2) {
+                    continue;
+                }
+                let d = d2.sqrt();
                 let score = mass * (-ln2 * d / self.config.half_distance_m).exp();
                 if score > best.0 {
                     best = (score, Some(r * w + c));
@@ -188,5 +196,67 @@ impl Lookahead {
             }
         }
         (wsum > 0.0).then(|| acc / wsum * 0.5 * g.resolution_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An open 22 m x 10 m floor with two equal blobs of mass, at x = 5 m and x = 17 m.
+    fn two_blobs() -> (Lookahead, DensityGrid) {
+        let geom = GridGeometry {
+            width: 220,
+            height: 100,
+            resolution_m: 0.1,
+            origin_m: [0.0, 0.0],
+        };
+        let weights = (0..geom.len())
+            .map(|i| {
+                let [x, y] = geom.cell_center(i % geom.width, i / geom.width);
+                let blob = |cx: f64| (-((x - cx).powi(2) + (y - 5.0).powi(2)) / 0.5).exp();
+                (1e-3 + blob(5.0) + blob(17.0)) as f32
+            })
+            .collect();
+        let config = LookaheadConfig {
+            half_distance_m: 10.0,
+            ..Default::default()
+        };
+        let la = Lookahead::new(config, geom, vec![true; geom.len()]);
+        (la, DensityGrid::from_weights(geom, weights))
+    }
+
+    fn target_x(la: &Lookahead) -> f64 {
+        let t = la.target.unwrap_or(0);
+        la.geom.cell_center(t % la.geom.width, t / la.geom.width)[0]
+    }
+
+    #[test]
+    fn a_robot_heads_for_the_nearer_of_two_equal_regions() {
+        let (mut la, grid) = two_blobs();
+        la.update(&grid, &Pose2::new(9.0, 5.0, 0.0));
+        // Its window (2 m either side) covers the near blob.
+        assert!((target_x(&la) - 5.0).abs() < 2.0, "target at x = {}", target_x(&la));
+        // On an open floor the geodesic field is the straight-line distance, to the chamfer's 6%.
+        let t = la.target.unwrap_or(0);
+        let [tx, ty] = la.geom.cell_center(t % la.geom.width, t / la.geom.width);
+        let straight = ((tx - 9.0).powi(2) + (ty - 5.0).powi(2)).sqrt();
+        let d = la.distance_at(9.0, 5.0).unwrap_or(f64::NAN);
+        assert!(
+            (d - straight).abs() <= 0.06 * straight + 0.1,
+            "distance {d}, straight {straight}"
+        );
+    }
+
+    #[test]
+    fn a_region_nearer_to_a_teammate_is_left_to_it() {
+        let (mut la, grid) = two_blobs();
+        la.others = vec![[5.0, 5.0]];
+        la.update(&grid, &Pose2::new(9.0, 5.0, 0.0));
+        assert!((target_x(&la) - 17.0).abs() < 2.0, "target at x = {}", target_x(&la));
+        // A teammate farther from both regions than this robot changes nothing.
+        la.others = vec![[1.0, 9.5]];
+        la.update(&grid, &Pose2::new(9.0, 5.0, 0.0));
+        assert!((target_x(&la) - 5.0).abs() < 2.0, "target at x = {}", target_x(&la));
     }
 }

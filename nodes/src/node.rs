@@ -6,7 +6,7 @@ use std::time::Duration;
 use asn_runtime::transport::{Ipc, Limits};
 use asn_runtime::{CycleInfo, Stage, StageError, Transport};
 use asn_world::Pose2;
-use asn_world::msg::{CmdMsg, GridHeader, ObservationMsg, PoseMsg, ScanHeader, services};
+use asn_world::msg::{CmdMsg, GridHeader, ObservationMsg, PoseMsg, ScanHeader, TeamEntry, TeamHeader, services};
 use asn_world::scenario::Scenario;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -20,9 +20,12 @@ use crate::legs::{LegDetector, LegDetectorConfig};
 use crate::motion::{MotionModel, MotionScratch};
 use crate::planner::HeadingPlanner;
 use crate::setup;
+use crate::team::Team;
 
 pub type GridPublisher = Publisher<Ipc, [f32], GridHeader>;
 pub type GridSubscriber = Subscriber<Ipc, [f32], GridHeader>;
+type TeamPublisher = Publisher<Ipc, [TeamEntry], TeamHeader>;
+type TeamSubscriber = Subscriber<Ipc, [TeamEntry], TeamHeader>;
 
 /// Grid channels hold one sample in flight and one being read.
 /// Grid channels: two queued (a reader that skipped a cycle loses nothing), one held, one loaned:
@@ -50,6 +53,13 @@ struct Link {
     held: Option<Sample<Ipc, [f32], GridHeader>>,
 }
 
+/// The team table's way along one tree edge, both directions.
+struct TeamLink {
+    tx: TeamPublisher,
+    rx: TeamSubscriber,
+    held: Option<Sample<Ipc, [TeamEntry], TeamHeader>>,
+}
+
 pub struct NodeIo {
     scan: Subscriber<Ipc, [f32], ScanHeader>,
     pose: Subscriber<Ipc, PoseMsg, ()>,
@@ -57,6 +67,8 @@ pub struct NodeIo {
     observation: Option<Publisher<Ipc, ObservationMsg, ()>>,
     estimate: Option<GridPublisher>,
     links: Vec<Link>,
+    /// Empty unless the scenario shares positions.
+    team_links: Vec<TeamLink>,
 }
 
 /// Everything a node knows and keeps between cycles.
@@ -70,6 +82,7 @@ pub struct SearchNode {
     detection: DetectionModel,
     footprint: Footprint,
     planner: HeadingPlanner,
+    team: Option<Team>,
     legs: LegDetector,
     pub grid: DensityGrid,
     /// The planner's one-step prediction of the estimate: next cycle's prior, so it is computed once.
@@ -97,8 +110,20 @@ impl SearchNode {
         let te = |e: asn_runtime::TransportError| e.to_string();
         let n = map.geom.len();
         let mut links = Vec::new();
+        let mut team_links = Vec::new();
         for peer in s.neighbours(robot)? {
             let pname = &s.robots[peer].name;
+            if s.shares_positions() {
+                team_links.push(TeamLink {
+                    tx: transport
+                        .slice_publisher(&services::team(&name, pname), s.robots.len(), GRID_LIMITS)
+                        .map_err(te)?,
+                    rx: transport
+                        .slice_subscriber(&services::team(pname, &name), GRID_LIMITS)
+                        .map_err(te)?,
+                    held: None,
+                });
+            }
             links.push(Link {
                 channel: Channel::new(robot as u32, peer as u32, &prior),
                 tx: transport
@@ -135,6 +160,7 @@ impl SearchNode {
                 None
             },
             links,
+            team_links,
         };
         let r = &s.robots[robot];
         Ok(Self {
@@ -165,7 +191,14 @@ impl SearchNode {
             motion,
             detection,
             planner,
+            team: s.shares_positions().then(|| Team::new(robot, s.robots.len())),
             io,
+        })
+    }
+
+    pub fn teammates_known(&self) -> usize {
+        self.team.as_ref().map_or(0, |t| {
+            t.entries().iter().filter(|e| e.known != 0).count().saturating_sub(1)
         })
     }
 
@@ -298,8 +331,46 @@ impl Stage<SearchNode> for Communication {
             n.messages_sent += 1;
             n.bytes_sent += (cells * 4 + std::mem::size_of::<GridHeader>()) as u64;
         }
-        Ok(())
+        exchange_team(n, c)
     }
+}
+
+/// Merges the neighbours' team tables from earlier cycles, then sends ours (with this cycle's pose)
+/// to every neighbour.
+fn exchange_team(n: &mut SearchNode, c: &CycleInfo) -> Result<(), StageError> {
+    let Some(team) = &mut n.team else { return Ok(()) };
+    for l in &mut n.io.team_links {
+        loop {
+            let sample = match l.held.take() {
+                Some(s) => s,
+                None => match l.rx.receive().map_err(|e| io_err("team", e))? {
+                    Some(s) => s,
+                    None => break,
+                },
+            };
+            // Lockstep: only what was sent in earlier cycles, so every run merges the same tables.
+            if n.lockstep && sample.user_header().cycle >= c.cycle {
+                l.held = Some(sample);
+                break;
+            }
+            if !team.merge(sample.payload()) {
+                n.bad_messages += 1;
+            }
+        }
+    }
+    team.report_own(c.cycle, n.pose.x_m, n.pose.y_m);
+    let len = team.entries().len();
+    for l in &n.io.team_links {
+        let sample = l.tx.loan_slice_uninit(len).map_err(|e| io_err("loan team", e))?;
+        let mut sample = sample.write_from_slice(team.entries());
+        *sample.user_header_mut() = TeamHeader {
+            sender: n.me,
+            _pad: 0,
+            cycle: c.cycle,
+        };
+        sample.send().map_err(|e| io_err("send team", e))?;
+    }
+    Ok(())
 }
 
 impl Stage<SearchNode> for Planning {
@@ -311,6 +382,9 @@ impl Stage<SearchNode> for Planning {
         n.next_prior.copy_from(&n.grid);
         n.motion.predict(&mut n.next_prior, &mut n.scratch);
         n.next_prior_valid = true;
+        if let (Some(team), Some(la)) = (&n.team, &mut n.planner.lookahead) {
+            team.nearest_others(c.cycle, n.pose.x_m, n.pose.y_m, &mut la.others);
+        }
         let plan = n.planner.plan(&n.detection, &n.map, &n.next_prior, &n.pose);
         n.io.cmd
             .send_copy(CmdMsg {

@@ -116,14 +116,14 @@ impl Transport {
             .map_err(|e| err(what, e))
     }
 
-    fn slice_service<H: Debug + Default + Copy + ZeroCopySend + 'static>(
+    fn slice_service<E: Debug + Copy + ZeroCopySend + 'static, H: Debug + Default + Copy + ZeroCopySend + 'static>(
         &self,
         what: &str,
         limits: Limits,
-    ) -> Result<PubSub<[f32], H>, TransportError> {
+    ) -> Result<PubSub<[E], H>, TransportError> {
         self.node
             .service_builder(&self.service_name(what)?)
-            .publish_subscribe::<[f32]>()
+            .publish_subscribe::<[E]>()
             .user_header::<H>()
             .max_publishers(limits.max_publishers)
             .max_subscribers(limits.max_subscribers)
@@ -159,14 +159,18 @@ impl Transport {
             .map_err(|e| err(what, e))
     }
 
-    /// Publisher of `[f32]` slices with a `#[repr(C)]` header, for `len` elements per sample.
-    pub fn slice_publisher<H: Debug + Default + Copy + ZeroCopySend + 'static>(
+    /// Publisher of slices (`[f32]` cells or ranges, or `#[repr(C)]` records) with a `#[repr(C)]`
+    /// header, for `len` elements per sample.
+    pub fn slice_publisher<
+        E: Debug + Copy + ZeroCopySend + 'static,
+        H: Debug + Default + Copy + ZeroCopySend + 'static,
+    >(
         &self,
         what: &str,
         len: usize,
         limits: Limits,
-    ) -> Result<Publisher<Ipc, [f32], H>, TransportError> {
-        let svc = self.slice_service::<H>(what, limits)?;
+    ) -> Result<Publisher<Ipc, [E], H>, TransportError> {
+        let svc = self.slice_service::<E, H>(what, limits)?;
         svc.publisher_builder()
             .initial_max_slice_len(len)
             .max_loaned_samples(limits.max_loaned)
@@ -174,12 +178,15 @@ impl Transport {
             .map_err(|e| err(what, e))
     }
 
-    pub fn slice_subscriber<H: Debug + Default + Copy + ZeroCopySend + 'static>(
+    pub fn slice_subscriber<
+        E: Debug + Copy + ZeroCopySend + 'static,
+        H: Debug + Default + Copy + ZeroCopySend + 'static,
+    >(
         &self,
         what: &str,
         limits: Limits,
-    ) -> Result<Subscriber<Ipc, [f32], H>, TransportError> {
-        let svc = self.slice_service::<H>(what, limits)?;
+    ) -> Result<Subscriber<Ipc, [E], H>, TransportError> {
+        let svc = self.slice_service::<E, H>(what, limits)?;
         svc.subscriber_builder()
             .buffer_size(limits.buffer)
             .create()

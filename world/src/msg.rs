@@ -77,6 +77,31 @@ pub struct ObservationMsg {
     pub bytes_sent: u64,
 }
 
+/// Where one robot of the team was last heard of: a record of the team table that travels the tree
+/// each cycle, so planners can share out the map without knowing anyone's plan.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("asn::TeamEntry")]
+pub struct TeamEntry {
+    pub robot: u32,
+    /// Zero until the robot has been heard of.
+    pub known: u32,
+    /// The cycle of the robot's own report.
+    pub cycle: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+/// Header of a team table (`[TeamEntry]`, one per robot, indexed by robot).
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("asn::TeamHeader")]
+pub struct TeamHeader {
+    pub sender: u32,
+    pub _pad: u32,
+    pub cycle: u64,
+}
+
 /// Service names below a run's prefix (see ARCHITECTURE.md).
 pub mod services {
     pub fn scan(robot: &str) -> String {
@@ -91,6 +116,10 @@ pub mod services {
     /// The directed tree edge `from` → `to`.
     pub fn grid(from: &str, to: &str) -> String {
         format!("grid/{from}/{to}")
+    }
+    /// The team table on the directed tree edge `from` → `to`.
+    pub fn team(from: &str, to: &str) -> String {
+        format!("team/{from}/{to}")
     }
     pub fn observation(node: &str) -> String {
         format!("node/{node}/obs")

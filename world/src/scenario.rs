@@ -162,6 +162,17 @@ pub enum PlannerMode {
     Lookahead,
 }
 
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Coordination {
+    /// Robots learn of each other only through the shared estimate, as in the paper.
+    None,
+    /// Robots also pass each other's positions along the tree every cycle, and each leaves to a
+    /// teammate the regions nearer to it (lookahead mode only).
+    #[default]
+    Voronoi,
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlannerConfig {
@@ -171,6 +182,8 @@ pub struct PlannerConfig {
     /// Steps a heading rate is held for when it is scored (1 = the paper's eq. 11).
     #[serde(default = "one_step")]
     pub horizon_steps: usize,
+    #[serde(default)]
+    pub coordination: Coordination,
 }
 
 fn one_step() -> usize {
@@ -182,8 +195,9 @@ impl Default for PlannerConfig {
         Self {
             mode: PlannerMode::Lookahead,
             lookahead_weight: 0.25,
-            half_distance_m: 2.0,
+            half_distance_m: 10.0,
             horizon_steps: 1,
+            coordination: Coordination::Voronoi,
         }
     }
 }
@@ -457,6 +471,11 @@ impl Scenario {
     }
 
     /// Neighbours of robot `i` in the tree.
+    /// Whether nodes pass the team table (robot positions) along the tree.
+    pub fn shares_positions(&self) -> bool {
+        self.planner.mode == PlannerMode::Lookahead && self.planner.coordination == Coordination::Voronoi
+    }
+
     pub fn neighbours(&self, i: usize) -> Result<Vec<usize>, String> {
         Ok(self
             .tree_edges()?

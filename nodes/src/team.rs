@@ -1,0 +1,178 @@
+//! The team table: where each robot was last heard of. Every node sends its table to its tree
+//! neighbours every cycle and keeps, per robot, the newest report it has seen, so news of a robot h
+//! hops away is h cycles old. Robots share positions, never plans: the lookahead gives each robot
+//! the targets it is nearer to than anyone else (a Voronoi share of the map), which keeps them from
+//! all heading for the same room.
+
+use asn_world::msg::TeamEntry;
+
+/// A robot not heard of for this many cycles no longer claims its share (it may have stopped).
+pub const MAX_AGE_CYCLES: u64 = 20;
+
+/// How many of the nearest teammates the planner weighs: the neighbours of a Voronoi cell.
+pub const NEAREST: usize = 8;
+
+pub struct Team {
+    me: usize,
+    entries: Vec<TeamEntry>,
+}
+
+impl Team {
+    pub fn new(me: usize, robots: usize) -> Self {
+        let entries = (0..robots)
+            .map(|i| TeamEntry {
+                robot: i as u32,
+                ..Default::default()
+            })
+            .collect();
+        Self { me, entries }
+    }
+
+    pub fn entries(&self) -> &[TeamEntry] {
+        &self.entries
+    }
+
+    pub fn report_own(&mut self, cycle: u64, x_m: f64, y_m: f64) {
+        self.entries[self.me] = TeamEntry {
+            robot: self.me as u32,
+            known: 1,
+            cycle,
+            x_m,
+            y_m,
+        };
+    }
+
+    /// Keeps the newer of each robot's report; false (and nothing changed) for a table of the wrong
+    /// shape or with positions that are not finite.
+    pub fn merge(&mut self, incoming: &[TeamEntry]) -> bool {
+        let well_formed = incoming.len() == self.entries.len()
+            && incoming
+                .iter()
+                .enumerate()
+                .all(|(i, e)| e.robot as usize == i && (e.known == 0 || (e.x_m.is_finite() && e.y_m.is_finite())));
+        if !well_formed {
+            return false;
+        }
+        for (i, (mine, theirs)) in self.entries.iter_mut().zip(incoming).enumerate() {
+            if i != self.me && theirs.known != 0 && (mine.known == 0 || theirs.cycle > mine.cycle) {
+                *mine = *theirs;
+            }
+        }
+        true
+    }
+
+    /// The positions of up to `NEAREST` teammates nearest to (x, y) heard of within `MAX_AGE_CYCLES`,
+    /// into `out` (cleared first; it never grows past `NEAREST`).
+    pub fn nearest_others(&self, cycle: u64, x_m: f64, y_m: f64, out: &mut Vec<[f64; 2]>) {
+        let mut best: [(f64, usize); NEAREST] = [(f64::INFINITY, usize::MAX); NEAREST];
+        for (i, e) in self.entries.iter().enumerate() {
+            if i == self.me || e.known == 0 || cycle.saturating_sub(e.cycle) > MAX_AGE_CYCLES {
+                continue;
+            }
+            let d2 = (e.x_m - x_m).powi(2) + (e.y_m - y_m).powi(2);
+            // Insertion into the sorted short list; ties keep the lower robot index (determinism).
+            if d2 < best[NEAREST - 1].0 {
+                let mut k = NEAREST - 1;
+                while k > 0 && best[k - 1].0 > d2 {
+                    best[k] = best[k - 1];
+                    k -= 1;
+                }
+                best[k] = (d2, i);
+            }
+        }
+        out.clear();
+        out.extend(
+            best.iter()
+                .filter(|(_, i)| *i != usize::MAX)
+                .map(|&(_, i)| [self.entries[i].x_m, self.entries[i].y_m]),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(team: &Team) -> Vec<TeamEntry> {
+        team.entries().to_vec()
+    }
+
+    #[test]
+    fn news_travels_along_a_chain_one_hop_per_cycle() {
+        // a - b - c: c learns where a is through b, one cycle per hop.
+        let (mut a, mut b, mut c) = (Team::new(0, 3), Team::new(1, 3), Team::new(2, 3));
+        let mut out = Vec::with_capacity(NEAREST);
+        for cycle in 1..=3u64 {
+            let (ta, tb, tc) = (table(&a), table(&b), table(&c));
+            assert!(b.merge(&ta) && b.merge(&tc) && a.merge(&tb) && c.merge(&tb));
+            a.report_own(cycle, 1.0, cycle as f64);
+            b.report_own(cycle, 5.0, 0.0);
+            c.report_own(cycle, 9.0, 0.0);
+            c.nearest_others(cycle, 9.0, 0.0, &mut out);
+            match cycle {
+                1 => assert!(out.is_empty()),
+                2 => assert_eq!(out, vec![[5.0, 0.0]]),
+                _ => assert_eq!(out, vec![[5.0, 0.0], [1.0, 1.0]]),
+            }
+        }
+    }
+
+    #[test]
+    fn an_older_report_never_replaces_a_newer_one_nor_my_own() {
+        let mut me = Team::new(0, 2);
+        me.report_own(10, 0.0, 0.0);
+        let mut other = Team::new(1, 2);
+        other.report_own(8, 3.0, 3.0);
+        assert!(me.merge(other.entries()));
+        let mut stale = table(&other);
+        stale[1].cycle = 5;
+        stale[1].x_m = -1.0;
+        stale[0] = TeamEntry {
+            robot: 0,
+            known: 1,
+            cycle: 99,
+            x_m: 7.0,
+            y_m: 7.0,
+        };
+        assert!(me.merge(&stale));
+        assert_eq!(me.entries()[1].x_m, 3.0);
+        assert_eq!(me.entries()[0].x_m, 0.0);
+    }
+
+    #[test]
+    fn malformed_tables_are_refused_whole() {
+        let mut me = Team::new(0, 3);
+        let mut other = Team::new(1, 3);
+        other.report_own(1, 2.0, 2.0);
+        assert!(!me.merge(&other.entries()[..2]));
+        let mut shuffled = table(&other);
+        shuffled.swap(1, 2);
+        assert!(!me.merge(&shuffled));
+        let mut nan = table(&other);
+        nan[1].x_m = f64::NAN;
+        assert!(!me.merge(&nan));
+        assert!(me.entries()[1].known == 0);
+    }
+
+    #[test]
+    fn the_nearest_recent_teammates_are_kept_in_order() {
+        let n = 20;
+        let mut me = Team::new(0, n);
+        let mut incoming: Vec<TeamEntry> = (0..n)
+            .map(|i| TeamEntry {
+                robot: i as u32,
+                known: 1,
+                cycle: 100,
+                x_m: i as f64,
+                y_m: 0.0,
+            })
+            .collect();
+        incoming[3].cycle = 100 - MAX_AGE_CYCLES - 1;
+        assert!(me.merge(&incoming));
+        let mut out = Vec::with_capacity(NEAREST);
+        me.nearest_others(100, 0.0, 0.0, &mut out);
+        let xs: Vec<f64> = out.iter().map(|p| p[0]).collect();
+        assert_eq!(xs, vec![1.0, 2.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+        assert_eq!(out.capacity(), NEAREST);
+    }
+}
