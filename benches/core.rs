@@ -97,9 +97,41 @@ fn core(c: &mut Criterion) {
     }
 }
 
+/// One cycle's team-table work at a node with three neighbours in a 1000-robot team: merge three
+/// tables, then find the nearest teammates.
+fn team(c: &mut Criterion) {
+    use asn_nodes::team::{NEAREST, Team};
+    let n = 1000;
+    let tables: Vec<Vec<asn_world::msg::TeamEntry>> = (1..=3)
+        .map(|k| {
+            let mut t = Team::new(k, n);
+            let mut all = Team::new(0, n);
+            for i in 0..n {
+                let mut one = Team::new(i, n);
+                one.report_own(10 + k as u64, (i % 60) as f64 * 0.5, (i / 60) as f64 * 0.5);
+                all.merge(one.entries());
+            }
+            t.merge(all.entries());
+            t.entries().to_vec()
+        })
+        .collect();
+    let mut me = Team::new(0, n);
+    let mut out = Vec::with_capacity(NEAREST);
+    c.bench_function("team_exchange/1000", |b| {
+        b.iter(|| {
+            for t in &tables {
+                me.merge(black_box(t));
+            }
+            me.report_own(20, 7.0, 3.0);
+            me.nearest_others(20, 7.0, 3.0, &mut out);
+            black_box(&out);
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(2)).warm_up_time(std::time::Duration::from_millis(500));
-    targets = core
+    targets = core, team
 }
 criterion_main!(benches);

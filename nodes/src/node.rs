@@ -197,9 +197,7 @@ impl SearchNode {
     }
 
     pub fn teammates_known(&self) -> usize {
-        self.team.as_ref().map_or(0, |t| {
-            t.entries().iter().filter(|e| e.known != 0).count().saturating_sub(1)
-        })
+        self.team.as_ref().map_or(0, Team::known)
     }
 
     pub fn divergence_to_channel_min(&self) -> f64 {

@@ -19,42 +19,41 @@ pub struct Team {
 
 impl Team {
     pub fn new(me: usize, robots: usize) -> Self {
-        let entries = (0..robots)
-            .map(|i| TeamEntry {
-                robot: i as u32,
-                ..Default::default()
-            })
-            .collect();
-        Self { me, entries }
+        Self {
+            me,
+            entries: vec![TeamEntry::default(); robots],
+        }
     }
 
     pub fn entries(&self) -> &[TeamEntry] {
         &self.entries
     }
 
+    /// Teammates heard of at least once.
+    pub fn known(&self) -> usize {
+        self.entries
+            .iter()
+            .enumerate()
+            .filter(|(i, e)| *i != self.me && e.heard != 0)
+            .count()
+    }
+
     pub fn report_own(&mut self, cycle: u64, x_m: f64, y_m: f64) {
-        self.entries[self.me] = TeamEntry {
-            robot: self.me as u32,
-            known: 1,
-            cycle,
-            x_m,
-            y_m,
-        };
+        self.entries[self.me] = TeamEntry::report(cycle, x_m, y_m);
     }
 
     /// Keeps the newer of each robot's report; false (and nothing changed) for a table of the wrong
-    /// shape or with positions that are not finite.
+    /// length or with positions that are not finite.
     pub fn merge(&mut self, incoming: &[TeamEntry]) -> bool {
-        let well_formed = incoming.len() == self.entries.len()
-            && incoming
+        if incoming.len() != self.entries.len()
+            || !incoming
                 .iter()
-                .enumerate()
-                .all(|(i, e)| e.robot as usize == i && (e.known == 0 || (e.x_m.is_finite() && e.y_m.is_finite())));
-        if !well_formed {
+                .all(|e| e.heard == 0 || (e.x_m.is_finite() && e.y_m.is_finite()))
+        {
             return false;
         }
         for (i, (mine, theirs)) in self.entries.iter_mut().zip(incoming).enumerate() {
-            if i != self.me && theirs.known != 0 && (mine.known == 0 || theirs.cycle > mine.cycle) {
+            if theirs.heard > mine.heard && i != self.me {
                 *mine = *theirs;
             }
         }
@@ -66,10 +65,11 @@ impl Team {
     pub fn nearest_others(&self, cycle: u64, x_m: f64, y_m: f64, out: &mut Vec<[f64; 2]>) {
         let mut best: [(f64, usize); NEAREST] = [(f64::INFINITY, usize::MAX); NEAREST];
         for (i, e) in self.entries.iter().enumerate() {
-            if i == self.me || e.known == 0 || cycle.saturating_sub(e.cycle) > MAX_AGE_CYCLES {
+            let recent = e.cycle().is_some_and(|c| cycle.saturating_sub(c) <= MAX_AGE_CYCLES);
+            if i == self.me || !recent {
                 continue;
             }
-            let d2 = (e.x_m - x_m).powi(2) + (e.y_m - y_m).powi(2);
+            let d2 = (e.x_m as f64 - x_m).powi(2) + (e.y_m as f64 - y_m).powi(2);
             // Insertion into the sorted short list; ties keep the lower robot index (determinism).
             if d2 < best[NEAREST - 1].0 {
                 let mut k = NEAREST - 1;
@@ -84,7 +84,7 @@ impl Team {
         out.extend(
             best.iter()
                 .filter(|(_, i)| *i != usize::MAX)
-                .map(|&(_, i)| [self.entries[i].x_m, self.entries[i].y_m]),
+                .map(|&(_, i)| [self.entries[i].x_m as f64, self.entries[i].y_m as f64]),
         );
     }
 }
@@ -102,7 +102,7 @@ mod tests {
         // a - b - c: c learns where a is through b, one cycle per hop.
         let (mut a, mut b, mut c) = (Team::new(0, 3), Team::new(1, 3), Team::new(2, 3));
         let mut out = Vec::with_capacity(NEAREST);
-        for cycle in 1..=3u64 {
+        for cycle in 0..3u64 {
             let (ta, tb, tc) = (table(&a), table(&b), table(&c));
             assert!(b.merge(&ta) && b.merge(&tc) && a.merge(&tb) && c.merge(&tb));
             a.report_own(cycle, 1.0, cycle as f64);
@@ -110,11 +110,12 @@ mod tests {
             c.report_own(cycle, 9.0, 0.0);
             c.nearest_others(cycle, 9.0, 0.0, &mut out);
             match cycle {
-                1 => assert!(out.is_empty()),
-                2 => assert_eq!(out, vec![[5.0, 0.0]]),
-                _ => assert_eq!(out, vec![[5.0, 0.0], [1.0, 1.0]]),
+                0 => assert!(out.is_empty()),
+                1 => assert_eq!(out, vec![[5.0, 0.0]]),
+                _ => assert_eq!(out, vec![[5.0, 0.0], [1.0, 0.0]]),
             }
         }
+        assert_eq!((a.known(), b.known(), c.known()), (2, 2, 2));
     }
 
     #[test]
@@ -125,15 +126,8 @@ mod tests {
         other.report_own(8, 3.0, 3.0);
         assert!(me.merge(other.entries()));
         let mut stale = table(&other);
-        stale[1].cycle = 5;
-        stale[1].x_m = -1.0;
-        stale[0] = TeamEntry {
-            robot: 0,
-            known: 1,
-            cycle: 99,
-            x_m: 7.0,
-            y_m: 7.0,
-        };
+        stale[1] = TeamEntry::report(5, -1.0, -1.0);
+        stale[0] = TeamEntry::report(99, 7.0, 7.0);
         assert!(me.merge(&stale));
         assert_eq!(me.entries()[1].x_m, 3.0);
         assert_eq!(me.entries()[0].x_m, 0.0);
@@ -145,29 +139,18 @@ mod tests {
         let mut other = Team::new(1, 3);
         other.report_own(1, 2.0, 2.0);
         assert!(!me.merge(&other.entries()[..2]));
-        let mut shuffled = table(&other);
-        shuffled.swap(1, 2);
-        assert!(!me.merge(&shuffled));
         let mut nan = table(&other);
-        nan[1].x_m = f64::NAN;
+        nan[2] = TeamEntry::report(1, f64::NAN, 0.0);
         assert!(!me.merge(&nan));
-        assert!(me.entries()[1].known == 0);
+        assert_eq!(me.known(), 0);
     }
 
     #[test]
     fn the_nearest_recent_teammates_are_kept_in_order() {
         let n = 20;
         let mut me = Team::new(0, n);
-        let mut incoming: Vec<TeamEntry> = (0..n)
-            .map(|i| TeamEntry {
-                robot: i as u32,
-                known: 1,
-                cycle: 100,
-                x_m: i as f64,
-                y_m: 0.0,
-            })
-            .collect();
-        incoming[3].cycle = 100 - MAX_AGE_CYCLES - 1;
+        let mut incoming: Vec<TeamEntry> = (0..n).map(|i| TeamEntry::report(100, i as f64, 0.0)).collect();
+        incoming[3] = TeamEntry::report(100 - MAX_AGE_CYCLES - 1, 3.0, 0.0);
         assert!(me.merge(&incoming));
         let mut out = Vec::with_capacity(NEAREST);
         me.nearest_others(100, 0.0, 0.0, &mut out);

@@ -78,18 +78,31 @@ pub struct ObservationMsg {
 }
 
 /// Where one robot of the team was last heard of: a record of the team table that travels the tree
-/// each cycle, so planners can share out the map without knowing anyone's plan.
+/// each cycle, so planners can share out the map without knowing anyone's plan. The table is indexed
+/// by robot; 16 bytes a robot keep a thousand-robot table at 16 KB.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("asn::TeamEntry")]
 pub struct TeamEntry {
-    pub robot: u32,
-    /// Zero until the robot has been heard of.
-    pub known: u32,
-    /// The cycle of the robot's own report.
-    pub cycle: u64,
-    pub x_m: f64,
-    pub y_m: f64,
+    /// The cycle of the robot's own report plus one; zero until the robot has been heard of.
+    pub heard: u64,
+    pub x_m: f32,
+    pub y_m: f32,
+}
+
+impl TeamEntry {
+    pub fn report(cycle: u64, x_m: f64, y_m: f64) -> Self {
+        Self {
+            heard: cycle.saturating_add(1),
+            x_m: x_m as f32,
+            y_m: y_m as f32,
+        }
+    }
+
+    /// The cycle of the report, None if never heard of.
+    pub fn cycle(&self) -> Option<u64> {
+        self.heard.checked_sub(1)
+    }
 }
 
 /// Header of a team table (`[TeamEntry]`, one per robot, indexed by robot).
