@@ -1,7 +1,7 @@
 //! The laser: exact ray casting on the occupancy map, plus circles (legs, other robots) the beams hit.
 
 use asn_world::raycast::ray_circle;
-use asn_world::{Cell, OccupancyMap, Pose2};
+use asn_world::{OccupancyMap, Pose2};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -39,29 +39,17 @@ pub fn scan(
     rng: &mut impl Rng,
     out: &mut [f32],
 ) {
-    let geom = asn_world::GridGeometry {
-        width: map.width,
-        height: map.height,
-        resolution_m: map.resolution_m,
-        origin_m: map.origin_m,
-    };
     let noise = Normal::new(0.0, spec.noise_sigma_m.max(1e-12)).ok();
     let origin = [pose.x_m, pose.y_m];
     for (i, r) in out.iter_mut().enumerate().take(spec.beams) {
         let a = pose.heading_rad + spec.angle_min_rad() + i as f64 * spec.angle_increment_rad();
         let dir = [a.cos(), a.sin()];
-        let mut range = geom.cast(
-            |c, row| map.cell(c, row) != Cell::Free,
-            pose.x_m,
-            pose.y_m,
-            a,
-            spec.range_max_m,
-        );
-        for c in circles {
-            if let Some(t) = ray_circle(origin, dir, c.center, c.radius_m) {
-                range = range.min(t);
-            }
-        }
+        // Bodies first: the nearest one caps how far the ray has to be traced through the map.
+        let nearest_body = circles
+            .iter()
+            .filter_map(|c| ray_circle(origin, dir, c.center, c.radius_m))
+            .fold(spec.range_max_m, f64::min);
+        let mut range = map.cast_free_dir(pose.x_m, pose.y_m, dir, nearest_body);
         if range < spec.range_max_m
             && let Some(n) = &noise
             && spec.noise_sigma_m > 0.0

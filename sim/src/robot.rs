@@ -75,30 +75,14 @@ impl SimRobot {
     /// Clearance along a direction (robot frame angle) to the map and the other bodies.
     fn clearance(&self, map: &asn_world::OccupancyMap, others: &[Circle], angle: f64, max: f64) -> f64 {
         let a = self.pose.heading_rad + angle;
-        let geom = asn_world::GridGeometry {
-            width: map.width,
-            height: map.height,
-            resolution_m: map.resolution_m,
-            origin_m: map.origin_m,
-        };
-        let mut r = geom.cast(
-            |c, row| map.cell(c, row) != asn_world::Cell::Free,
-            self.pose.x_m,
-            self.pose.y_m,
-            a,
-            max,
-        );
-        for o in others {
-            if let Some(t) = ray_circle(
-                [self.pose.x_m, self.pose.y_m],
-                [a.cos(), a.sin()],
-                o.center,
-                o.radius_m + self.radius_m,
-            ) {
-                r = r.min(t + self.radius_m);
-            }
-        }
-        r
+        let (origin, dir) = ([self.pose.x_m, self.pose.y_m], [a.cos(), a.sin()]);
+        // Bodies first: the nearest one caps how far the ray has to be traced through the map.
+        let nearest_body = others
+            .iter()
+            .filter_map(|o| ray_circle(origin, dir, o.center, o.radius_m + self.radius_m))
+            .map(|t| t + self.radius_m)
+            .fold(max, f64::min);
+        map.cast_free_dir(self.pose.x_m, self.pose.y_m, dir, nearest_body)
     }
 
     /// How far the body can drive straight ahead before touching, and how open each side is.

@@ -179,19 +179,7 @@ impl SimWorld {
             if d > range || bearing.abs() > half_fov {
                 return false;
             }
-            let geom = asn_world::GridGeometry {
-                width: self.map.width,
-                height: self.map.height,
-                resolution_m: self.map.resolution_m,
-                origin_m: self.map.origin_m,
-            };
-            let free = geom.cast(
-                |c, row| self.map.cell(c, row) != asn_world::Cell::Free,
-                r.x_m,
-                r.y_m,
-                dy.atan2(dx),
-                d,
-            );
+            let free = self.map.cast_free(r.x_m, r.y_m, dy.atan2(dx), d);
             free >= d - 1e-6
         })
     }

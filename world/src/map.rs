@@ -1,5 +1,6 @@
 //! ROS map_server occupancy maps, read with Nav2's `map_io` semantics.
 
+use crate::raycast::GridGeometry;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
@@ -68,6 +69,8 @@ pub struct OccupancyMap {
     pub origin_m: [f64; 2],
     cells: Vec<Cell>,
     pub source: PathBuf,
+    /// Chebyshev clearance of free space, built on the first `cast_free` (the simulator's rays).
+    free_clearance: std::sync::OnceLock<Vec<u16>>,
 }
 
 impl OccupancyMap {
@@ -80,6 +83,7 @@ impl OccupancyMap {
             origin_m,
             cells,
             source: PathBuf::new(),
+            free_clearance: std::sync::OnceLock::new(),
         }
     }
 
@@ -161,11 +165,36 @@ impl OccupancyMap {
             origin_m: [yaml.origin[0], yaml.origin[1]],
             cells,
             source: yaml_path.to_path_buf(),
+            free_clearance: std::sync::OnceLock::new(),
         })
     }
 
     pub fn cell(&self, col: usize, row: usize) -> Cell {
         self.cells[row * self.width + col]
+    }
+
+    pub fn geometry(&self) -> GridGeometry {
+        GridGeometry {
+            width: self.width,
+            height: self.height,
+            resolution_m: self.resolution_m,
+            origin_m: self.origin_m,
+        }
+    }
+
+    /// Distance from (x, y) along `angle_rad` to the first cell that is not free (or the map's edge),
+    /// capped at `max_range_m`: `GridGeometry::cast` over this map, jumping through open space.
+    pub fn cast_free(&self, x_m: f64, y_m: f64, angle_rad: f64, max_range_m: f64) -> f64 {
+        self.cast_free_dir(x_m, y_m, [angle_rad.cos(), angle_rad.sin()], max_range_m)
+    }
+
+    pub fn cast_free_dir(&self, x_m: f64, y_m: f64, dir: [f64; 2], max_range_m: f64) -> f64 {
+        let geom = self.geometry();
+        let not_free = |c: usize, r: usize| self.cells[r * self.width + c] != Cell::Free;
+        let clearance = self
+            .free_clearance
+            .get_or_init(|| crate::raycast::chebyshev_clearance(&geom, not_free));
+        geom.cast_dir_clear(not_free, clearance, x_m, y_m, dir, max_range_m)
     }
 
     pub fn cells(&self) -> &[Cell] {
