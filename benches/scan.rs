@@ -2,7 +2,7 @@
 
 use std::hint::black_box;
 
-use asn_sim::laser::{Circle, LaserSpec, scan};
+use asn_sim::laser::{Circle, LaserSpec, Scanner};
 use asn_world::Pose2;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
@@ -30,13 +30,34 @@ fn scans(c: &mut Criterion) {
         },
     ];
     let mut out = vec![0.0f32; 181];
+    let mut scanner = Scanner::default();
     let mut group = c.benchmark_group("scan");
     group.throughput(Throughput::Elements(181));
     group.bench_function("acfr 181 beams 10 m", |b| {
         let mut k = 0;
         b.iter(|| {
             k = (k + 1) % poses.len();
-            scan(&map, &spec, &poses[k], &others, &mut rng, black_box(&mut out));
+            scanner.scan(&map, &spec, &poses[k], &others, &mut rng, black_box(&mut out));
+        })
+    });
+    // A crowd: 100 robot bodies on a 0.5 m lattice around the sensor, as in a 1000-robot stress.
+    let crowd: Vec<Circle> = (0..100)
+        .map(|i| Circle {
+            center: [3.0 + 0.5 * (i % 20) as f64, 6.0 + 0.5 * (i / 20) as f64],
+            radius_m: 0.25,
+        })
+        .filter(|c| (c.center[0] - 8.0).hypot(c.center[1] - 7.0) > 0.4)
+        .collect();
+    group.bench_function("acfr 181 beams 10 m, 100 bodies", |b| {
+        b.iter(|| {
+            scanner.scan(
+                &map,
+                &spec,
+                &Pose2::new(8.0, 7.0, 0.3),
+                &crowd,
+                &mut rng,
+                black_box(&mut out),
+            );
         })
     });
     group.finish();

@@ -39,23 +39,140 @@ pub fn scan(
     rng: &mut impl Rng,
     out: &mut [f32],
 ) {
-    let noise = Normal::new(0.0, spec.noise_sigma_m.max(1e-12)).ok();
-    let origin = [pose.x_m, pose.y_m];
-    for (i, r) in out.iter_mut().enumerate().take(spec.beams) {
-        let a = pose.heading_rad + spec.angle_min_rad() + i as f64 * spec.angle_increment_rad();
-        let dir = [a.cos(), a.sin()];
-        // Bodies first: the nearest one caps how far the ray has to be traced through the map.
-        let nearest_body = circles
-            .iter()
-            .filter_map(|c| ray_circle(origin, dir, c.center, c.radius_m))
-            .fold(spec.range_max_m, f64::min);
-        let mut range = map.cast_free_dir(pose.x_m, pose.y_m, dir, nearest_body);
-        if range < spec.range_max_m
-            && let Some(n) = &noise
-            && spec.noise_sigma_m > 0.0
-        {
-            range = (range + n.sample(rng)).clamp(0.0, spec.range_max_m - 1e-3);
+    Scanner::default().scan(map, spec, pose, circles, rng, out);
+}
+
+/// `scan` with its per-beam buffers kept, for a simulator that scans every robot every cycle.
+#[derive(Debug, Default)]
+pub struct Scanner {
+    /// Per beam: unit direction and the distance to the nearest body along it.
+    beams: Vec<([f64; 2], f64)>,
+}
+
+impl Scanner {
+    pub fn scan(
+        &mut self,
+        map: &OccupancyMap,
+        spec: &LaserSpec,
+        pose: &Pose2,
+        circles: &[Circle],
+        rng: &mut impl Rng,
+        out: &mut [f32],
+    ) {
+        let n = spec.beams.min(out.len());
+        let (a0, inc) = (pose.heading_rad + spec.angle_min_rad(), spec.angle_increment_rad());
+        self.beams.clear();
+        self.beams.extend((0..n).map(|i| {
+            let a = a0 + i as f64 * inc;
+            ([a.cos(), a.sin()], spec.range_max_m)
+        }));
+        let origin = [pose.x_m, pose.y_m];
+        // Each body is tried only on the beams whose bearing falls within its angular extent (plus a
+        // beam either side for rounding): a crowd costs beams per body, not beams times bodies.
+        for c in circles {
+            let (vx, vy) = (c.center[0] - origin[0], c.center[1] - origin[1]);
+            let d = vx.hypot(vy);
+            let range = if d <= c.radius_m || n < 2 {
+                0..n
+            } else {
+                let half = (c.radius_m / d).asin();
+                let rel = (vy.atan2(vx) - a0).rem_euclid(std::f64::consts::TAU);
+                // The extent may wrap past the first beam's bearing.
+                let lo = ((rel - half) / inc).floor() as i64 - 1;
+                let hi = ((rel + half) / inc).ceil() as i64 + 1;
+                let wrap = (std::f64::consts::TAU / inc).round() as i64;
+                let hit = |lo: i64, hi: i64, beams: &mut [([f64; 2], f64)]| {
+                    let (lo, hi) = (lo.clamp(0, n as i64) as usize, (hi + 1).clamp(0, n as i64) as usize);
+                    for (dir, nearest) in beams[lo..hi.max(lo)].iter_mut() {
+                        if let Some(t) = ray_circle(origin, *dir, c.center, c.radius_m) {
+                            *nearest = nearest.min(t);
+                        }
+                    }
+                };
+                if lo < 0 {
+                    hit(lo + wrap, hi + wrap, &mut self.beams);
+                }
+                if hi >= wrap {
+                    hit(lo - wrap, hi - wrap, &mut self.beams);
+                }
+                hit(lo, hi, &mut self.beams);
+                continue;
+            };
+            for (dir, nearest) in &mut self.beams[range] {
+                if let Some(t) = ray_circle(origin, *dir, c.center, c.radius_m) {
+                    *nearest = nearest.min(t);
+                }
+            }
         }
-        *r = range as f32;
+        let noise = Normal::new(0.0, spec.noise_sigma_m.max(1e-12)).ok();
+        for (r, &(dir, nearest_body)) in out.iter_mut().zip(&self.beams) {
+            // The nearest body caps how far the ray has to be traced through the map.
+            let mut range = map.cast_free_dir(pose.x_m, pose.y_m, dir, nearest_body);
+            if range < spec.range_max_m
+                && let Some(n) = &noise
+                && spec.noise_sigma_m > 0.0
+            {
+                range = (range + n.sample(rng)).clamp(0.0, spec.range_max_m - 1e-3);
+            }
+            *r = range as f32;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// Every body on every beam, no culling: what `Scanner` must reproduce.
+    fn brute(map: &OccupancyMap, spec: &LaserSpec, pose: &Pose2, circles: &[Circle]) -> Vec<f32> {
+        (0..spec.beams)
+            .map(|i| {
+                let a = pose.heading_rad + spec.angle_min_rad() + i as f64 * spec.angle_increment_rad();
+                let dir = [a.cos(), a.sin()];
+                let wall = map.cast_free_dir(pose.x_m, pose.y_m, dir, spec.range_max_m);
+                circles
+                    .iter()
+                    .filter_map(|c| ray_circle([pose.x_m, pose.y_m], dir, c.center, c.radius_m))
+                    .fold(wall, f64::min) as f32
+            })
+            .collect()
+    }
+
+    #[test]
+    fn culling_bodies_by_bearing_changes_no_range() {
+        let map = asn_world::acfr::draw();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut scanner = Scanner::default();
+        for (k, fov_deg) in [180.0f64, 270.0, 360.0].into_iter().cycle().take(300).enumerate() {
+            let spec = LaserSpec {
+                beams: 181,
+                fov_rad: fov_deg.to_radians(),
+                range_max_m: 10.0,
+                noise_sigma_m: 0.0,
+            };
+            let pose = Pose2::new(
+                rng.random_range(0.5..15.5),
+                rng.random_range(0.5..13.5),
+                rng.random_range(-4.0..4.0),
+            );
+            // A crowd around the sensor, some bodies touching it and one enclosing it now and then.
+            let circles: Vec<Circle> = (0..40)
+                .map(|_| Circle {
+                    center: [
+                        pose.x_m + rng.random_range(-4.0..4.0),
+                        pose.y_m + rng.random_range(-4.0..4.0),
+                    ],
+                    radius_m: rng.random_range(0.05..0.4),
+                })
+                .chain((k % 17 == 0).then_some(Circle {
+                    center: [pose.x_m + 0.1, pose.y_m],
+                    radius_m: 0.3,
+                }))
+                .collect();
+            let mut out = vec![0.0f32; 181];
+            scanner.scan(&map, &spec, &pose, &circles, &mut rng, &mut out);
+            assert_eq!(out, brute(&map, &spec, &pose, &circles), "pose {pose:?}, fov {fov_deg}");
+        }
     }
 }

@@ -6,7 +6,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::laser::{Circle, LaserSpec, scan};
+use crate::laser::{Circle, LaserSpec};
 use crate::person::{Motion, Person, body_fits};
 use crate::robot::SimRobot;
 
@@ -23,6 +23,7 @@ pub struct SimWorld {
     pub detection_range_m: f64,
     rng: StdRng,
     circles: Vec<Circle>,
+    scanner: crate::laser::Scanner,
 }
 
 /// One row of ground truth per body per tick.
@@ -111,6 +112,7 @@ impl SimWorld {
             detection_range_m: scenario.detection.range_max_m,
             rng,
             circles: Vec::new(),
+            scanner: Default::default(),
         })
     }
 
@@ -135,7 +137,8 @@ impl SimWorld {
     pub fn scan(&mut self, i: usize, out: &mut [f32]) {
         self.bodies_near(i, self.laser.range_max_m);
         let pose = self.robots[i].pose;
-        scan(&self.map, &self.laser, &pose, &self.circles, &mut self.rng, out);
+        self.scanner
+            .scan(&self.map, &self.laser, &pose, &self.circles, &mut self.rng, out);
     }
 
     /// Robot `i`'s pose as its localisation reports it.
