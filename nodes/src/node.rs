@@ -1,6 +1,7 @@
 //! The search node: one process per robot, four stages per cycle. The stages only adapt the plain
 //! structs of this crate to the runtime; all per-cycle buffers are allocated before the first cycle.
 
+use std::fmt::Debug;
 use std::time::Duration;
 
 use asn_runtime::transport::{Ipc, Limits};
@@ -10,6 +11,7 @@ use asn_world::msg::{CmdMsg, GridHeader, ObservationMsg, PoseMsg, ScanHeader, Te
 use asn_world::scenario::Scenario;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::sample::Sample;
 
 use crate::channel::Channel;
@@ -285,20 +287,10 @@ impl Stage<SearchNode> for Communication {
 
     fn process(&mut self, n: &mut SearchNode, c: &CycleInfo) -> Result<(), StageError> {
         let cells = n.grid.cells().len();
+        let hold_from = n.lockstep.then_some(c.cycle);
         for l in &mut n.io.links {
-            loop {
-                let sample = match l.held.take() {
-                    Some(s) => s,
-                    None => match l.rx.receive().map_err(|e| io_err("grid", e))? {
-                        Some(s) => s,
-                        None => break,
-                    },
-                };
+            while let Some(sample) = next_earlier(&mut l.held, &l.rx, hold_from, |h: &GridHeader| h.cycle)? {
                 let h = *sample.user_header();
-                if n.lockstep && h.cycle >= c.cycle {
-                    l.held = Some(sample);
-                    break;
-                }
                 if sample.payload().len() != cells || h.cycle > c.cycle || !h.volume.is_finite() || h.volume < 0.0 {
                     n.bad_messages += 1;
                     continue;
@@ -333,24 +325,36 @@ impl Stage<SearchNode> for Communication {
     }
 }
 
+/// The next message of a link: the one held back from last cycle, else a new one. In lockstep a message
+/// from this cycle or later is held back for the next (so every run reads the same messages) and None
+/// is returned.
+fn next_earlier<E: Debug + ZeroCopySend, H: Debug + ZeroCopySend>(
+    held: &mut Option<Sample<Ipc, [E], H>>,
+    rx: &Subscriber<Ipc, [E], H>,
+    hold_from: Option<u64>,
+    cycle_of: impl Fn(&H) -> u64,
+) -> Result<Option<Sample<Ipc, [E], H>>, StageError> {
+    let sample = match held.take() {
+        Some(s) => s,
+        None => match rx.receive().map_err(|e| io_err("receive", e))? {
+            Some(s) => s,
+            None => return Ok(None),
+        },
+    };
+    if hold_from.is_some_and(|c| cycle_of(sample.user_header()) >= c) {
+        *held = Some(sample);
+        return Ok(None);
+    }
+    Ok(Some(sample))
+}
+
 /// Merges the neighbours' team tables from earlier cycles, then sends ours (with this cycle's pose)
 /// to every neighbour.
 fn exchange_team(n: &mut SearchNode, c: &CycleInfo) -> Result<(), StageError> {
     let Some(team) = &mut n.team else { return Ok(()) };
+    let hold_from = n.lockstep.then_some(c.cycle);
     for l in &mut n.io.team_links {
-        loop {
-            let sample = match l.held.take() {
-                Some(s) => s,
-                None => match l.rx.receive().map_err(|e| io_err("team", e))? {
-                    Some(s) => s,
-                    None => break,
-                },
-            };
-            // Lockstep: only what was sent in earlier cycles, so every run merges the same tables.
-            if n.lockstep && sample.user_header().cycle >= c.cycle {
-                l.held = Some(sample);
-                break;
-            }
+        while let Some(sample) = next_earlier(&mut l.held, &l.rx, hold_from, |h: &TeamHeader| h.cycle)? {
             if !team.merge(sample.payload()) {
                 n.bad_messages += 1;
             }

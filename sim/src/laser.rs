@@ -72,37 +72,33 @@ impl Scanner {
         for c in circles {
             let (vx, vy) = (c.center[0] - origin[0], c.center[1] - origin[1]);
             let d = vx.hypot(vy);
-            let range = if d <= c.radius_m || n < 2 {
-                0..n
-            } else {
-                let half = (c.radius_m / d).asin();
-                let rel = (vy.atan2(vx) - a0).rem_euclid(std::f64::consts::TAU);
-                // The extent may wrap past the first beam's bearing.
-                let lo = ((rel - half) / inc).floor() as i64 - 1;
-                let hi = ((rel + half) / inc).ceil() as i64 + 1;
-                let wrap = (std::f64::consts::TAU / inc).round() as i64;
-                let hit = |lo: i64, hi: i64, beams: &mut [([f64; 2], f64)]| {
-                    let (lo, hi) = (lo.clamp(0, n as i64) as usize, (hi + 1).clamp(0, n as i64) as usize);
-                    for (dir, nearest) in beams[lo..hi.max(lo)].iter_mut() {
-                        if let Some(t) = ray_circle(origin, *dir, c.center, c.radius_m) {
-                            *nearest = nearest.min(t);
-                        }
+            let mut hit = |lo: i64, hi: i64| {
+                let (lo, hi) = (lo.clamp(0, n as i64) as usize, (hi + 1).clamp(0, n as i64) as usize);
+                for (dir, nearest) in self.beams[lo..hi.max(lo)].iter_mut() {
+                    if let Some(t) = ray_circle(origin, *dir, c.center, c.radius_m) {
+                        *nearest = nearest.min(t);
                     }
-                };
-                if lo < 0 {
-                    hit(lo + wrap, hi + wrap, &mut self.beams);
                 }
-                if hi >= wrap {
-                    hit(lo - wrap, hi - wrap, &mut self.beams);
-                }
-                hit(lo, hi, &mut self.beams);
-                continue;
             };
-            for (dir, nearest) in &mut self.beams[range] {
-                if let Some(t) = ray_circle(origin, *dir, c.center, c.radius_m) {
-                    *nearest = nearest.min(t);
-                }
+            if d <= c.radius_m || n < 2 {
+                hit(0, n as i64);
+                continue;
             }
+            let half = (c.radius_m / d).asin();
+            let rel = (vy.atan2(vx) - a0).rem_euclid(std::f64::consts::TAU);
+            let (lo, hi) = (
+                ((rel - half) / inc).floor() as i64 - 1,
+                ((rel + half) / inc).ceil() as i64 + 1,
+            );
+            // The extent may wrap past the first beam's bearing.
+            let wrap = (std::f64::consts::TAU / inc).round() as i64;
+            if lo < 0 {
+                hit(lo + wrap, hi + wrap);
+            }
+            if hi >= wrap {
+                hit(lo - wrap, hi - wrap);
+            }
+            hit(lo, hi);
         }
         let noise = Normal::new(0.0, spec.noise_sigma_m.max(1e-12)).ok();
         for (r, &(dir, nearest_body)) in out.iter_mut().zip(&self.beams) {

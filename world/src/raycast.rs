@@ -59,52 +59,7 @@ impl GridGeometry {
         dir: [f64; 2],
         max_range_m: f64,
     ) -> f64 {
-        let res = self.resolution_m;
-        let [dx, dy] = dir;
-        let gx = (x_m - self.origin_m[0]) / res;
-        let gy = (y_m - self.origin_m[1]) / res;
-        let (w, h) = (self.width as i64, self.height as i64);
-        let (mut cx, mut cy) = (gx.floor() as i64, gy.floor() as i64);
-        let inside = |cx: i64, cy: i64| cx >= 0 && cy >= 0 && cx < w && cy < h;
-        if !inside(cx, cy) || blocked(cx as usize, cy as usize) {
-            return 0.0;
-        }
-        let step_x: i64 = if dx > 0.0 { 1 } else { -1 };
-        let step_y: i64 = if dy > 0.0 { 1 } else { -1 };
-        // Distance (in cells) along the ray to the first vertical / horizontal cell boundary.
-        let next_boundary = |g: f64, c: i64, d: f64| -> f64 {
-            if d > 0.0 {
-                (c as f64 + 1.0 - g) / d
-            } else if d < 0.0 {
-                (g - c as f64) / -d
-            } else {
-                f64::INFINITY
-            }
-        };
-        let mut t_max_x = next_boundary(gx, cx, dx);
-        let mut t_max_y = next_boundary(gy, cy, dy);
-        let t_delta_x = if dx != 0.0 { 1.0 / dx.abs() } else { f64::INFINITY };
-        let t_delta_y = if dy != 0.0 { 1.0 / dy.abs() } else { f64::INFINITY };
-        let max_t = max_range_m / res;
-        loop {
-            let t = if t_max_x < t_max_y {
-                cx += step_x;
-                let t = t_max_x;
-                t_max_x += t_delta_x;
-                t
-            } else {
-                cy += step_y;
-                let t = t_max_y;
-                t_max_y += t_delta_y;
-                t
-            };
-            if t >= max_t {
-                return max_range_m;
-            }
-            if !inside(cx, cy) || blocked(cx as usize, cy as usize) {
-                return t * res;
-            }
-        }
+        self.trace(blocked, None, x_m, y_m, dir, max_range_m)
     }
 }
 
@@ -181,6 +136,19 @@ impl GridGeometry {
         dir: [f64; 2],
         max_range_m: f64,
     ) -> f64 {
+        self.trace(blocked, Some(clearance), x_m, y_m, dir, max_range_m)
+    }
+
+    /// Cell-by-cell traversal, jumping across free squares where `clearance` is known.
+    fn trace(
+        &self,
+        blocked: impl Fn(usize, usize) -> bool,
+        clearance: Option<&[u16]>,
+        x_m: f64,
+        y_m: f64,
+        dir: [f64; 2],
+        max_range_m: f64,
+    ) -> f64 {
         let res = self.resolution_m;
         let [dx, dy] = dir;
         let (gx, gy) = ((x_m - self.origin_m[0]) / res, (y_m - self.origin_m[1]) / res);
@@ -195,6 +163,7 @@ impl GridGeometry {
         let step_y: i64 = if dy > 0.0 { 1 } else { -1 };
         let t_delta_x = if dx != 0.0 { 1.0 / dx.abs() } else { f64::INFINITY };
         let t_delta_y = if dy != 0.0 { 1.0 / dy.abs() } else { f64::INFINITY };
+        let clearance_at = |cx: i64, cy: i64| clearance.map_or(0, |k| k[(cy * w + cx) as usize]);
         let mut t_base = 0.0;
         'restart: loop {
             let (px, py) = (gx + t_base * dx, gy + t_base * dy);
@@ -202,7 +171,7 @@ impl GridGeometry {
             if !inside(cx, cy) || blocked(cx as usize, cy as usize) {
                 return (t_base * res).min(max_range_m);
             }
-            let k = clearance[(cy * w + cx) as usize];
+            let k = clearance_at(cx, cy);
             if k >= JUMP_CLEARANCE {
                 t_base += jump(k);
                 if t_base >= max_t {
@@ -239,7 +208,7 @@ impl GridGeometry {
                 if !inside(cx, cy) || blocked(cx as usize, cy as usize) {
                     return t * res;
                 }
-                let k = clearance[(cy * w + cx) as usize];
+                let k = clearance_at(cx, cy);
                 if k >= JUMP_CLEARANCE {
                     // The ray has just entered this cell: jump from here.
                     t_base = t + jump(k);
