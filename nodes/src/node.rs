@@ -289,7 +289,7 @@ impl Stage<SearchNode> for Communication {
         let cells = n.grid.cells().len();
         let hold_from = n.lockstep.then_some(c.cycle);
         for l in &mut n.io.links {
-            while let Some(sample) = next_earlier(&mut l.held, &l.rx, hold_from, |h: &GridHeader| h.cycle)? {
+            while let Some(sample) = next_earlier(&mut l.held, &l.rx, hold_from, "grid", |h: &GridHeader| h.cycle)? {
                 let h = *sample.user_header();
                 if sample.payload().len() != cells || h.cycle > c.cycle || !h.volume.is_finite() || h.volume < 0.0 {
                     n.bad_messages += 1;
@@ -332,11 +332,12 @@ fn next_earlier<E: Debug + ZeroCopySend, H: Debug + ZeroCopySend>(
     held: &mut Option<Sample<Ipc, [E], H>>,
     rx: &Subscriber<Ipc, [E], H>,
     hold_from: Option<u64>,
+    what: &str,
     cycle_of: impl Fn(&H) -> u64,
 ) -> Result<Option<Sample<Ipc, [E], H>>, StageError> {
     let sample = match held.take() {
         Some(s) => s,
-        None => match rx.receive().map_err(|e| io_err("receive", e))? {
+        None => match rx.receive().map_err(|e| io_err(what, e))? {
             Some(s) => s,
             None => return Ok(None),
         },
@@ -354,7 +355,7 @@ fn exchange_team(n: &mut SearchNode, c: &CycleInfo) -> Result<(), StageError> {
     let Some(team) = &mut n.team else { return Ok(()) };
     let hold_from = n.lockstep.then_some(c.cycle);
     for l in &mut n.io.team_links {
-        while let Some(sample) = next_earlier(&mut l.held, &l.rx, hold_from, |h: &TeamHeader| h.cycle)? {
+        while let Some(sample) = next_earlier(&mut l.held, &l.rx, hold_from, "team", |h: &TeamHeader| h.cycle)? {
             if !team.merge(sample.payload()) {
                 n.bad_messages += 1;
             }

@@ -10,59 +10,6 @@ pub struct GridGeometry {
     pub origin_m: [f64; 2],
 }
 
-impl GridGeometry {
-    pub fn cell_center(&self, col: usize, row: usize) -> [f64; 2] {
-        [
-            self.origin_m[0] + (col as f64 + 0.5) * self.resolution_m,
-            self.origin_m[1] + (row as f64 + 0.5) * self.resolution_m,
-        ]
-    }
-
-    /// Cell under a world point, or None outside the grid.
-    pub fn cell_of(&self, x_m: f64, y_m: f64) -> Option<(usize, usize)> {
-        let fx = (x_m - self.origin_m[0]) / self.resolution_m;
-        let fy = (y_m - self.origin_m[1]) / self.resolution_m;
-        if !(fx >= 0.0 && fy >= 0.0) {
-            return None;
-        }
-        let (c, r) = (fx as usize, fy as usize);
-        (c < self.width && r < self.height).then_some((c, r))
-    }
-
-    pub fn len(&self) -> usize {
-        self.width * self.height
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// Distance from (x, y) along `angle_rad` to the first blocked cell (or the grid edge), capped at
-    /// `max_range_m`. A ray starting inside a blocked cell has range 0.
-    pub fn cast(
-        &self,
-        blocked: impl Fn(usize, usize) -> bool,
-        x_m: f64,
-        y_m: f64,
-        angle_rad: f64,
-        max_range_m: f64,
-    ) -> f64 {
-        self.cast_dir(blocked, x_m, y_m, [angle_rad.cos(), angle_rad.sin()], max_range_m)
-    }
-
-    /// `cast` along a unit direction vector, for callers that step through angles without trigonometry.
-    pub fn cast_dir(
-        &self,
-        blocked: impl Fn(usize, usize) -> bool,
-        x_m: f64,
-        y_m: f64,
-        dir: [f64; 2],
-        max_range_m: f64,
-    ) -> f64 {
-        self.trace(blocked, None, x_m, y_m, dir, max_range_m)
-    }
-}
-
 /// Chebyshev clearance of every cell: k means every cell within k − 1 cells (in x and in y) is free,
 /// cells off the grid counting as blocked; 0 for blocked cells. Two chamfer passes, exact for this
 /// metric.
@@ -124,6 +71,57 @@ pub fn chebyshev_clearance(geom: &GridGeometry, blocked: impl Fn(usize, usize) -
 const JUMP_CLEARANCE: u16 = 3;
 
 impl GridGeometry {
+    pub fn cell_center(&self, col: usize, row: usize) -> [f64; 2] {
+        [
+            self.origin_m[0] + (col as f64 + 0.5) * self.resolution_m,
+            self.origin_m[1] + (row as f64 + 0.5) * self.resolution_m,
+        ]
+    }
+
+    /// Cell under a world point, or None outside the grid.
+    pub fn cell_of(&self, x_m: f64, y_m: f64) -> Option<(usize, usize)> {
+        let fx = (x_m - self.origin_m[0]) / self.resolution_m;
+        let fy = (y_m - self.origin_m[1]) / self.resolution_m;
+        if !(fx >= 0.0 && fy >= 0.0) {
+            return None;
+        }
+        let (c, r) = (fx as usize, fy as usize);
+        (c < self.width && r < self.height).then_some((c, r))
+    }
+
+    pub fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Distance from (x, y) along `angle_rad` to the first blocked cell (or the grid edge), capped at
+    /// `max_range_m`. A ray starting inside a blocked cell has range 0.
+    pub fn cast(
+        &self,
+        blocked: impl Fn(usize, usize) -> bool,
+        x_m: f64,
+        y_m: f64,
+        angle_rad: f64,
+        max_range_m: f64,
+    ) -> f64 {
+        self.cast_dir(blocked, x_m, y_m, [angle_rad.cos(), angle_rad.sin()], max_range_m)
+    }
+
+    /// `cast` along a unit direction vector, for callers that step through angles without trigonometry.
+    pub fn cast_dir(
+        &self,
+        blocked: impl Fn(usize, usize) -> bool,
+        x_m: f64,
+        y_m: f64,
+        dir: [f64; 2],
+        max_range_m: f64,
+    ) -> f64 {
+        self.trace(blocked, None, x_m, y_m, dir, max_range_m)
+    }
+
     /// `cast_dir` over a grid whose `clearance` (from `chebyshev_clearance` with the same `blocked`)
     /// is known: through open space the ray jumps across the free square around its cell, and steps
     /// cell by cell only near obstacles. Same first blocked cell, so the same range to rounding.
