@@ -32,7 +32,7 @@ const LIMITS: Limits = Limits {
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
-    /// Transport latency and CPU: asn vs raw iceoryx2 vs TCP loopback.
+    /// Transport latency and CPU: asn vs raw iceoryx2 vs asn over Zenoh vs TCP loopback.
     Transport(TransportArgs),
     /// The README's performance table in one run: transport, lockstep speed, scaling, highest rate.
     All(crate::bench_all::AllArgs),
@@ -49,9 +49,12 @@ pub struct TransportArgs {
     #[arg(long, default_value_t = 60.0, value_parser = seconds)]
     pub lateness_s: f64,
     /// Measure only this transport.
-    #[arg(long, value_parser = ["asn", "iceoryx2", "tcp"])]
+    #[arg(long, value_parser = KINDS)]
     pub only: Option<String>,
 }
+
+/// The transports measured, in the report's order.
+const KINDS: [&str; 4] = ["asn", "iceoryx2", "zenoh", "tcp"];
 
 /// A number of seconds in [0, 3600].
 fn seconds(v: &str) -> Result<f64, String> {
@@ -126,6 +129,8 @@ pub struct TransportReport {
     /// Absent when `--only` left it out.
     pub asn: Option<TransportRow>,
     pub iceoryx2: Option<TransportRow>,
+    /// asn's typed topics over Zenoh (TCP on loopback), as the links between robots' hosts.
+    pub zenoh: Option<TransportRow>,
     pub tcp: Option<TransportRow>,
     pub wakeup_lateness: WakeupLateness,
 }
@@ -161,8 +166,8 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
     }
     let exe = std::env::current_exe()?;
     let messages = a.messages as usize;
-    let mut rows = [None, None, None];
-    for (k, kind) in ["asn", "iceoryx2", "tcp"].into_iter().enumerate() {
+    let mut rows = [None, None, None, None];
+    for (k, kind) in KINDS.into_iter().enumerate() {
         if a.only.as_deref().is_some_and(|o| o != kind) {
             continue;
         }
@@ -180,11 +185,12 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
             cpu_us_per_grid,
         });
     }
-    let [asn, iceoryx2, tcp] = rows;
+    let [asn, iceoryx2, zenoh, tcp] = rows;
     let report = TransportReport {
         payload_bytes: CELLS * 4,
         asn,
         iceoryx2,
+        zenoh,
         tcp,
         wakeup_lateness: lateness(a.lateness_s),
     };
@@ -201,14 +207,23 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
 fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Result<(Latency, f64), Failure> {
     let grid: Vec<f32> = (0..CELLS).map(|i| (i % 97) as f32 * 0.01).collect();
     let prefix = format!("asn-bench/{}-{kind}-{mode}", std::process::id());
-    let listener = if kind == "tcp" {
+    let listener = if kind == "tcp" || kind == "zenoh" {
         Some(TcpListener::bind("127.0.0.1:0")?)
     } else {
         None
     };
-    let arg = match &listener {
-        Some(l) => l.local_addr()?.to_string(),
-        None => prefix.clone(),
+    let arg = match (&listener, kind) {
+        (Some(l), "zenoh") => format!("{prefix}|tcp/{}", l.local_addr()?),
+        (Some(l), _) => l.local_addr()?.to_string(),
+        (None, _) => prefix.clone(),
+    };
+    // Zenoh listens on the port itself.
+    let listener = match kind {
+        "zenoh" => {
+            drop(listener);
+            None
+        }
+        _ => listener,
     };
     let child = Command::new(exe)
         .args(["bench-peer", kind, mode, &arg, &messages.to_string()])
@@ -229,11 +244,13 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
                 s.write_all(&buf)?;
             }
         }
-        "asn" => {
-            let t = Transport::new(&asn_runtime::Domain::current()?, &prefix, "sender")?;
+        "asn" | "zenoh" => {
+            let t = bench_transport(kind, &arg, "sender")?;
             let p = t.writer(&grid_topic())?;
             let n = t.notifier(&grid_event())?;
-            wait_for_peer(|| p.update_connections() && n.notify().map(|c| c > 0).unwrap_or(false));
+            wait_for_peer(|| {
+                p.update_connections() && p.matched() && n.matched() && n.notify().map(|c| c > 0).unwrap_or(false)
+            });
             for _ in 0..messages {
                 std::thread::sleep(Duration::from_micros(500));
                 p.publish_stamped(&grid, || GridHeader {
@@ -273,6 +290,30 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
 }
 
 use iceoryx2::port::update_connections::UpdateConnections;
+
+/// asn's transport for the bench: on iceoryx2 (`asn`), or over Zenoh with `arg` as
+/// `<prefix>|<endpoint>` (the sender listens, the receiver connects).
+fn bench_transport(kind: &str, arg: &str, who: &str) -> Result<Transport, Failure> {
+    let domain = asn_runtime::Domain::current()?;
+    if kind != "zenoh" {
+        return Ok(Transport::new(&domain, arg, who)?);
+    }
+    let (prefix, endpoint) = arg
+        .split_once('|')
+        .ok_or_else(|| crate::fail("bench peer: no endpoint"))?;
+    let (listen, connect) = if who == "sender" {
+        (vec![endpoint.to_string()], Vec::new())
+    } else {
+        (Vec::new(), vec![endpoint.to_string()])
+    };
+    let remote = asn_runtime::transport::RemoteConfig {
+        listen,
+        connect,
+        multicast_scouting: false,
+        placement: asn_runtime::transport::Placement::all_remote(),
+    };
+    Ok(Transport::with_remote(&domain, prefix, who, &remote)?)
+}
 
 /// The measured grid's topic and its wake-up event, as both sides open them.
 fn grid_topic() -> Topic<f32, GridHeader> {
@@ -378,8 +419,8 @@ pub fn peer(a: PeerArgs) -> Result<u8, Failure> {
         }
         kind => {
             // Keep whichever node owns the ports alive for the whole measurement.
-            if kind == "asn" {
-                let t = Transport::new(&asn_runtime::Domain::current()?, &a.arg, "receiver")?;
+            if kind == "asn" || kind == "zenoh" {
+                let t = bench_transport(kind, &a.arg, "receiver")?;
                 let sub = t.reader(&grid_topic())?;
                 let listener = t.listener(&grid_event())?;
                 let mut n = 0;

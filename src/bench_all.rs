@@ -161,7 +161,12 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
     md.push("|---|---|---|---|".into());
     match &t {
         Ok(t) => {
-            for (kind, row) in [("asn", &t.asn), ("iceoryx2", &t.iceoryx2), ("tcp", &t.tcp)] {
+            for (kind, row) in [
+                ("asn", &t.asn),
+                ("iceoryx2", &t.iceoryx2),
+                ("zenoh", &t.zenoh),
+                ("tcp", &t.tcp),
+            ] {
                 let Some(e) = row else { continue };
                 let trio = |l: &crate::bench::Latency| format!("{} / {} / {}", f(l.p50_us), f(l.p99_us), f(l.max_us));
                 md.push(format!(
