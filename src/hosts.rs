@@ -97,7 +97,8 @@ pub fn emulated(r: &Resolved, participant: &str, domain: &Domain) -> Option<Emul
 /// `--hosts per-robot` needs mount namespaces: refused up front, in one line, without them.
 pub fn check(s: &asn_world::scenario::Scenario) -> Result<(), UserError> {
     if s.network.hosts == Hosts::PerRobot {
-        asn_runtime::host::check_privilege().map_err(|e| UserError(format!("--hosts per-robot: {e}")))?;
+        asn_runtime::host::check_privilege()
+            .map_err(|e| UserError(format!("--hosts per-robot (network.hosts): {e}")))?;
     }
     Ok(())
 }

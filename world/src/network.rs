@@ -130,13 +130,14 @@ pub enum LinkTransport {
 
 /// Where the processes of a run are placed.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "kebab-case")]
 pub enum Hosts {
     /// All on this host.
     #[default]
     Single,
     /// The simulator and the monitor on one host, each robot on its own: on one machine, each host
     /// is emulated by private mount namespaces (its own /dev/shm and iceoryx2 folder).
+    #[serde(alias = "per_robot")]
     PerRobot,
 }
 
@@ -152,12 +153,13 @@ pub enum Encoding {
 
 /// How the two ends of a channel agree on the information they share.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "kebab-case")]
 pub enum ChannelRule {
     /// Numbered messages, one at a time; what was sent is common once the peer answered.
     #[default]
     Acknowledged,
     /// The paper's: turns by cycle parity; what was sent is common at once, lost or not.
+    #[serde(alias = "commit_on_send")]
     CommitOnSend,
 }
 

@@ -782,4 +782,26 @@ mod tests {
             "{err}"
         );
     }
+
+    #[test]
+    fn network_words_are_the_command_line_s_and_the_snake_case_ones_too() {
+        use crate::network::{ChannelRule, Hosts, NetworkConfig};
+        for (text, hosts, rule) in [
+            (
+                "hosts = \"per-robot\"\nchannel_rule = \"commit-on-send\"",
+                Hosts::PerRobot,
+                ChannelRule::CommitOnSend,
+            ),
+            (
+                "hosts = \"per_robot\"\nchannel_rule = \"commit_on_send\"",
+                Hosts::PerRobot,
+                ChannelRule::CommitOnSend,
+            ),
+            ("hosts = \"single\"", Hosts::Single, ChannelRule::Acknowledged),
+        ] {
+            let n: NetworkConfig = toml::from_str(text).unwrap_or_else(|e| panic!("{text}: {e}"));
+            assert_eq!((n.hosts, n.channel_rule), (hosts, rule), "{text}");
+        }
+        assert!(toml::from_str::<NetworkConfig>("hosts = \"per robot\"").is_err());
+    }
 }
