@@ -119,6 +119,8 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     s.network.hub = Some(names[0].clone());
     // Outages name the scenario's robots, which these replace.
     s.network.outages.clear();
+    // Faults follow the robots that keep their names (the first ones), and go with the others.
+    s.faults.retain(|f| names.contains(&f.robot));
     if s.network.topology == Topology::Edges {
         s.network.topology = Topology::Star;
         s.network.edges.clear();

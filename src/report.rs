@@ -38,6 +38,24 @@ pub struct LinkTotals {
     pub frames_late: u64,
 }
 
+/// What failures did to the run.
+#[derive(Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultTotals {
+    /// Robots whose process died: the time of the cycle each failed to finish.
+    pub died_s: BTreeMap<String, f64>,
+    /// Seconds each of them was down, to the end of the run.
+    pub down_s: BTreeMap<String, f64>,
+    /// Crashes the scenario injected (`[[faults]]`).
+    pub injected: usize,
+    /// The most times a survivor re-formed its tree.
+    pub tree_changes: u64,
+    /// Grids fused conservatively on links made by a re-formed tree.
+    pub conservative_fusions: u64,
+    /// Frames dropped because they came from another tree.
+    pub other_tree_frames: u64,
+}
+
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Summary {
@@ -46,8 +64,10 @@ pub struct Summary {
     pub map: String,
     pub robots: usize,
     pub duration_s: f64,
-    /// The hub's P_k at the end; the mean of the nodes that reported when the hub did not; null when
-    /// none did.
+    /// The robot whose estimate `pk_final` is while it lives (the tree's hub).
+    pub hub: String,
+    /// The hub's P_k at the end; the mean of the nodes that reported (the survivors) when the hub
+    /// did not; null when none did.
     pub pk_final: Option<f64>,
     pub pk_final_per_node: BTreeMap<String, f64>,
     pub pk_spread: f64,
@@ -60,6 +80,8 @@ pub struct Summary {
     /// The most the hub's P_k exceeded the centralized filter's at any cycle (≤ ε when no
     /// information is counted twice); null without the monitor.
     pub hub_over_central_max: Option<f64>,
+    /// The same over every node (the survivors, when robots died).
+    pub node_over_central_max: Option<f64>,
     pub detected: bool,
     pub detection_time_s: Option<f64>,
     /// Cycles the simulator ran; without its report, the most any node reported.
@@ -78,6 +100,7 @@ pub struct Summary {
     /// What the robot-to-robot links carried: the channel protocol's messages, the radios' drops,
     /// delays and refusals, and the bytes a grid takes on the air.
     pub links: LinkTotals,
+    pub faults: FaultTotals,
     pub cycle_ms: Ms,
     pub stage_ms: BTreeMap<String, Ms>,
     pub wall_s: f64,
@@ -125,6 +148,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
     let mut per_node = BTreeMap::new();
     let mut pk_nodes = BTreeMap::new();
     let (mut team_msgs, mut team_bytes, mut msgs, mut bytes) = (0, 0, 0, 0);
+    let mut faults = FaultTotals::default();
     let mut links = LinkTotals {
         transport: match s.network.links_remote() {
             true => "zenoh".into(),
@@ -158,6 +182,9 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         bytes += n.bytes_sent;
         bad += n.bad_messages;
         add_traffic(&mut links.traffic, &n.traffic);
+        faults.tree_changes = faults.tree_changes.max(n.faults.tree_changes);
+        faults.conservative_fusions += n.faults.conservative_fusions;
+        faults.other_tree_frames += n.faults.other_tree_frames;
         links.frames_late += n.frames_late;
         per_node.insert(
             r.name.clone(),
@@ -196,12 +223,14 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         map: s.map.display().to_string(),
         robots: s.robots.len(),
         duration_s: s.duration_s,
+        hub: s.robots[hub].name.clone(),
         pk_final,
         pk_spread: if hi >= lo { hi - lo } else { 0.0 },
         pk_final_per_node: pk_nodes,
         affinity_to_central_min: monitor.as_ref().map_or(f64::NAN, |m| m.affinity_to_central_min),
         pk_central_final: monitor.as_ref().map(|m| m.pk_central_final),
         hub_over_central_max: monitor.as_ref().and_then(|m| m.hub_over_central_max),
+        node_over_central_max: monitor.as_ref().and_then(|m| m.node_over_central_max),
         detected: monitor.as_ref().is_some_and(|m| m.detected),
         detection_time_s: monitor.as_ref().and_then(|m| m.detection_time_s),
         cycles: sim.as_ref().map_or(most_cycles, |r| r.cycles),
@@ -215,6 +244,19 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         links: LinkTotals {
             bytes_per_grid: if msgs > 0 { bytes as f64 / msgs as f64 } else { 0.0 },
             ..links
+        },
+        faults: {
+            let cycles = sim.as_ref().map_or(most_cycles, |r| r.cycles);
+            for (name, &g) in sim.iter().flat_map(|r| &r.gone_at) {
+                if s.robots.iter().any(|r| &r.name == name) {
+                    faults.died_s.insert(name.clone(), g as f64 * s.period_s);
+                    faults
+                        .down_s
+                        .insert(name.clone(), cycles.saturating_sub(g) as f64 * s.period_s);
+                }
+            }
+            faults.injected = s.faults.len();
+            faults
         },
         cycle_ms: ms(&cycle),
         stage_ms: stages.iter().map(|(k, h)| (k.clone(), ms(h))).collect(),
@@ -278,9 +320,14 @@ pub struct StageLatency {
 pub fn print_table(s: &Summary, out: &Path) {
     let or_dash = |v: Option<String>| v.unwrap_or_else(|| "–".into());
     asn_runtime::outln!();
+    let hub_reported = s.pk_final_per_node.contains_key(&s.hub);
     asn_runtime::outln!(
         "  {:<28} {}",
-        "P_k (hub) at the end",
+        if hub_reported || s.pk_final.is_none() {
+            "P_k (hub) at the end"
+        } else {
+            "P_k (survivors' mean)"
+        },
         or_dash(s.pk_final.map(|p| format!("{p:.4}")))
     );
     let spread = (!s.pk_final_per_node.is_empty()).then(|| format!("{:.4}", s.pk_spread));
@@ -359,6 +406,21 @@ pub fn print_table(s: &Summary, out: &Path) {
             s.missing_reports.join(", ")
         );
     }
+    for (name, t) in &s.faults.died_s {
+        asn_runtime::outln!(
+            "  {:<28} {name} at {t:.0} s, not back ({:.0} s down)",
+            "robot died",
+            s.faults.down_s.get(name).copied().unwrap_or(0.0)
+        );
+    }
+    if s.faults.tree_changes > 0 {
+        asn_runtime::outln!(
+            "  {:<28} {} ({} conservative fusions on new links)",
+            "tree re-formed",
+            s.faults.tree_changes,
+            s.faults.conservative_fusions
+        );
+    }
     asn_runtime::outln!();
     asn_runtime::outln!("outputs in {}", out.display());
 }
@@ -382,6 +444,7 @@ mod tests {
             teammates_known: 2,
             frames_late: 0,
             traffic: Default::default(),
+            faults: Default::default(),
             rt: Default::default(),
             participant: asn_runtime::ParticipantReport {
                 name: "hornet".into(),

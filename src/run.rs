@@ -325,16 +325,42 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
     if let Some(e) = failed_child(&launch) {
         return Err(e);
     }
-    if !launch.crashed.is_empty() {
-        errln!(
-            "asn: the run stopped early: {} failed (see above); the figures cover the {} cycles before",
-            launch.crashed.join(", "),
-            summary.cycles
+    // A crash the scenario injected is what was asked for, not a failure of the run.
+    let (injected, crashed): (Vec<String>, Vec<String>) = launch.crashed.iter().cloned().partition(|name| {
+        let killed = launch
+            .ends
+            .iter()
+            .any(|(n, e)| n == name && *e == asn_runtime::launcher::ChildEnd::Signalled(9));
+        killed && s.faults.iter().any(|f| &f.robot == name)
+    });
+    let cycles_planned = (s.duration_s / s.period_s).round() as u64;
+    let all_ran = summary.cycles >= cycles_planned;
+    if !injected.is_empty() {
+        outln!(
+            "asn: {} crashed as the scenario asked (faults); the run went on without {}",
+            injected.join(", "),
+            if injected.len() == 1 { "it" } else { "them" }
         );
+    }
+    if !crashed.is_empty() {
+        if all_ran {
+            errln!(
+                "asn: {} failed (see above); the others ran all {} cycles",
+                crashed.join(", "),
+                summary.cycles
+            );
+        } else {
+            errln!(
+                "asn: the run stopped early: {} failed (see above); the figures cover the {} cycles before",
+                crashed.join(", "),
+                summary.cycles
+            );
+        }
     } else if launch.interrupted {
         errln!("asn: interrupted; the figures cover the {} cycles run", summary.cycles);
     }
-    Ok(launch.exit_code() as u8)
+    let counted = asn_runtime::launcher::LaunchReport { crashed, ..launch };
+    Ok(counted.exit_code() as u8)
 }
 
 /// A child that ended with the failure code (its disk full, say): the run failed for the same reason,

@@ -499,11 +499,11 @@ fn poison_grids(prefix: &str, sender: u32, cells: usize) -> usize {
         };
         let words = base.as_ptr() as *mut u32;
         let n = len / 4;
-        for i in 0..n.saturating_sub(16 + 1100) {
-            // SAFETY: i + 16 + 1100 < n words of the mapping.
+        for i in 0..n.saturating_sub(18 + 1100) {
+            // SAFETY: i + 18 + 1100 < n words of the mapping.
             unsafe {
                 let w = |k: usize| *words.add(i + k);
-                // A link frame's LinkHeader (16 words): sender, kind 2 (a grid), cycle, grid cycle,
+                // A link frame's LinkHeader (18 words): sender, kind 2 (a grid), cycle, grid cycle,
                 // number, encoding 0 (raw), width 160, height 140, resolution 0.1, ...
                 let link_grid = w(0) == sender
                     && w(1) == 2
@@ -513,7 +513,7 @@ fn poison_grids(prefix: &str, sender: u32, cells: usize) -> usize {
                     && f32::from_bits(w(10)) == 0.1;
                 if link_grid {
                     for k in 0..cells {
-                        *words.add(i + 16 + 1000 + k) = f32::NAN.to_bits();
+                        *words.add(i + 18 + 1000 + k) = f32::NAN.to_bits();
                     }
                     poisoned += 1;
                 }

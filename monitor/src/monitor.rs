@@ -8,6 +8,7 @@ use asn_nodes::filter_map::FilterMap;
 use asn_nodes::grid::{DensityGrid, check_cells, hellinger};
 use asn_nodes::motion::TabulatedMotion;
 use asn_nodes::setup;
+use asn_runtime::clock::Membership;
 use asn_runtime::output::RowFile;
 use asn_runtime::participant::RunError;
 use asn_runtime::prelude::*;
@@ -34,6 +35,8 @@ pub struct MonitorReport {
     /// decentralized filter that counts no information twice stays at or below it (up to a small
     /// ε from prediction, see ARCHITECTURE.md).
     pub hub_over_central_max: Option<f64>,
+    /// The same over every node, survivors of a failure included.
+    pub node_over_central_max: Option<f64>,
     pub detected: bool,
     pub detection_time_s: Option<f64>,
     pub detected_by: Option<String>,
@@ -90,6 +93,7 @@ struct Monitor {
     out: PathBuf,
     affinity_min: f64,
     hub_over_central_max: f64,
+    node_over_central_max: f64,
     detection: Option<(f64, usize)>,
     snapshots: Vec<String>,
     pending_snapshots: Vec<f64>,
@@ -102,6 +106,10 @@ struct Monitor {
     late_messages: u64,
     unfused_detections: u64,
     csv: RowFile,
+    /// Who is alive, and each robot's index among the lockstep followers: a robot that died is
+    /// not waited for.
+    members: Membership,
+    follower_of: Vec<usize>,
 }
 
 impl Monitor {
@@ -109,11 +117,13 @@ impl Monitor {
     fn process(&mut self, j: u64) -> Result<(), MonitorError> {
         let t_s = j as f64 * self.r.s.period_s;
         self.motion.predict(&mut self.central, &mut self.scratch);
+        self.members.update(j + 1, REMOTE_WAIT)?;
         for i in 0..self.watched.len() {
+            let alive = self.members.gone_at(self.follower_of[i]).is_none_or(|g| j < g);
             let w = &mut self.watched[i];
             // Over Zenoh the tick may come before a node's messages of the cycle (the node sent
-            // them before it reported done); a node that stopped sending is not waited for.
-            if w.silent < SILENT_CYCLES {
+            // them before it reported done); a node that died or stopped sending is not waited for.
+            if alive && w.silent < SILENT_CYCLES {
                 let waits = [
                     w.observations.wait_through(j, REMOTE_WAIT),
                     w.estimates.wait_through(j, REMOTE_WAIT),
@@ -191,6 +201,7 @@ impl Monitor {
             if i == self.r.net.hub {
                 self.hub_over_central_max = self.hub_over_central_max.max(o.pk - central);
             }
+            self.node_over_central_max = self.node_over_central_max.max(o.pk - central);
             w.pk.push((t_s, o.pk));
             w.affinity.push((t_s, o.affinity_to_channel_min));
             self.csv.row(format_args!(
@@ -224,11 +235,21 @@ impl Monitor {
     fn progress(&self, j: u64) {
         let k = j + 1;
         if self.total >= 10 && k.is_multiple_of((self.total / 10).max(1)) && k < self.total {
+            // The hub's, or while it is silent (dead) the first node heard from this cycle.
+            let heard = |w: &&Watched| w.last.is_some_and(|o| o.cycle == j);
             let hub = &self.watched[self.r.net.hub];
+            let (who, w) = if heard(&hub) {
+                ("hub", hub)
+            } else {
+                match self.watched.iter().find(heard) {
+                    Some(w) => ("node", w),
+                    None => ("hub", hub),
+                }
+            };
             asn_runtime::outln!(
-                "t = {:>5.0} s  P_k(hub) = {:.4}  lowest affinity(node, central) = {:.4}",
+                "t = {:>5.0} s  P_k({who}) = {:.4}  lowest affinity(node, central) = {:.4}",
                 k as f64 * self.r.s.period_s,
-                hub.last.map(|o| o.pk).unwrap_or(0.0),
+                w.last.map(|o| o.pk).unwrap_or(0.0),
                 self.affinity_min
             );
         }
@@ -299,6 +320,7 @@ impl Monitor {
             pk_central_final: self.central.pk(),
             affinity_to_central_min: self.affinity_min,
             hub_over_central_max: Some(self.hub_over_central_max).filter(|v| v.is_finite()),
+            node_over_central_max: Some(self.node_over_central_max).filter(|v| v.is_finite()),
             detected: self.detection.is_some(),
             detection_time_s: self.detection.map(|d| d.0),
             detected_by: self.detection.map(|d| self.names[d.1].clone()),
@@ -410,6 +432,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         out: o.out.clone(),
         affinity_min: 0.0,
         hub_over_central_max: f64::NEG_INFINITY,
+        node_over_central_max: f64::NEG_INFINITY,
         detection: None,
         snapshots: Vec::new(),
         cycles: 0,
@@ -417,6 +440,12 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         bad_messages: 0,
         late_messages: 0,
         unfused_detections: 0,
+        members: Membership::open(t, o.participants.len())?,
+        follower_of: s
+            .robots
+            .iter()
+            .map(|rb| o.participants.iter().position(|p| *p == rb.name).unwrap_or(usize::MAX))
+            .collect(),
         r,
     };
     p.transport().wait_matched(REMOTE_WAIT)?;

@@ -71,6 +71,18 @@ pub struct Traffic {
     pub transport_dropped: u64,
 }
 
+/// What robots that failed did to this node (its report's `faults`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Faults {
+    /// Times the tree was re-formed around robots given up for dead.
+    pub tree_changes: u64,
+    /// Grids fused conservatively on new links (their common estimate unknown).
+    pub conservative_fusions: u64,
+    /// Frames dropped because they were sent within another tree.
+    pub other_tree_frames: u64,
+}
+
 /// Rejected messages logged per process; all are counted.
 const LOGGED_REJECTIONS: u64 = 5;
 
@@ -82,6 +94,7 @@ pub struct NodeCtx {
     pub links: LinkSummary,
     pub tally: Tally,
     pub traffic: Traffic,
+    pub faults: Faults,
     events: Option<Arc<ArrayQueue<CycleEvent>>>,
 }
 
@@ -93,6 +106,7 @@ impl NodeCtx {
             links: LinkSummary::default(),
             tally: Tally::default(),
             traffic: Traffic::default(),
+            faults: Faults::default(),
             events,
         }
     }

@@ -19,7 +19,9 @@ use asn_world::scenario::{Encoding, LinkOutages};
 
 use crate::belief::{LinkSummary, NodeCtx};
 use crate::frames::{self, Content, Decoder};
+use crate::opener::LinkOpener;
 use crate::radio::{DelayLine, Radio, Verdict};
+use crate::tree_view::TreeView;
 
 /// How long a lockstep cycle waits for a neighbour's frame of the last cycle (it was sent before
 /// the neighbour reported that cycle done, so only a transport that failed takes this long).
@@ -29,6 +31,11 @@ const FRAME_WAIT: Duration = Duration::from_secs(10);
 pub struct Link {
     pub proto: asn_nodes::link::Link,
     pub peer: u32,
+    /// The tree this link belongs to; its frames carry it.
+    pub epoch: u32,
+    /// The cycle of its first frame (a link made while the run goes on opens quiet for a cycle,
+    /// so that the peer's reader exists before anything is sent).
+    pub first_frame: u64,
     pub tx: Writer<f32, LinkHeader>,
     pub rx: CycleReader<f32, LinkHeader>,
     /// When the radio reports this link down (scenario outages).
@@ -44,6 +51,7 @@ pub struct Link {
 /// The team table's way along one tree edge, both directions.
 pub struct TeamLink {
     pub peer: u32,
+    pub first_frame: u64,
     pub tx: Writer<TeamEntry, TeamHeader>,
     pub rx: CycleReader<TeamEntry, TeamHeader>,
     pub down: LinkOutages,
@@ -70,6 +78,12 @@ pub struct Communication {
     sent: DensityGrid,
     codec: Codec,
     decoder: Decoder,
+    /// Who is alive and the tree in force, and what opens the links it adds (None: the
+    /// scenario's tree for the whole run, as in tests of the stage alone).
+    tree: Option<(TreeView, LinkOpener)>,
+    /// What the links dropped with a tree change did, so that the report keeps it.
+    retired: crate::belief::Traffic,
+    retired_conservative: u64,
 }
 
 /// What a link publishes this cycle, besides a delayed frame that is due.
@@ -97,6 +111,7 @@ impl Communication {
         links: Vec<Link>,
         team: Option<(Team, Vec<TeamLink>)>,
         prior: &DensityGrid,
+        tree: Option<(TreeView, LinkOpener)>,
     ) -> Self {
         let (team, team_links) = match team {
             Some((t, l)) => (Some(t), l),
@@ -118,12 +133,63 @@ impl Communication {
             sent: prior.clone(),
             codec: Codec::with_capacity(cells),
             decoder: Decoder::new(cells),
+            tree,
+            retired: Default::default(),
+            retired_conservative: 0,
         }
+    }
+
+    /// Follows the membership; when the tree changes, drops the links to robots given up for dead
+    /// and opens the new ones (allocating: a tree changes a handful of times in a run).
+    fn follow_tree(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
+        let Some((view, opener)) = &mut self.tree else {
+            return Ok(());
+        };
+        let wait = if self.lockstep { FRAME_WAIT } else { Duration::ZERO };
+        let (changed, arrived) = view.update(c.cycle, wait)?;
+        if self.lockstep && !arrived {
+            ctx.tally.frames_late += 1;
+        }
+        let Some(neighbours) = changed else { return Ok(()) };
+        let keep = |p: u32| neighbours.contains(&(p as usize));
+        for l in self.links.iter().filter(|l| !keep(l.peer)) {
+            link_traffic(l, &mut self.retired);
+            self.retired_conservative += l.proto.counts.conservative;
+        }
+        for l in self.team_links.iter().filter(|l| !keep(l.peer)) {
+            team_traffic(l, &mut self.retired);
+        }
+        self.links.retain(|l| keep(l.peer));
+        self.team_links.retain(|l| keep(l.peer));
+        let first = c.cycle + 1;
+        for &p in &neighbours {
+            if !self.links.iter().any(|l| l.peer as usize == p) {
+                self.links.push(
+                    opener
+                        .link(p, view.epoch, first)
+                        .map_err(|e| StageError::failed("communication", e))?,
+                );
+            }
+            if self.team.is_some() && !self.team_links.iter().any(|l| l.peer as usize == p) {
+                let t = opener
+                    .team_link(p, first)
+                    .map_err(|e| StageError::failed("communication", e))?;
+                self.team_links.extend(t);
+            }
+        }
+        ctx.faults.tree_changes = view.changes;
+        Ok(())
+    }
+
+    /// Whether `peer` sent frames of `cycle`: it was alive then and the link existed.
+    fn expects(tree: &Option<(TreeView, LinkOpener)>, peer: u32, first_frame: u64, cycle: u64) -> bool {
+        cycle >= first_frame && tree.as_ref().is_none_or(|(v, _)| v.alive_through(peer as usize, cycle))
     }
 
     /// Reads: `belief.grid`, `belief.pose`, the neighbours' link and team topics. Writes:
     /// `belief.grid` (fused), our link and team topics, `teammates` and `links` for the later stages.
     pub fn communicate(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
+        self.follow_tree(ctx, c)?;
         for l in &mut self.links {
             l.proto.predict(&self.motion, &mut self.scratch);
         }
@@ -132,14 +198,19 @@ impl Communication {
         self.exchange_team(ctx, c)?;
         ctx.links.affinity_to_channel_min = self.links.iter().map(|l| l.proto.channel.affinity).fold(0.0, f64::min);
         ctx.traffic = self.traffic();
+        ctx.faults.conservative_fusions =
+            self.retired_conservative + self.links.iter().map(|l| l.proto.counts.conservative).sum::<u64>();
         Ok(())
     }
 
     fn receive_frames(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         let geom = ctx.belief.grid.geom;
         let cells = geom.len();
-        for l in &mut self.links {
-            if self.lockstep && c.cycle > 0 && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
+        for i in 0..self.links.len() {
+            let (peer, first) = (self.links[i].peer, self.links[i].first_frame);
+            let waits = self.lockstep && c.cycle > 0 && Self::expects(&self.tree, peer, first, c.cycle - 1);
+            let l = &mut self.links[i];
+            if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
             }
             loop {
@@ -150,6 +221,11 @@ impl Communication {
                 };
                 let Some(sample) = next else { break };
                 let h = *sample.header();
+                if h.epoch != l.epoch {
+                    drop(sample);
+                    ctx.faults.other_tree_frames += 1;
+                    continue;
+                }
                 let message = match frames::check(&h, sample.payload().len(), &geom, l.peer, c.cycle) {
                     Ok(Content::Empty) => continue,
                     Ok(Content::Message(m)) => m,
@@ -295,22 +371,33 @@ impl Communication {
 
     fn send_frames(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         for i in 0..self.links.len() {
+            let first = self.links[i].first_frame;
+            if c.cycle < first {
+                continue;
+            }
+            if c.cycle == first && first > 0 {
+                wait_matched(&self.links[i].tx);
+            }
             let send = self.offer(i, &ctx.belief.grid, c.cycle, &mut ctx.links);
             let l = &mut self.links[i];
+            let epoch = l.epoch;
+            let tx = &l.tx;
+            let publish = |h: LinkHeader, p: &[f32]| tx.publish(LinkHeader { epoch, ..h }, p);
             // A delayed frame due now goes first; a fresh one due now was held for the next cycle.
             let released = l
                 .delayed
-                .release(c.cycle, |h, p| l.tx.publish(LinkHeader { cycle: c.cycle, ..*h }, p));
+                .release(c.cycle, |h, p| publish(LinkHeader { cycle: c.cycle, ..*h }, p));
+            let empty = frames::empty(self.me, c.cycle);
             match (released, send) {
                 (Some(r), _) => r?,
-                (None, Send::Pass(h)) => l.tx.publish(h, &[])?,
-                (None, Send::Estimate(h)) => l.tx.publish(h, ctx.belief.grid.cells())?,
+                (None, Send::Pass(h)) => publish(h, &[])?,
+                (None, Send::Estimate(h)) => publish(h, ctx.belief.grid.cells())?,
                 (None, Send::Pending(h)) => match l.proto.pending() {
-                    Some(p) => l.tx.publish(h, p.cells())?,
-                    None => l.tx.publish(frames::empty(self.me, c.cycle), &[])?,
+                    Some(p) => publish(h, p.cells())?,
+                    None => publish(empty, &[])?,
                 },
-                (None, Send::Encoded(h)) => l.tx.publish(h, &l.last_grid.1)?,
-                (None, Send::Nothing) if self.lockstep => l.tx.publish(frames::empty(self.me, c.cycle), &[])?,
+                (None, Send::Encoded(h)) => publish(h, &l.last_grid.1)?,
+                (None, Send::Nothing) if self.lockstep => publish(empty, &[])?,
                 (None, Send::Nothing) => {}
             }
         }
@@ -321,8 +408,11 @@ impl Communication {
     /// pose) to every neighbour, and leaves the nearest teammates for planning.
     fn exchange_team(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         let Some(team) = &mut self.team else { return Ok(()) };
-        for l in &mut self.team_links {
-            if self.lockstep && c.cycle > 0 && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
+        for i in 0..self.team_links.len() {
+            let (peer, first) = (self.team_links[i].peer, self.team_links[i].first_frame);
+            let waits = self.lockstep && c.cycle > 0 && Self::expects(&self.tree, peer, first, c.cycle - 1);
+            let l = &mut self.team_links[i];
+            if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
             }
             loop {
@@ -354,6 +444,12 @@ impl Communication {
         };
         let bytes = std::mem::size_of_val(team.entries()) + std::mem::size_of::<TeamHeader>();
         for l in &mut self.team_links {
+            if c.cycle < l.first_frame {
+                continue;
+            }
+            if c.cycle == l.first_frame && l.first_frame > 0 {
+                wait_matched(&l.tx);
+            }
             let verdict = (!l.down.down_at(c.cycle)).then(|| l.radio.offer(c.cycle, bytes));
             if matches!(verdict, Some(Verdict::Deliver { .. } | Verdict::Lost)) {
                 ctx.tally.team_messages_sent += 1;
@@ -383,21 +479,12 @@ impl Communication {
 
     /// What the links and their radios did over the run.
     pub fn traffic(&self) -> crate::belief::Traffic {
-        let mut t = crate::belief::Traffic::default();
+        let mut t = self.retired;
         for l in &self.links {
-            let c = l.proto.counts;
-            t.grids_sent += c.grids_sent;
-            t.passes_sent += c.passes_sent;
-            t.sent_again += c.sent_again;
-            t.duplicates += c.duplicates;
-            t.radio.add(&l.radio.counts);
-            let (malformed, overflowed) = l.rx.reader().losses();
-            t.transport_dropped += malformed + overflowed;
+            link_traffic(l, &mut t);
         }
         for l in &self.team_links {
-            t.team_radio.add(&l.radio.counts);
-            let (malformed, overflowed) = l.rx.reader().losses();
-            t.transport_dropped += malformed + overflowed;
+            team_traffic(l, &mut t);
         }
         t
     }
@@ -410,6 +497,34 @@ impl Stage<NodeCtx> for Communication {
 
     fn process(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         self.communicate(ctx, c)
+    }
+}
+
+fn link_traffic(l: &Link, t: &mut crate::belief::Traffic) {
+    let c = l.proto.counts;
+    t.grids_sent += c.grids_sent;
+    t.passes_sent += c.passes_sent;
+    t.sent_again += c.sent_again;
+    t.duplicates += c.duplicates;
+    t.radio.add(&l.radio.counts);
+    let (malformed, overflowed) = l.rx.reader().losses();
+    t.transport_dropped += malformed + overflowed;
+}
+
+fn team_traffic(l: &TeamLink, t: &mut crate::belief::Traffic) {
+    t.team_radio.add(&l.radio.counts);
+    let (malformed, overflowed) = l.rx.reader().losses();
+    t.transport_dropped += malformed + overflowed;
+}
+
+/// How long a link made while the run goes on waits for its reader over Zenoh before its first
+/// frame (the peer made it a cycle ago; a sample sent before it is known would be lost).
+const MATCH_WAIT: Duration = Duration::from_secs(10);
+
+fn wait_matched<E: Wire, H: Wire>(tx: &Writer<E, H>) {
+    let t0 = std::time::Instant::now();
+    while !tx.matched() && t0.elapsed() < MATCH_WAIT {
+        std::thread::sleep(Duration::from_millis(1));
     }
 }
 

@@ -14,15 +14,18 @@
 mod belief;
 mod checks;
 mod communication;
+mod faults;
 mod frames;
 mod fusion;
+mod opener;
 mod planning;
 mod process;
 pub mod radio;
 mod sensing;
 mod telemetry;
+mod tree_view;
 
-pub use belief::{Belief, LinkSummary, NodeCtx, Prediction, Tally, Traffic};
+pub use belief::{Belief, Faults, LinkSummary, NodeCtx, Prediction, Tally, Traffic};
 pub use communication::Communication;
 pub use fusion::Fusion;
 pub use planning::Planning;

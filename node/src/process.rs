@@ -17,14 +17,11 @@ use asn_world::topics;
 use serde::{Deserialize, Serialize};
 
 use crate::belief::{Belief, NodeCtx, Prediction};
-use crate::communication::{Link, TeamLink};
-use crate::radio::{DelayLine, Radio};
-use asn_nodes::link::Rule;
-use asn_world::scenario::{ChannelRule, Encoding};
-
-/// Team tables draw their losses apart from the grids of the same link.
-const TEAM_RADIO_SALT: u64 = 0x7EA4_7AB1_E000_0000;
+use crate::opener::LinkOpener;
+use crate::tree_view::TreeView;
 use crate::{Communication, Fusion, Planning, Sensing, Telemetry};
+use asn_runtime::clock::Membership;
+use std::rc::Rc;
 
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {
@@ -93,15 +90,20 @@ pub struct NodeReport {
     pub frames_late: u64,
     /// What the links and their radios did.
     pub traffic: crate::Traffic,
+    /// What robots that failed did to this node.
+    pub faults: crate::Faults,
     pub rt: RtReport,
     pub participant: ParticipantReport,
 }
 
 /// The stages of robot `robot` over `t`, and the context they share, from the scenario.
+/// With `followers` (the lockstep followers' names) the node follows the team's membership and
+/// re-forms its links when robots die.
 pub fn build(
     r: &Resolved,
     robot: usize,
-    t: &Transport,
+    t: &Rc<Transport>,
+    followers: Option<&[String]>,
     monitor: bool,
     events: Option<Arc<crossbeam::queue::ArrayQueue<asn_runtime::stage::CycleEvent>>>,
 ) -> Result<(Executor<NodeCtx>, NodeCtx), NodeError> {
@@ -114,52 +116,18 @@ pub fn build(
     let name = s.robots[robot].name.clone();
     let cells = map.geom.len();
     let me = robot as u32;
+    let encoding = s.network.link_encoding();
+    let opener = LinkOpener::new(t.clone(), r, robot, &prior);
     let mut links = Vec::new();
     let mut team_links = Vec::new();
-    let encoding = s.network.link_encoding();
-    let rule = match s.network.channel_rule {
-        ChannelRule::Acknowledged => Rule::Acknowledged,
-        ChannelRule::CommitOnSend => Rule::CommitOnSend,
-    };
-    // The largest frame: a raw grid and its header.
-    let frame_bytes = cells * 4 + std::mem::size_of::<asn_world::msg::LinkHeader>();
     for &peer in r.net.neighbours(robot) {
-        let pname = &s.robots[peer].name;
-        let down = r.net.outages_between(robot, peer);
-        let config = r.net.radio_between(robot, peer, &s.network.radio);
-        let radio = |salt: u64| Radio::new(config, s.period_s, s.seed ^ salt, me, peer as u32);
-        // Frames in flight at once, allocated now; none when the radio delays nothing.
-        let in_flight = if config.is_perfect() {
-            0
-        } else {
-            radio(0).worst_delay_cycles(frame_bytes) as usize + 2
-        };
-        if s.shares_positions() {
-            team_links.push(TeamLink {
-                peer: peer as u32,
-                tx: t.writer(&topics::team(&name, pname, s.robots.len()))?,
-                rx: t.cycle_reader(&topics::team(pname, &name, s.robots.len()))?,
-                down: down.clone(),
-                radio: radio(TEAM_RADIO_SALT),
-                delayed: DelayLine::new(in_flight, s.robots.len()),
-            });
-        }
-        let radio = radio(0);
-        let retry_after = 2 * radio.worst_delay_cycles(frame_bytes) + 3;
-        links.push(Link {
-            proto: asn_nodes::link::Link::new(me, peer as u32, &prior, rule, retry_after),
-            peer: peer as u32,
-            tx: t.writer(&topics::link(&name, pname, cells))?,
-            rx: t.cycle_reader(&topics::link(pname, &name, cells))?,
-            down,
-            radio,
-            delayed: DelayLine::new(in_flight, cells),
-            last_grid: (
-                asn_world::msg::LinkHeader::default(),
-                Vec::with_capacity(if encoding == Encoding::Quantised { cells } else { 0 }),
-            ),
-        });
+        team_links.extend(opener.team_link(peer, 0)?);
+        links.push(opener.link(peer, 0, 0)?);
     }
+    let tree = match followers {
+        Some(f) => Some((TreeView::new(r, robot, f, Membership::open(t, f.len())?), opener)),
+        None => None,
+    };
     let team = s
         .shares_positions()
         .then(|| (Team::new(robot, s.robots.len()), team_links));
@@ -198,6 +166,7 @@ pub fn build(
             links,
             team,
             &prior,
+            tree,
         )),
         ms(b.communication),
     );
@@ -248,7 +217,8 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         .position(|n| *n == o.name)
         .ok_or_else(|| NodeError::NotAParticipant(o.name.clone()))?;
     p.lap("scenario");
-    let (mut ex, mut ctx) = build(r, robot, p.transport(), o.monitor, Some(p.events()))?;
+    let t = p.shared_transport();
+    let (mut ex, mut ctx) = build(r, robot, &t, Some(&o.participants), o.monitor, Some(p.events()))?;
     p.lap("node");
     let realtime = r.s.clock == ClockMode::Realtime;
     let mut clock = LockstepFollower::new(p.transport(), me as u32, o.participants.len(), realtime, p.stop())?;
@@ -261,6 +231,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     p.transport().wait_matched(MATCH_WAIT)?;
     p.lap("stages");
     clock.ready().map_err(RunError::from)?;
+    let mut clock = crate::faults::WithFaults::new(&mut clock, r, &o.name);
     let result = p.run(&mut ex, &mut ctx, &mut clock);
     let report = NodeReport {
         name: o.name.clone(),
@@ -276,6 +247,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         teammates_known: ctx.tally.teammates_known,
         frames_late: ctx.tally.frames_late,
         traffic: ctx.traffic,
+        faults: ctx.faults,
         rt,
         participant: p.report(&ex),
     };

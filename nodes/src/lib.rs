@@ -5,6 +5,7 @@
 
 pub mod channel;
 pub mod codec;
+pub mod conservative;
 pub mod detection;
 pub mod filter_map;
 pub mod grid;

@@ -10,6 +10,11 @@
 //! the same one. A message not answered within the retry time is sent again with its number; a copy
 //! of one already processed is dropped.
 //!
+//! A link made after a robot died (`Link::opening`) joins two ends whose common information is
+//! unknown: the first grid either end receives on it is fused conservatively (`conservative.rs`),
+//! and each end's first message is a grid. Once the answer to that grid comes, the grid it answered
+//! is what both hold as common, and the link works as any other.
+//!
 //! The paper's rule (`Rule::CommitOnSend`) is kept for comparison: ends take turns by cycle parity,
 //! and a sender takes what it sent as common at once, whether it arrived or not.
 
@@ -82,6 +87,8 @@ pub struct LinkCounts {
     pub passes_sent: u64,
     pub sent_again: u64,
     pub duplicates: u64,
+    /// Grids fused conservatively, on a link whose common estimate was not known yet.
+    pub conservative: u64,
 }
 
 /// One end of a channel: the common estimate and what the protocol needs to keep it common.
@@ -97,6 +104,10 @@ pub struct Link {
     pending: Option<DensityGrid>,
     sent_at: u64,
     retry_after: u64,
+    /// The common estimate is not known yet (a new link): grids only, the first fused conservatively.
+    opening: bool,
+    /// A grid of ours went on this link (commit-on-send: what ends the opening).
+    sent_grid: bool,
     pub counts: LinkCounts,
 }
 
@@ -113,8 +124,39 @@ impl Link {
             pending: None,
             sent_at: 0,
             retry_after: retry_after.max(1),
+            opening: false,
+            sent_grid: false,
             counts: LinkCounts::default(),
         }
+    }
+
+    /// A link made while the run goes on, between ends that may share information they got through
+    /// others (a robot that died): nothing is known to be common until the first grids crossed.
+    pub fn opening(me: u32, peer: u32, prior: &DensityGrid, rule: Rule, retry_after: u64) -> Self {
+        Self {
+            opening: true,
+            ..Self::new(me, peer, prior, rule, retry_after)
+        }
+    }
+
+    /// Whether the common estimate is still unknown.
+    pub fn is_opening(&self) -> bool {
+        self.opening
+    }
+
+    /// The first grid on a new link, fused without a common estimate: the peer's and ours may
+    /// overlap, so a weighted geometric mean instead of the division.
+    fn fuse_conservatively(
+        &mut self,
+        node: &mut DensityGrid,
+        incoming: &DensityGrid,
+        scratch: &mut DensityGrid,
+    ) -> Result<(), LinkError> {
+        crate::conservative::chernoff_into(node, incoming, scratch).map_err(LinkError::Fusion)?;
+        std::mem::swap(node, scratch);
+        self.channel.common.copy_from(incoming);
+        self.counts.conservative += 1;
+        Ok(())
     }
 
     pub fn peer(&self) -> u32 {
@@ -134,8 +176,9 @@ impl Link {
         }
     }
 
-    /// The peer's last grid as both ends will hold it: what the division and the send rule use.
-    fn agreed(&self) -> &DensityGrid {
+    /// The common estimate as both ends will hold it once the message in flight is answered: what
+    /// the division and the send rule use.
+    pub fn agreed(&self) -> &DensityGrid {
         self.pending.as_ref().unwrap_or(&self.channel.common)
     }
 
@@ -150,7 +193,12 @@ impl Link {
     ) -> Result<Receipt, LinkError> {
         if self.rule == Rule::CommitOnSend {
             let grid = incoming.ok_or(LinkError::NoGrid)?;
-            self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
+            if self.opening && !self.sent_grid {
+                self.fuse_conservatively(node, grid, scratch)?;
+            } else {
+                self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
+                self.opening = false;
+            }
             return Ok(Receipt::Fused);
         }
         if message.number < self.next {
@@ -168,17 +216,22 @@ impl Link {
             });
         }
         // The peer answered: what we sent arrived, and is common now.
-        if let Some(p) = self.pending.take() {
-            self.channel.common = p;
-        }
+        let answered = self.pending.take().map(|p| self.channel.common = p).is_some();
         let receipt = match message.kind {
             Kind::Pass => Receipt::Passed,
             Kind::Grid => {
                 let grid = incoming.ok_or(LinkError::NoGrid)?;
-                self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
+                if self.opening && !answered {
+                    self.fuse_conservatively(node, grid, scratch)?;
+                } else {
+                    self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
+                }
                 Receipt::Fused
             }
         };
+        if answered {
+            self.opening = false;
+        }
         self.next += 1;
         self.holds_turn = true;
         self.last_sent = None;
@@ -192,7 +245,8 @@ impl Link {
         if !link_up {
             return None;
         }
-        let wants = self.channel.affinity < d_thresh;
+        // While the common estimate is unknown, only grids: the peer needs ours to fuse.
+        let wants = self.channel.affinity < d_thresh || self.opening;
         match self.rule {
             Rule::CommitOnSend => (self.channel.my_turn(cycle) && wants).then_some(Outgoing {
                 message: Message {
@@ -229,6 +283,7 @@ impl Link {
         match (out.message.kind, grid) {
             (Kind::Grid, Some(g)) => {
                 self.counts.grids_sent += 1;
+                self.sent_grid = true;
                 match self.rule {
                     Rule::CommitOnSend => self.channel.sent(g),
                     Rule::Acknowledged => match &mut self.pending {

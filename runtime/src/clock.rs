@@ -218,6 +218,16 @@ pub struct DoneMsg {
 /// The cycle a follower reports once all its ports exist: the driver waits for it before tick 0.
 pub const READY: u64 = u64::MAX;
 
+/// Header of the driver's membership sample (one `u32` per follower: 0 while it is alive, else the
+/// cycle it failed to finish, plus one), published with every tick.
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+#[type_name("asn::MembersHeader")]
+pub struct MembersHeader {
+    /// The cycle of the tick it came with.
+    pub cycle: u64,
+}
+
 /// The control topics and their wake-up events, for `followers` followers.
 pub struct Control {
     /// Driver to followers: the cycle to run, or stop.
@@ -228,6 +238,8 @@ pub struct Control {
     pub done: Topic<DoneMsg>,
     /// Wakes the driver once a follower has reported.
     pub done_event: Event,
+    /// Driver to followers: which followers died, and in which cycle.
+    pub members: Topic<u32, MembersHeader>,
 }
 
 impl Control {
@@ -247,7 +259,13 @@ impl Control {
             max_subscribers: 1,
             ..tick
         };
+        let members = Limits {
+            buffer: 2,
+            max_held: 1,
+            ..tick
+        };
         Self {
+            members: Topic::new("ctl/members", followers, members).stamped(|h, _| h.cycle),
             tick: Topic::single("ctl/tick", tick),
             tick_event: Event::new("ctl/tick", tick),
             done: Topic::single("ctl/done", done),
@@ -401,6 +419,45 @@ impl CycleClock for LockstepFollower {
     }
 }
 
+/// A follower's view of who is alive, from the driver's membership samples: a stage that works with
+/// other followers (a node and its neighbours) asks it each cycle. In lockstep every follower sees
+/// the same membership for the same cycle, so decisions made from it repeat exactly.
+pub struct Membership {
+    reader: Reader<u32, MembersHeader>,
+    gone_at: Vec<Option<u64>>,
+}
+
+impl Membership {
+    /// For `followers` followers, as the driver's `Control::new(followers)` sized it.
+    pub fn open(t: &Transport, followers: usize) -> Result<Self, OpenError> {
+        Ok(Self {
+            reader: t.reader(&Control::new(followers).members)?,
+            gone_at: vec![None; followers],
+        })
+    }
+
+    /// Takes the membership published with tick `cycle` (over Zenoh, waiting up to `timeout` for
+    /// it). A malformed sample is skipped. False when it had not come in time.
+    pub fn update(&mut self, cycle: u64, timeout: Duration) -> Result<bool, ReceiveError> {
+        let arrived = self.reader.wait_through(cycle, timeout);
+        while let Some(s) = self.reader.receive()? {
+            // In lockstep none newer than `cycle` exists yet; on the wall clock the newest wins.
+            if s.payload().len() != self.gone_at.len() {
+                continue;
+            }
+            for (g, &x) in self.gone_at.iter_mut().zip(s.payload()) {
+                *g = x.checked_sub(1).map(u64::from);
+            }
+        }
+        Ok(arrived)
+    }
+
+    /// The cycle follower `f` failed to finish, if it died.
+    pub fn gone_at(&self, f: usize) -> Option<u64> {
+        self.gone_at.get(f).copied().flatten()
+    }
+}
+
 /// The driver's side of lockstep: it publishes the ticks and, in lockstep, waits for every live
 /// follower before the next cycle. As a clock it is what paces its own participant (the simulator):
 /// `next_cycle` returns cycle k once the followers finished k − 1 (or, on the wall clock, at k's
@@ -413,6 +470,13 @@ pub struct LockstepDriver {
     done_flags: Vec<bool>,
     /// Followers that died: no longer waited for.
     pub gone: Vec<bool>,
+    /// The cycle each follower that died failed to finish (what the membership sample says).
+    pub gone_at: Vec<Option<u64>>,
+    members: Writer<u32, MembersHeader>,
+    /// The same as `gone`, for the driver's own stages (see `gone_flags`).
+    gone_shared: std::sync::Arc<Vec<std::sync::atomic::AtomicBool>>,
+    /// On the wall clock, when the followers were last checked for life.
+    last_check: Instant,
     stop: Stop,
     period_ns: u64,
     cycles: u64,
@@ -454,8 +518,12 @@ impl LockstepDriver {
             tick_event: t.notifier(&c.tick_event)?,
             done: t.reader(&c.done)?,
             done_event: t.listener(&c.done_event)?,
+            members: t.writer(&c.members)?,
             done_flags: vec![false; followers],
             gone: vec![false; followers],
+            gone_at: vec![None; followers],
+            gone_shared: std::sync::Arc::new((0..followers).map(|_| Default::default()).collect()),
+            last_check: Instant::now(),
             stop,
             period_ns: period.as_nanos() as u64,
             cycles,
@@ -467,9 +535,21 @@ impl LockstepDriver {
         })
     }
 
+    /// Which followers died, as the driver's own stages may ask (the simulator stops waiting for a
+    /// dead robot's command). Set before the barrier that found the death ends.
+    pub fn gone_flags(&self) -> std::sync::Arc<Vec<std::sync::atomic::AtomicBool>> {
+        self.gone_shared.clone()
+    }
+
     /// Waits until every follower has reported its ports ready.
     pub fn wait_ready(&mut self) -> Result<Barrier, ClockError> {
-        self.wait_done(READY)
+        let b = self.wait_done(READY)?;
+        if b == Barrier::AllDone {
+            // Everyone is alive now: one look, so that a follower whose traces vanish later (a
+            // cleanup by another run of the domain) is still known to have died.
+            self.mark_dead(READY);
+        }
+        Ok(b)
     }
 
     /// Moves the wall-clock schedule to start at `start_ns` (once everyone is ready).
@@ -520,20 +600,43 @@ impl LockstepDriver {
             if self.done_event.wait(Duration::from_millis(100))? {
                 quiet_since = Instant::now();
             } else if quiet_since.elapsed() > Duration::from_millis(500) {
-                for p in (self.check_alive)() {
-                    if p < self.gone.len() {
-                        self.gone[p] = true;
-                    }
-                }
+                self.mark_dead(cycle);
                 quiet_since = Instant::now();
             }
         }
+    }
+
+    /// Asks who died; those newly dead failed to finish `cycle` (`READY`: before the first).
+    fn mark_dead(&mut self, cycle: u64) {
+        self.last_check = Instant::now();
+        for p in (self.check_alive)() {
+            if p < self.gone.len() && !self.gone[p] {
+                self.gone[p] = true;
+                self.gone_at[p] = Some(if cycle == READY { 0 } else { cycle });
+                self.gone_shared[p].store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Publishes who is alive, for the tick of `cycle`.
+    fn publish_members(&mut self, cycle: u64) -> Result<(), ClockError> {
+        let gone_at = &self.gone_at;
+        self.members.publish_with(gone_at.len(), MembersHeader { cycle }, |m| {
+            for (x, g) in m.iter_mut().zip(gone_at) {
+                *x = g.map_or(0, |c| (c as u32).saturating_add(1));
+            }
+        })?;
+        Ok(())
     }
 }
 
 impl CycleClock for LockstepDriver {
     fn next_cycle(&mut self) -> Result<Option<Wakeup>, ClockError> {
         let k = self.next;
+        if self.wall.is_some() && self.last_check.elapsed() > Duration::from_secs(1) {
+            // Nobody is waited for on the wall clock: the dead are looked for once a second.
+            self.mark_dead(self.next);
+        }
         if let Some(wall) = &mut self.wall {
             let w = wall.next_cycle()?;
             if w.is_none() && self.stop.requested() {
@@ -574,6 +677,7 @@ impl CycleClock for LockstepDriver {
     }
 
     fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), ClockError> {
+        self.publish_members(info.cycle)?;
         self.publish(TickMsg {
             cycle: info.cycle,
             stamp_ns: info.stamp_ns,

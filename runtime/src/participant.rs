@@ -3,6 +3,7 @@
 //! stages on a clock. The simulator, every node and the monitor are participants; so is anyone's
 //! own process built on this runtime.
 
+use std::rc::Rc;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -65,7 +66,7 @@ pub struct ParticipantReport {
 /// One process of a run.
 pub struct Participant {
     name: String,
-    transport: Transport,
+    transport: Rc<Transport>,
     stop: Stop,
     events: Arc<ArrayQueue<CycleEvent>>,
     watchdog: Option<Watchdog>,
@@ -119,7 +120,7 @@ impl Participant {
     ) -> Self {
         Self {
             name: name.to_string(),
-            transport,
+            transport: Rc::new(transport),
             stop,
             events,
             watchdog,
@@ -139,6 +140,11 @@ impl Participant {
     /// Where this participant opens its topics and events.
     pub fn transport(&self) -> &Transport {
         &self.transport
+    }
+
+    /// The transport, for a stage that opens ports while it runs (a link to a new neighbour).
+    pub fn shared_transport(&self) -> Rc<Transport> {
+        self.transport.clone()
     }
 
     /// The flag that ends this participant's loop.

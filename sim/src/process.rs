@@ -2,6 +2,7 @@
 //! participant its clock is the lockstep driver: each cycle it applies the last commands and moves the
 //! world, publishes every robot's scan and pose and the ground truth, then the tick.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -58,6 +59,8 @@ pub struct SimReport {
     /// Lockstep cycles in which a robot's command had not come over Zenoh in time.
     pub late_commands: u64,
     pub gone_participants: Vec<String>,
+    /// The cycle each participant that died failed to finish.
+    pub gone_at: BTreeMap<String, u64>,
     pub first_detectable_s: Option<f64>,
     pub wall_s: f64,
     /// Monotonic time at which every follower was up and connected (the common start).
@@ -127,6 +130,8 @@ struct RobotPorts {
     cmd: Reader<CmdMsg>,
     /// Cycles in a row without this robot's command: one that stopped sending is not waited for.
     silent: u64,
+    /// Its node's index among the lockstep followers.
+    follower: usize,
 }
 
 /// Cycles without a command after which a robot's next one is no longer waited for.
@@ -144,6 +149,8 @@ struct SimCtx {
     /// Lockstep cycles whose command of a robot had not come over Zenoh in time.
     late_commands: u64,
     ticks: u64,
+    /// The followers the lockstep driver found dead: their robots' commands are not waited for.
+    gone: std::sync::Arc<Vec<std::sync::atomic::AtomicBool>>,
 }
 
 impl SimCtx {
@@ -182,8 +189,13 @@ impl SimCtx {
     fn apply_commands(&mut self, cycle: Option<u64>) -> Result<(), StageError> {
         for (i, p) in self.ports.iter_mut().enumerate() {
             // Over Zenoh a node's done may come before its command.
+            let dead = self
+                .gone
+                .get(p.follower)
+                .is_some_and(|g| g.load(std::sync::atomic::Ordering::Relaxed));
             if let Some(k) = cycle
                 && p.silent < SILENT_CYCLES
+                && !dead
                 && !p.cmd.wait_through(k, REMOTE_WAIT)
             {
                 self.late_commands += 1;
@@ -282,10 +294,11 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
             pose: t.writer(&topics::pose(&r.name))?,
             cmd: t.reader(&topics::cmd(&r.name))?,
             silent: 0,
+            follower: o.participants.iter().position(|p| *p == r.name).unwrap_or(usize::MAX),
         });
     }
     let names = o.participants.clone();
-    let peers = t.peer_watch();
+    let peers = t.peer_watch()?;
     let check_alive = Box::new(move || {
         let dead = peers.dead();
         names
@@ -320,6 +333,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         bad_commands: 0,
         late_commands: 0,
         ticks: 0,
+        gone: driver.gone_flags(),
     };
     p.lap("ports");
     let t0 = std::time::Instant::now();
@@ -346,6 +360,12 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
             .zip(&o.participants)
             .filter(|(g, _)| **g)
             .map(|(_, n)| n.clone())
+            .collect(),
+        gone_at: driver
+            .gone_at
+            .iter()
+            .zip(&o.participants)
+            .filter_map(|(g, n)| Some((n.clone(), (*g)?)))
             .collect(),
         first_detectable_s: ctx.first_detectable,
         wall_s: t0.elapsed().as_secs_f64(),

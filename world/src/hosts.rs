@@ -33,7 +33,13 @@ pub fn remote_names(r: &Resolved, participant: &str) -> Vec<String> {
     let mut names = Vec::new();
     if spans_hosts(r) {
         let c = Control::new(1);
-        for n in [c.tick.name(), c.tick_event.name(), c.done.name(), c.done_event.name()] {
+        for n in [
+            c.tick.name(),
+            c.tick_event.name(),
+            c.done.name(),
+            c.done_event.name(),
+            c.members.name(),
+        ] {
             names.push(n.to_string());
         }
     }
@@ -73,11 +79,16 @@ pub fn remote_names(r: &Resolved, participant: &str) -> Vec<String> {
 
 /// The placement of `participant`'s topics.
 pub fn placement(r: &Resolved, participant: &str) -> Placement {
-    Placement::remote(remote_names(r, participant))
+    let p = Placement::remote(remote_names(r, participant));
+    // A tree re-formed after a robot died links robots that were not neighbours before.
+    match (r.s.network.links_remote(), r.net.robot_index(participant)) {
+        (true, Some(_)) => p.with_prefix("link/").with_prefix("team/"),
+        _ => p,
+    }
 }
 
-/// The participants `participant` exchanges anything with over Zenoh: its tree neighbours (when
-/// links go over Zenoh), and across hosts the simulator and the monitor.
+/// The participants `participant` exchanges anything with over Zenoh: the other robots (when links
+/// go over Zenoh), and across hosts the simulator and the monitor.
 pub fn remote_peers(r: &Resolved, participant: &str, monitor: bool) -> Vec<String> {
     let s = &r.s;
     let mut peers = Vec::new();
@@ -90,8 +101,16 @@ pub fn remote_peers(r: &Resolved, participant: &str, monitor: bool) -> Vec<Strin
                     peers.push(MONITOR.to_string());
                 }
             }
+            // Every other robot, as on a radio all are in range of: a tree re-formed after a
+            // robot died links robots that were not neighbours before.
             if s.network.links_remote() {
-                peers.extend(r.net.neighbours(i).iter().map(|&j| s.robots[j].name.clone()));
+                peers.extend(
+                    s.robots
+                        .iter()
+                        .enumerate()
+                        .filter(|&(j, _)| j != i)
+                        .map(|(_, x)| x.name.clone()),
+                );
             }
         }
         None if spans => {

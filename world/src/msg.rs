@@ -58,6 +58,11 @@ pub struct LinkHeader {
     pub origin_m: [f32; 2],
     /// Total mass of the pseudo-PDF the normalised cells stand for (Q_k).
     pub volume: f64,
+    /// The tree the link belongs to (0: the scenario's; else named by who is dead): a frame of
+    /// another tree is dropped, so a link is never fused across two views of the team.
+    pub epoch: u32,
+    /// Explicit padding, so that every byte of the message is defined; always 0.
+    pub _pad: u32,
 }
 
 /// Header of a laser scan (`[f32]` ranges in metres, counter-clockwise from `angle_min_rad`).

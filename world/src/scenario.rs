@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::failures::{FailuresConfig, Fault, FaultKind};
 pub use crate::network::{
     ChannelRule, Encoding, Hosts, LinkOutages, LinkTransport, Network, NetworkConfig, Outage, RadioConfig,
     RadioLinkConfig, Topology,
@@ -46,6 +47,12 @@ pub struct Scenario {
     pub budgets_ms: Budgets,
     #[serde(default)]
     pub output: OutputConfig,
+    /// How the team treats a robot that died.
+    #[serde(default)]
+    pub failures: FailuresConfig,
+    /// Faults injected into the run (`[[faults]]`).
+    #[serde(default)]
+    pub faults: Vec<Fault>,
 }
 
 fn one() -> f64 {
@@ -716,6 +723,8 @@ impl Scenario {
         for (k, rl) in self.network.radio_links.iter().enumerate() {
             radio(&format!("network.radio_links[{k}]"), &rl.radio())?;
         }
+        let names: Vec<&str> = self.robots.iter().map(|r| r.name.as_str()).collect();
+        crate::failures::check(&self.faults, &self.failures, &names)?;
         Network::resolve(self)?;
         Ok(())
     }

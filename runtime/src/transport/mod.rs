@@ -220,7 +220,7 @@ impl Transport {
     ) -> Result<Self, OpenError> {
         let mut t = Self::new(domain, run_prefix, participant)?;
         if !remote.placement.is_local() {
-            t.remote = Some(remote::Remote::open(remote, run_prefix)?);
+            t.remote = Some(remote::Remote::open(remote, run_prefix, participant)?);
         }
         Ok(t)
     }
@@ -351,7 +351,7 @@ impl Transport {
 
     /// Names (after the run prefix) of this run's participants whose process died.
     pub fn dead_participants(&self) -> Vec<String> {
-        self.peer_watch().dead()
+        self.peer_watch().map(|w| w.dead()).unwrap_or_default()
     }
 
     /// The run prefix every service of this transport is named under.
@@ -375,36 +375,57 @@ impl Transport {
     }
 
     /// What tells which of this run's participants died, to keep apart from the transport.
-    pub fn peer_watch(&self) -> PeerWatch {
-        PeerWatch {
+    pub fn peer_watch(&self) -> Result<PeerWatch, OpenError> {
+        Ok(PeerWatch {
             config: matches!(self.node, AnyNode::Ipc(_)).then(|| self.config.clone()),
             prefix: format!("{}/", self.prefix),
-        }
+            remote: self.remote.as_ref().map(|r| r.watch()).transpose()?,
+            seen: Default::default(),
+        })
     }
 }
 
-/// Sees this run's participants whose process died (iceoryx2 dead-node detection).
+/// Sees this run's participants whose process died: on this host by iceoryx2's dead-node detection,
+/// on others by their Zenoh liveliness token vanishing.
 pub struct PeerWatch {
     config: Option<Config>,
     prefix: String,
+    remote: Option<remote::RemoteWatch>,
+    /// Participants of this host once seen alive: one no longer listed at all is dead too (another
+    /// run of the domain may have cleaned up after it already).
+    seen: std::cell::RefCell<std::collections::HashSet<String>>,
 }
 
 impl PeerWatch {
     /// Names (after the run prefix) of the participants whose process died.
     pub fn dead(&self) -> Vec<String> {
+        let mut dead = self.remote.as_ref().map(|r| r.gone()).unwrap_or_default();
         let Some(config) = &self.config else {
-            return Vec::new();
+            return dead;
         };
-        let mut dead = Vec::new();
-        let _ = Node::<ipc::Service>::list(config, |state| {
-            if let NodeState::Dead(view) = &state
-                && let Some(name) = view.details().as_ref().map(|d| d.name().to_string())
-                && let Some(rest) = name.strip_prefix(&self.prefix)
-            {
-                dead.push(rest.to_string());
+        let mut alive = std::collections::HashSet::new();
+        let ours = |details: Option<&iceoryx2::node::NodeDetails>| {
+            let name = details?.name().to_string();
+            name.strip_prefix(&self.prefix).map(str::to_string)
+        };
+        let listed = Node::<ipc::Service>::list(config, |state| {
+            match &state {
+                NodeState::Dead(view) => dead.extend(ours(view.details().as_ref())),
+                NodeState::Alive(view) => alive.extend(ours(view.details().as_ref())),
+                _ => {}
             }
             CallbackProgression::Continue
         });
+        if let Ok(mut seen) = self.seen.try_borrow_mut()
+            && listed.is_ok()
+        {
+            for name in seen.iter().filter(|n| !alive.contains(*n)) {
+                if !dead.contains(name) {
+                    dead.push(name.clone());
+                }
+            }
+            seen.extend(alive);
+        }
         dead
     }
 }

@@ -24,6 +24,8 @@ use crate::topic::{Stamp, Topic, Wire};
 pub struct Placement {
     all: bool,
     names: HashSet<String>,
+    /// Every topic whose name starts with one of these (links opened while a run goes on).
+    prefixes: Vec<String>,
 }
 
 impl Placement {
@@ -36,7 +38,7 @@ impl Placement {
     pub fn all_remote() -> Self {
         Self {
             all: true,
-            names: HashSet::new(),
+            ..Self::default()
         }
     }
 
@@ -45,17 +47,24 @@ impl Placement {
         Self {
             all: false,
             names: names.into_iter().collect(),
+            prefixes: Vec::new(),
         }
+    }
+
+    /// Also every topic and event whose name starts with `prefix`.
+    pub fn with_prefix(mut self, prefix: impl Into<String>) -> Self {
+        self.prefixes.push(prefix.into());
+        self
     }
 
     /// Whether the topic or event `name` goes over Zenoh.
     pub fn is_remote(&self, name: &str) -> bool {
-        self.all || self.names.contains(name)
+        self.all || self.names.contains(name) || self.prefixes.iter().any(|p| name.starts_with(p.as_str()))
     }
 
     /// Whether nothing goes over Zenoh (no session is needed).
     pub fn is_local(&self) -> bool {
-        !self.all && self.names.is_empty()
+        !self.all && self.names.is_empty() && self.prefixes.is_empty()
     }
 }
 
@@ -81,10 +90,28 @@ pub(super) struct Remote {
     session: zenoh::Session,
     key_prefix: String,
     pub(super) placement: Placement,
+    /// Tells the other participants this one is alive; it vanishes with the session (a crash).
+    _alive: zenoh::liveliness::LivelinessToken,
+}
+
+/// The participants over Zenoh whose liveliness token vanished (their process died or was cut off),
+/// as the session's liveliness subscriber reports them.
+pub(super) struct RemoteWatch {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    gone: Arc<std::sync::Mutex<HashSet<String>>>,
+}
+
+impl RemoteWatch {
+    pub(super) fn gone(&self) -> Vec<String> {
+        self.gone
+            .lock()
+            .map(|g| g.iter().cloned().collect())
+            .unwrap_or_default()
+    }
 }
 
 impl Remote {
-    pub(super) fn open(cfg: &RemoteConfig, run_prefix: &str) -> Result<Self, OpenError> {
+    pub(super) fn open(cfg: &RemoteConfig, run_prefix: &str, participant: &str) -> Result<Self, OpenError> {
         let mut c = zenoh::Config::default();
         let list = |v: &[String]| -> Result<String, OpenError> {
             if let Some(bad) = v.iter().find(|e| e.contains(['"', '\\'])) {
@@ -114,10 +141,49 @@ impl Remote {
             .map_err(config_err)?;
         c.insert_json5("scouting/gossip/enabled", "false").map_err(config_err)?;
         let session = zenoh::open(c).wait().map_err(|e| OpenError::Remote(e.to_string()))?;
+        let key_prefix = run_prefix.trim_matches('/').to_string();
+        let key = format!("{key_prefix}/alive/{participant}");
+        let key = zenoh::key_expr::KeyExpr::try_from(key.clone()).map_err(|_| OpenError::Name(key))?;
+        let alive = session
+            .liveliness()
+            .declare_token(key)
+            .wait()
+            .map_err(|e| OpenError::Remote(e.to_string()))?;
         Ok(Self {
             session,
-            key_prefix: run_prefix.trim_matches('/').to_string(),
+            key_prefix,
             placement: cfg.placement.clone(),
+            _alive: alive,
+        })
+    }
+
+    /// Watches the liveliness of this run's other participants.
+    pub(super) fn watch(&self) -> Result<RemoteWatch, OpenError> {
+        let gone = Arc::new(std::sync::Mutex::new(HashSet::new()));
+        let root = format!("{}/alive/", self.key_prefix);
+        let key = format!("{root}*");
+        let key = zenoh::key_expr::KeyExpr::try_from(key.clone()).map_err(|_| OpenError::Name(key))?;
+        let seen = gone.clone();
+        let subscriber = self
+            .session
+            .liveliness()
+            .declare_subscriber(key)
+            .callback(move |s: zenoh::sample::Sample| {
+                let Some(name) = s.key_expr().as_str().strip_prefix(root.as_str()) else {
+                    return;
+                };
+                if let Ok(mut g) = seen.lock() {
+                    match s.kind() {
+                        zenoh::sample::SampleKind::Delete => g.insert(name.to_string()),
+                        zenoh::sample::SampleKind::Put => g.remove(name),
+                    };
+                }
+            })
+            .wait()
+            .map_err(|e| OpenError::Remote(e.to_string()))?;
+        Ok(RemoteWatch {
+            _subscriber: subscriber,
+            gone,
         })
     }
 

@@ -1,0 +1,48 @@
+//! Faults a scenario injects into this node (`[[faults]]`): at the start of the named cycle, before
+//! any stage runs, the process is killed as a crash would kill it. By cycle, not by wall time, so
+//! that a test's "back within N cycles" or "re-formed after the grace period" means the same on any
+//! machine.
+
+use asn_runtime::clock::{ClockError, CycleClock, Wakeup};
+use asn_runtime::stage::CycleInfo;
+use asn_world::scenario::{FaultKind, Resolved};
+
+/// A clock that hands out cycles as `inner` does, and crashes the process on the cycle asked.
+pub struct WithFaults<'a> {
+    inner: &'a mut dyn CycleClock,
+    crash_at: Option<u64>,
+}
+
+impl<'a> WithFaults<'a> {
+    /// The faults of robot `name` in the scenario.
+    pub fn new(inner: &'a mut dyn CycleClock, r: &Resolved, name: &str) -> Self {
+        let crash_at =
+            r.s.faults
+                .iter()
+                .filter(|f| f.robot == name && f.kind == FaultKind::Crash)
+                .map(|f| (f.at_s / r.s.period_s).round() as u64)
+                .min();
+        Self { inner, crash_at }
+    }
+}
+
+impl CycleClock for WithFaults<'_> {
+    fn next_cycle(&mut self) -> Result<Option<Wakeup>, ClockError> {
+        let w = self.inner.next_cycle()?;
+        if let Some(w) = &w
+            && Some(w.info.cycle) == self.crash_at
+        {
+            // As a crash would: no report, no goodbye, ports left for the others to find dead.
+            let _ = nix::sys::signal::raise(nix::sys::signal::Signal::SIGKILL);
+        }
+        Ok(w)
+    }
+
+    fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), ClockError> {
+        self.inner.cycle_done(info)
+    }
+
+    fn on_wall_clock(&self) -> bool {
+        self.inner.on_wall_clock()
+    }
+}

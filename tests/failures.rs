@@ -1,0 +1,137 @@
+//! Robots that fail, injected into whole multi-process runs as a user starts them: the hub of the
+//! paper's star killed for good at 29 s (`configs/acfr-hub-lost.toml`), the survivors re-forming the
+//! tree after the grace period, over shared memory and across hosts.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+mod common;
+use common::{assert_no_children_left, out_dir, run, summary};
+
+/// As in `tests/links.rs`: how far a node's P_k may rise above the centralized filter's.
+const EPSILON: f64 = 0.003;
+
+/// P_k of each node at each time, from pk.csv.
+fn pk_by_time(dir: &Path) -> BTreeMap<u64, BTreeMap<String, f64>> {
+    let text = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
+    let mut out: BTreeMap<u64, BTreeMap<String, f64>> = BTreeMap::new();
+    for l in text.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        if let (Some(t), Some(pk)) = (
+            f.first().and_then(|t| t.parse::<f64>().ok()),
+            f.get(2).and_then(|p| p.parse().ok()),
+        ) {
+            out.entry(t as u64).or_default().insert(f[1].to_string(), pk);
+        }
+    }
+    out
+}
+
+/// `configs/acfr-hub-lost.toml` with its map path made absolute, no pictures, and `grace` in place
+/// of its grace period, written into `dir`.
+fn hub_lost(dir: &Path, grace: &str) -> std::path::PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{e}"));
+    let text = std::fs::read_to_string(root.join("configs/acfr-hub-lost.toml"))
+        .unwrap_or_default()
+        .replace(
+            "map = \"maps/acfr.yaml\"",
+            &format!("map = \"{}\"", root.join("configs/maps/acfr.yaml").display()),
+        )
+        .replace("pictures = true", "pictures = false")
+        .replace("grace_s = 5", grace);
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
+    path
+}
+
+fn spread(v: &BTreeMap<String, f64>) -> f64 {
+    let (lo, hi) = v
+        .values()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &p| (l.min(p), h.max(p)));
+    hi - lo
+}
+
+fn per_node(s: &serde_json::Value) -> BTreeMap<String, f64> {
+    s["pk_final_per_node"]
+        .as_object()
+        .map(|m| m.iter().filter_map(|(k, v)| Some((k.clone(), v.as_f64()?))).collect())
+        .unwrap_or_default()
+}
+
+#[test]
+fn a_hub_lost_for_good_leaves_a_team_that_re_forms_and_never_counts_twice() {
+    let dir = out_dir("hub-lost");
+    let scenario = hub_lost(&dir, "grace_s = 5");
+    let scenario = scenario.to_string_lossy().to_string();
+    let out = run(&[&scenario], &dir);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("hornet crashed as the scenario asked"), "{text}");
+    let s = summary(&dir);
+    let f = &s["faults"];
+    assert_eq!(f["died_s"]["hornet"].as_f64(), Some(29.0), "{f}");
+    assert_eq!(f["tree_changes"].as_u64(), Some(1), "{f}");
+    assert!(f["conservative_fusions"].as_u64().unwrap_or(0) >= 1, "{f}");
+    assert_eq!(s["missing_reports"], serde_json::json!(["hornet"]));
+    let survivors = per_node(&s);
+    assert_eq!(survivors.keys().collect::<Vec<_>>(), ["dragonfly", "mozzy"]);
+    // Every survivor at every cycle stays at or below the centralized filter of all observations
+    // (the dead hub's included), up to ε.
+    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(over <= EPSILON, "a survivor rose {over} above the centralized filter");
+    // The tree re-forms 5 s after the death; within 10 cycles of it the survivors agree within 0.02,
+    // and at the end within 0.01.
+    let pk = pk_by_time(&dir);
+    let reform = 29 + 5;
+    let agreed = (reform..=reform + 10).find(|t| pk.get(t).is_some_and(|v| v.len() == 2 && spread(v) <= 0.02));
+    assert!(
+        agreed.is_some(),
+        "no agreement within 10 cycles of the re-formed tree: {:?}",
+        pk.range(reform..reform + 11).collect::<Vec<_>>()
+    );
+    assert!(s["pk_spread"].as_f64().unwrap_or(1.0) < 0.01, "{}", s["pk_spread"]);
+
+    // The same run, never re-formed (a grace period longer than the run): the survivors stay cut
+    // off from each other, and search far worse.
+    let alone_dir = out_dir("hub-lost-alone");
+    let alone = hub_lost(&alone_dir, "grace_s = 3600");
+    run(&[&alone.to_string_lossy()], &alone_dir);
+    let (with, without) = (
+        s["pk_final"].as_f64().unwrap_or(0.0),
+        summary(&alone_dir)["pk_final"].as_f64().unwrap_or(1.0),
+    );
+    assert!(with > without + 0.2, "re-formed {with} against cut off {without}");
+
+    // Deterministic: the same seed, the same figures.
+    let again_dir = out_dir("hub-lost-again");
+    run(&[&scenario], &again_dir);
+    assert_eq!(per_node(&summary(&again_dir)), survivors);
+    for d in [&dir, &alone_dir, &again_dir] {
+        assert_no_children_left(d);
+    }
+}
+
+#[test]
+fn a_hub_lost_across_hosts_gives_the_shared_memory_results() {
+    let dir = out_dir("hub-lost-shm");
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr-hub-lost.toml");
+    let scenario = scenario.to_string_lossy().to_string();
+    let base = [&scenario[..], "--duration", "60", "--radio-encoding", "raw"];
+    run(&base, &dir);
+    // Across emulated hosts the simulator learns of the death through Zenoh liveliness; without
+    // root, over Zenoh on one host.
+    let remote: &[&str] = if nix::unistd::geteuid().is_root() {
+        &["--hosts", "per-robot"]
+    } else {
+        &["--transport", "zenoh"]
+    };
+    let far = out_dir("hub-lost-far");
+    run(&[&base[..], remote].concat(), &far);
+    let (a, b) = (summary(&dir), summary(&far));
+    assert_eq!(per_node(&a), per_node(&b), "{remote:?}");
+    assert_eq!(a["faults"], b["faults"]);
+    assert_eq!(b["links"]["frames_late"].as_u64(), Some(0));
+    for d in [&dir, &far] {
+        assert_no_children_left(d);
+    }
+}
