@@ -54,6 +54,8 @@ pub struct FaultTotals {
     pub conservative_fusions: u64,
     /// Frames dropped because they came from another tree.
     pub other_tree_frames: u64,
+    /// Node-cycles the lockstep went on without (a hung node, `failures.lockstep_timeout_s`).
+    pub passed_over: u64,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -256,6 +258,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
                 }
             }
             faults.injected = s.faults.len();
+            faults.passed_over = sim.as_ref().map_or(0, |r| r.passed_over);
             faults
         },
         cycle_ms: ms(&cycle),

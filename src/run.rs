@@ -335,6 +335,12 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
     });
     let cycles_planned = (s.duration_s / s.period_s).round() as u64;
     let all_ran = summary.cycles >= cycles_planned;
+    // Under on_crash = "stop_all" an injected crash still ends the run: then it is a crash.
+    let (injected, crashed) = if all_ran {
+        (injected, crashed)
+    } else {
+        (Vec::new(), [injected, crashed].concat())
+    };
     if !injected.is_empty() {
         outln!(
             "asn: {} crashed as the scenario asked (faults); the run went on without {}",

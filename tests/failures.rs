@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 mod common;
-use common::{assert_no_children_left, out_dir, run, summary};
+use common::{asn, assert_no_children_left, out_dir, run, signal, summary, wait_for_roles, wait_or_kill};
 
 /// As in `tests/links.rs`: how far a node's P_k may rise above the centralized filter's.
 const EPSILON: f64 = 0.003;
@@ -134,4 +134,56 @@ fn a_hub_lost_across_hosts_gives_the_shared_memory_results() {
     for d in [&dir, &far] {
         assert_no_children_left(d);
     }
+}
+
+#[test]
+fn a_hung_node_is_passed_over_with_a_lockstep_timeout_and_rejoins() {
+    let dir = out_dir("hung");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("configs/acfr.toml"))
+        .unwrap_or_default()
+        .replace(
+            "map = \"maps/acfr.yaml\"",
+            &format!("map = \"{}\"", root.join("configs/maps/acfr.yaml").display()),
+        )
+        .replace("pictures = true", "pictures = false")
+        + "\n[failures]\nlockstep_timeout_s = 0.5\n";
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, text).unwrap_or_else(|e| panic!("{e}"));
+    let mut child = asn()
+        .arg("run")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&dir)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let procs = wait_for_roles(&dir, &["sim", "mozzy", "monitor"]);
+    let mozzy = procs.iter().find(|(_, r)| r == "mozzy").map_or(0, |p| p.0);
+    // Once the cycles run, mozzy hangs for 10 s.
+    let rows = || std::fs::read_to_string(dir.join("pk.csv")).map_or(0, |t| t.lines().count());
+    let t0 = std::time::Instant::now();
+    while rows() < 4 && t0.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    signal(mozzy, "STOP");
+    std::thread::sleep(std::time::Duration::from_secs(10));
+    signal(mozzy, "CONT");
+    let status = wait_or_kill(&mut child, std::time::Duration::from_secs(180));
+    assert_eq!(status.code(), Some(0));
+    let s = summary(&dir);
+    // The team went on without it for a while (0.5 s a cycle), then it caught up and rejoined.
+    let passed = s["faults"]["passed_over"].as_u64().unwrap_or(0);
+    assert!(passed >= 5, "passed over {passed} node-cycles");
+    assert!(
+        s["deadline_misses"].as_u64().unwrap_or(0) >= 5,
+        "{}",
+        s["deadline_misses"]
+    );
+    assert_eq!(per_node(&s).len(), 3);
+    assert!(s["pk_spread"].as_f64().unwrap_or(1.0) < 0.01, "{}", s["pk_spread"]);
+    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(over <= EPSILON, "a node rose {over} above the centralized filter");
+    assert_no_children_left(&dir);
 }

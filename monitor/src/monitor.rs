@@ -110,6 +110,8 @@ struct Monitor {
     /// not waited for.
     members: Membership,
     follower_of: Vec<usize>,
+    /// The centralized filter's P_k over time, for the picture.
+    central_pk: Vec<(f64, f64)>,
 }
 
 impl Monitor {
@@ -119,7 +121,7 @@ impl Monitor {
         self.motion.predict(&mut self.central, &mut self.scratch);
         self.members.update(j + 1, REMOTE_WAIT)?;
         for i in 0..self.watched.len() {
-            let alive = self.members.gone_at(self.follower_of[i]).is_none_or(|g| j < g);
+            let alive = self.members.finished(self.follower_of[i], j);
             let w = &mut self.watched[i];
             // Over Zenoh the tick may come before a node's messages of the cycle (the node sent
             // them before it reported done); a node that died or stopped sending is not waited for.
@@ -191,6 +193,7 @@ impl Monitor {
                     .map_err(MonitorError::Central)?;
             }
         }
+        self.central_pk.push((t_s, self.central.pk()));
         for (i, w) in self.watched.iter_mut().enumerate() {
             let Some(o) = w.last.filter(|o| o.cycle == j) else {
                 continue;
@@ -289,6 +292,19 @@ impl Monitor {
             self.snapshot(t_end)?;
             let pk: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.pk.clone()).collect();
             let aff: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.affinity.clone()).collect();
+            let s = &self.r.s;
+            // Outages, and each robot lost from its death until the tree re-formed without it.
+            let mut shaded: Vec<(f64, f64)> = s.network.outages.iter().map(|o| (o.from_s, o.until_s)).collect();
+            for &f in &self.follower_of {
+                if let Some(g) = self.members.gone_at(f) {
+                    let t = g as f64 * s.period_s;
+                    shaded.push((t, t + s.failures.grace_s));
+                }
+            }
+            let marks = pictures::Marks {
+                reference: Some(("centralized", &self.central_pk)),
+                shaded: &shaded,
+            };
             pictures::curves(
                 &self.out.join("pk.png"),
                 "Cumulative probability of detection P_k",
@@ -296,6 +312,7 @@ impl Monitor {
                 &self.names,
                 &pk,
                 Some(0.75 * t_end),
+                &marks,
             )?;
             pictures::curves(
                 &self.out.join("affinity.png"),
@@ -304,6 +321,10 @@ impl Monitor {
                 &self.names,
                 &aff,
                 None,
+                &pictures::Marks {
+                    shaded: &shaded,
+                    ..Default::default()
+                },
             )?;
         }
         if let Some(rec) = self.recorder.take() {
@@ -441,6 +462,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         late_messages: 0,
         unfused_detections: 0,
         members: Membership::open(t, o.participants.len())?,
+        central_pk: Vec::with_capacity(total as usize),
         follower_of: s
             .robots
             .iter()

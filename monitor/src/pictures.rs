@@ -144,6 +144,14 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
     save(path, buf, w, h)
 }
 
+/// What a plot adds to its curves: a reference curve drawn in black, and time windows shaded grey
+/// (radio outages, robots lost until the tree re-formed).
+#[derive(Default)]
+pub struct Marks<'a> {
+    pub reference: Option<(&'a str, &'a [(f64, f64)])>,
+    pub shaded: &'a [(f64, f64)],
+}
+
 /// One curve per node over time, with a zoomed panel of the last part when `zoom_from_s` is given.
 pub fn curves(
     path: &Path,
@@ -152,6 +160,7 @@ pub fn curves(
     names: &[String],
     series: &[Vec<(f64, f64)>],
     zoom_from_s: Option<f64>,
+    marks: &Marks,
 ) -> Result<(), MonitorError> {
     register_font();
     let (w, h) = (1000u32, 460u32);
@@ -167,7 +176,14 @@ pub fn curves(
         for (k, area) in panels.iter().enumerate() {
             let t_max = series.iter().flat_map(|s| s.last().map(|p| p.0)).fold(1.0, f64::max);
             let t_min = if k == 1 { zoom_from_s.unwrap_or(0.0) } else { 0.0 };
-            let pts = || series.iter().flatten().filter(|p| p.0 >= t_min && p.1.is_finite());
+            let reference = marks.reference.map_or(&[][..], |r| r.1);
+            let pts = || {
+                series
+                    .iter()
+                    .flatten()
+                    .chain(reference)
+                    .filter(|p| p.0 >= t_min && p.1.is_finite())
+            };
             let y_lo = pts().map(|p| p.1).fold(f64::INFINITY, f64::min);
             let y_hi = pts().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
             let (y_lo, y_hi) = if y_lo.is_finite() && y_hi > y_lo {
@@ -194,6 +210,26 @@ pub fn curves(
                 .label_style(("sans-serif", 12))
                 .draw()
                 .map_err(plot_err)?;
+            let grey = RGBColor(200, 200, 200).mix(0.5);
+            chart
+                .draw_series(
+                    marks
+                        .shaded
+                        .iter()
+                        .filter(|w| w.1 >= t_min)
+                        .map(|&(a, b)| Rectangle::new([(a.max(t_min), y_lo), (b.min(t_max), y_hi)], grey.filled())),
+                )
+                .map_err(plot_err)?;
+            if let Some((label, r)) = marks.reference {
+                chart
+                    .draw_series(LineSeries::new(
+                        r.iter().filter(|p| p.0 >= t_min && p.1.is_finite()).cloned(),
+                        BLACK.stroke_width(1),
+                    ))
+                    .map_err(plot_err)?
+                    .label(label)
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], BLACK));
+            }
             for (i, s) in series.iter().enumerate() {
                 let c = colour(i);
                 chart

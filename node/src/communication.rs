@@ -84,6 +84,7 @@ pub struct Communication {
     /// What the links dropped with a tree change did, so that the report keeps it.
     retired: crate::belief::Traffic,
     retired_conservative: u64,
+    last_cycle: Option<u64>,
 }
 
 /// What a link publishes this cycle, besides a delayed frame that is due.
@@ -136,6 +137,7 @@ impl Communication {
             tree,
             retired: Default::default(),
             retired_conservative: 0,
+            last_cycle: None,
         }
     }
 
@@ -190,8 +192,13 @@ impl Communication {
     /// `belief.grid` (fused), our link and team topics, `teammates` and `links` for the later stages.
     pub fn communicate(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         self.follow_tree(ctx, c)?;
+        // One step per cycle since the last one run, as the estimate (both ends predict alike).
+        let steps = self.last_cycle.map_or(1, |l| c.cycle.saturating_sub(l).max(1));
+        self.last_cycle = Some(c.cycle);
         for l in &mut self.links {
-            l.proto.predict(&self.motion, &mut self.scratch);
+            for _ in 0..steps {
+                l.proto.predict(&self.motion, &mut self.scratch);
+            }
         }
         self.receive_frames(ctx, c)?;
         self.send_frames(ctx, c)?;

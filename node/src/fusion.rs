@@ -16,6 +16,8 @@ pub struct Fusion {
     detection: DetectionModel,
     footprint: Footprint,
     map: Arc<FilterMap>,
+    /// The last cycle run.
+    last_cycle: Option<u64>,
 }
 
 impl Fusion {
@@ -26,6 +28,7 @@ impl Fusion {
             motion,
             detection,
             map,
+            last_cycle: None,
         }
     }
 
@@ -38,8 +41,13 @@ impl Fusion {
             std::mem::swap(&mut b.grid, &mut b.prediction.grid);
             b.prediction.for_cycle = None;
         } else {
-            self.motion.predict(&mut b.grid, &mut self.scratch);
+            // One step per cycle since the last one run: a node that was stopped, or skipped
+            // ticks on the wall clock, catches up with the target's motion.
+            for _ in 0..self.last_cycle.map_or(1, |l| c.cycle.saturating_sub(l).max(1)) {
+                self.motion.predict(&mut b.grid, &mut self.scratch);
+            }
         }
+        self.last_cycle = Some(c.cycle);
         self.footprint.compute(&self.detection, &self.map, &b.pose);
         if b.detected {
             ctx.tally.first_detection_cycle.get_or_insert(c.cycle);

@@ -76,8 +76,11 @@ impl TreeView {
         Ok((Some(mine), arrived))
     }
 
-    /// Whether `robot` was alive through `cycle` (so its frame of that cycle is to be waited for).
+    /// Whether `robot` finished `cycle` (alive then and not passed over by a lockstep timeout), so
+    /// that its frame of that cycle is to be waited for.
     pub fn alive_through(&self, robot: usize, cycle: u64) -> bool {
-        self.gone_at.get(robot).copied().flatten().is_none_or(|g| cycle < g)
+        self.follower_of
+            .get(robot)
+            .is_none_or(|&f| self.members.finished(f, cycle))
     }
 }

@@ -8,6 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use nix::sys::time::TimeSpec;
 use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
 
+pub use crate::membership::{FollowerState, LATE, MembersHeader, Membership};
 use crate::signals::Stop;
 use crate::stage::CycleInfo;
 use crate::topic::{Event, Limits, Topic};
@@ -218,16 +219,6 @@ pub struct DoneMsg {
 /// The cycle a follower reports once all its ports exist: the driver waits for it before tick 0.
 pub const READY: u64 = u64::MAX;
 
-/// Header of the driver's membership sample (one `u32` per follower: 0 while it is alive, else the
-/// cycle it failed to finish, plus one), published with every tick.
-#[derive(Debug, Default, Clone, Copy, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
-#[repr(C)]
-#[type_name("asn::MembersHeader")]
-pub struct MembersHeader {
-    /// The cycle of the tick it came with.
-    pub cycle: u64,
-}
-
 /// The control topics and their wake-up events, for `followers` followers.
 pub struct Control {
     /// Driver to followers: the cycle to run, or stop.
@@ -419,45 +410,6 @@ impl CycleClock for LockstepFollower {
     }
 }
 
-/// A follower's view of who is alive, from the driver's membership samples: a stage that works with
-/// other followers (a node and its neighbours) asks it each cycle. In lockstep every follower sees
-/// the same membership for the same cycle, so decisions made from it repeat exactly.
-pub struct Membership {
-    reader: Reader<u32, MembersHeader>,
-    gone_at: Vec<Option<u64>>,
-}
-
-impl Membership {
-    /// For `followers` followers, as the driver's `Control::new(followers)` sized it.
-    pub fn open(t: &Transport, followers: usize) -> Result<Self, OpenError> {
-        Ok(Self {
-            reader: t.reader(&Control::new(followers).members)?,
-            gone_at: vec![None; followers],
-        })
-    }
-
-    /// Takes the membership published with tick `cycle` (over Zenoh, waiting up to `timeout` for
-    /// it). A malformed sample is skipped. False when it had not come in time.
-    pub fn update(&mut self, cycle: u64, timeout: Duration) -> Result<bool, ReceiveError> {
-        let arrived = self.reader.wait_through(cycle, timeout);
-        while let Some(s) = self.reader.receive()? {
-            // In lockstep none newer than `cycle` exists yet; on the wall clock the newest wins.
-            if s.payload().len() != self.gone_at.len() {
-                continue;
-            }
-            for (g, &x) in self.gone_at.iter_mut().zip(s.payload()) {
-                *g = x.checked_sub(1).map(u64::from);
-            }
-        }
-        Ok(arrived)
-    }
-
-    /// The cycle follower `f` failed to finish, if it died.
-    pub fn gone_at(&self, f: usize) -> Option<u64> {
-        self.gone_at.get(f).copied().flatten()
-    }
-}
-
 /// The driver's side of lockstep: it publishes the ticks and, in lockstep, waits for every live
 /// follower before the next cycle. As a clock it is what paces its own participant (the simulator):
 /// `next_cycle` returns cycle k once the followers finished k − 1 (or, on the wall clock, at k's
@@ -473,8 +425,14 @@ pub struct LockstepDriver {
     /// The cycle each follower that died failed to finish (what the membership sample says).
     pub gone_at: Vec<Option<u64>>,
     members: Writer<u32, MembersHeader>,
-    /// The same as `gone`, for the driver's own stages (see `gone_flags`).
-    gone_shared: std::sync::Arc<Vec<std::sync::atomic::AtomicBool>>,
+    /// Followers the last barrier went on without (its timeout).
+    late: Vec<bool>,
+    /// Each follower's `FollowerState`, for the driver's own stages (see `follower_states`).
+    states: std::sync::Arc<Vec<std::sync::atomic::AtomicU8>>,
+    /// How long a barrier waits for a follower that is alive but silent (hung); None: for ever.
+    pub timeout: Option<Duration>,
+    /// Follower-cycles a barrier went on without (the timeout).
+    pub passed_over: u64,
     /// On the wall clock, when the followers were last checked for life.
     last_check: Instant,
     stop: Stop,
@@ -522,7 +480,10 @@ impl LockstepDriver {
             done_flags: vec![false; followers],
             gone: vec![false; followers],
             gone_at: vec![None; followers],
-            gone_shared: std::sync::Arc::new((0..followers).map(|_| Default::default()).collect()),
+            late: vec![false; followers],
+            states: std::sync::Arc::new((0..followers).map(|_| Default::default()).collect()),
+            timeout: None,
+            passed_over: 0,
             last_check: Instant::now(),
             stop,
             period_ns: period.as_nanos() as u64,
@@ -535,10 +496,17 @@ impl LockstepDriver {
         })
     }
 
-    /// Which followers died, as the driver's own stages may ask (the simulator stops waiting for a
-    /// dead robot's command). Set before the barrier that found the death ends.
-    pub fn gone_flags(&self) -> std::sync::Arc<Vec<std::sync::atomic::AtomicBool>> {
-        self.gone_shared.clone()
+    /// Each follower's `FollowerState` as the driver's own stages may ask (the simulator does not
+    /// wait for the command of a robot that died or was passed over). Set before the barrier that
+    /// found it ends.
+    pub fn follower_states(&self) -> std::sync::Arc<Vec<std::sync::atomic::AtomicU8>> {
+        self.states.clone()
+    }
+
+    fn set_state(&self, p: usize, s: FollowerState) {
+        if let Some(a) = self.states.get(p) {
+            a.store(s as u8, std::sync::atomic::Ordering::Relaxed);
+        }
     }
 
     /// Waits until every follower has reported its ports ready.
@@ -582,6 +550,7 @@ impl LockstepDriver {
     /// Waits for every follower not marked gone to report `cycle` done.
     fn wait_done(&mut self, cycle: u64) -> Result<Barrier, ClockError> {
         let mut quiet_since = Instant::now();
+        let began = Instant::now();
         loop {
             while let Some(s) = self.done.receive()? {
                 let Some(d) = s.value() else { continue };
@@ -590,7 +559,24 @@ impl LockstepDriver {
                     self.done_flags[p] = true;
                 }
             }
-            if self.done_flags.iter().zip(&self.gone).all(|(d, g)| *d || *g) {
+            let all = self.done_flags.iter().zip(&self.gone).all(|(d, g)| *d || *g);
+            let timed_out = cycle != READY && self.timeout.is_some_and(|t| began.elapsed() > t);
+            if all || timed_out {
+                for p in 0..self.done_flags.len() {
+                    let late = !self.done_flags[p] && !self.gone[p];
+                    self.late[p] = late;
+                    self.passed_over += u64::from(late);
+                    if !self.gone[p] {
+                        self.set_state(
+                            p,
+                            if late {
+                                FollowerState::Late
+                            } else {
+                                FollowerState::Alive
+                            },
+                        );
+                    }
+                }
                 self.done_flags.iter_mut().for_each(|d| *d = false);
                 return Ok(Barrier::AllDone);
             }
@@ -613,17 +599,21 @@ impl LockstepDriver {
             if p < self.gone.len() && !self.gone[p] {
                 self.gone[p] = true;
                 self.gone_at[p] = Some(if cycle == READY { 0 } else { cycle });
-                self.gone_shared[p].store(true, std::sync::atomic::Ordering::Relaxed);
+                self.set_state(p, FollowerState::Gone);
             }
         }
     }
 
     /// Publishes who is alive, for the tick of `cycle`.
     fn publish_members(&mut self, cycle: u64) -> Result<(), ClockError> {
-        let gone_at = &self.gone_at;
+        let (gone_at, late) = (&self.gone_at, &self.late);
         self.members.publish_with(gone_at.len(), MembersHeader { cycle }, |m| {
-            for (x, g) in m.iter_mut().zip(gone_at) {
-                *x = g.map_or(0, |c| (c as u32).saturating_add(1));
+            for ((x, g), &l) in m.iter_mut().zip(gone_at).zip(late) {
+                *x = match g {
+                    Some(c) => (*c as u32).saturating_add(1).min(LATE - 1),
+                    None if l => LATE,
+                    None => 0,
+                };
             }
         })?;
         Ok(())

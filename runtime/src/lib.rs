@@ -13,6 +13,7 @@ pub mod domain;
 pub mod host;
 pub mod latency;
 pub mod launcher;
+pub mod membership;
 pub mod metrics;
 pub mod output;
 pub mod participant;

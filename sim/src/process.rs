@@ -61,6 +61,8 @@ pub struct SimReport {
     pub gone_participants: Vec<String>,
     /// The cycle each participant that died failed to finish.
     pub gone_at: BTreeMap<String, u64>,
+    /// Follower-cycles the lockstep went on without (`failures.lockstep_timeout_s`).
+    pub passed_over: u64,
     pub first_detectable_s: Option<f64>,
     pub wall_s: f64,
     /// Monotonic time at which every follower was up and connected (the common start).
@@ -149,8 +151,9 @@ struct SimCtx {
     /// Lockstep cycles whose command of a robot had not come over Zenoh in time.
     late_commands: u64,
     ticks: u64,
-    /// The followers the lockstep driver found dead: their robots' commands are not waited for.
-    gone: std::sync::Arc<Vec<std::sync::atomic::AtomicBool>>,
+    /// The followers as the lockstep driver found them: the commands of robots that died or were
+    /// passed over are not waited for.
+    followers: std::sync::Arc<Vec<std::sync::atomic::AtomicU8>>,
 }
 
 impl SimCtx {
@@ -190,9 +193,9 @@ impl SimCtx {
         for (i, p) in self.ports.iter_mut().enumerate() {
             // Over Zenoh a node's done may come before its command.
             let dead = self
-                .gone
+                .followers
                 .get(p.follower)
-                .is_some_and(|g| g.load(std::sync::atomic::Ordering::Relaxed));
+                .is_some_and(|g| g.load(std::sync::atomic::Ordering::Relaxed) != 0);
             if let Some(k) = cycle
                 && p.silent < SILENT_CYCLES
                 && !dead
@@ -320,6 +323,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         check_alive,
         p.stop(),
     )?;
+    driver.timeout = s.failures.lockstep_timeout_s.map(Duration::from_secs_f64);
     let mut ctx = SimCtx {
         world,
         ports,
@@ -333,7 +337,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         bad_commands: 0,
         late_commands: 0,
         ticks: 0,
-        gone: driver.gone_flags(),
+        followers: driver.follower_states(),
     };
     p.lap("ports");
     let t0 = std::time::Instant::now();
@@ -367,6 +371,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
             .zip(&o.participants)
             .filter_map(|(g, n)| Some((n.clone(), (*g)?)))
             .collect(),
+        passed_over: driver.passed_over,
         first_detectable_s: ctx.first_detectable,
         wall_s: t0.elapsed().as_secs_f64(),
         ready_monotonic_ns,

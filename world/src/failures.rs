@@ -34,6 +34,10 @@ pub struct FailuresConfig {
     /// Seconds from a robot's death until the survivors re-form the tree without it.
     #[serde(default = "grace")]
     pub grace_s: f64,
+    /// In lockstep, how long a cycle waits for a node that is alive but silent (hung) before it
+    /// goes on without it; none (the default): for ever, so that runs repeat exactly.
+    #[serde(default)]
+    pub lockstep_timeout_s: Option<f64>,
 }
 
 fn grace() -> f64 {
@@ -42,7 +46,10 @@ fn grace() -> f64 {
 
 impl Default for FailuresConfig {
     fn default() -> Self {
-        Self { grace_s: grace() }
+        Self {
+            grace_s: grace(),
+            lockstep_timeout_s: None,
+        }
     }
 }
 
@@ -55,6 +62,9 @@ pub fn check(faults: &[Fault], failures: &FailuresConfig, robots: &[&str]) -> Re
     use crate::scenario::limits::*;
     let r = Ranges;
     r.range("failures.grace_s", failures.grace_s, Closed(0.0), Closed(3600.0))?;
+    if let Some(t) = failures.lockstep_timeout_s {
+        r.range("failures.lockstep_timeout_s", t, Closed(0.01), Closed(3600.0))?;
+    }
     if faults.len() > MAX_FAULTS {
         return Err(invalid("faults", format!("at most {MAX_FAULTS} entries")));
     }
@@ -212,6 +222,11 @@ mod tests {
         assert!(err(&[f("c", 10.0)], &ok).contains("faults[0].robot"));
         assert!(err(&[f("a", -1.0)], &ok).contains("faults[0].at_s"));
         assert!(err(&[f("a", f64::NAN)], &ok).contains("faults[0].at_s"));
-        assert!(err(&[], &FailuresConfig { grace_s: -1.0 }).contains("failures.grace_s"));
+        let bad = |grace_s, lockstep_timeout_s| FailuresConfig {
+            grace_s,
+            lockstep_timeout_s,
+        };
+        assert!(err(&[], &bad(-1.0, None)).contains("failures.grace_s"));
+        assert!(err(&[], &bad(5.0, Some(0.0))).contains("failures.lockstep_timeout_s"));
     }
 }
