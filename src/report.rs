@@ -257,7 +257,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
                         .insert(name.clone(), cycles.saturating_sub(g) as f64 * s.period_s);
                 }
             }
-            faults.injected = s.faults.len();
+            faults.injected = s.faults.iter().filter(|f| f.at_s < s.duration_s).count();
             faults.passed_over = sim.as_ref().map_or(0, |r| r.passed_over);
             faults
         },

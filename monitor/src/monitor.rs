@@ -119,7 +119,13 @@ impl Monitor {
     fn process(&mut self, j: u64) -> Result<(), MonitorError> {
         let t_s = j as f64 * self.r.s.period_s;
         self.motion.predict(&mut self.central, &mut self.scratch);
-        self.members.update(j + 1, REMOTE_WAIT)?;
+        // After the last tick (the final flush) no membership comes: nothing to wait for.
+        let wait = if j + 1 < self.total {
+            REMOTE_WAIT
+        } else {
+            std::time::Duration::ZERO
+        };
+        self.members.update(j + 1, wait)?;
         for i in 0..self.watched.len() {
             let alive = self.members.finished(self.follower_of[i], j);
             let w = &mut self.watched[i];

@@ -382,7 +382,9 @@ impl Communication {
             if c.cycle < first {
                 continue;
             }
-            if c.cycle == first && first > 0 {
+            // A peer that died meanwhile will never read: not waited for.
+            let peer = self.links[i].peer;
+            if c.cycle == first && first > 0 && Self::expects(&self.tree, peer, 0, c.cycle - 1) {
                 wait_matched(&self.links[i].tx);
             }
             let send = self.offer(i, &ctx.belief.grid, c.cycle, &mut ctx.links);
@@ -454,7 +456,7 @@ impl Communication {
             if c.cycle < l.first_frame {
                 continue;
             }
-            if c.cycle == l.first_frame && l.first_frame > 0 {
+            if c.cycle == l.first_frame && l.first_frame > 0 && Self::expects(&self.tree, l.peer, 0, c.cycle - 1) {
                 wait_matched(&l.tx);
             }
             let verdict = (!l.down.down_at(c.cycle)).then(|| l.radio.offer(c.cycle, bytes));

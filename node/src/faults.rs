@@ -29,8 +29,9 @@ impl<'a> WithFaults<'a> {
 impl CycleClock for WithFaults<'_> {
     fn next_cycle(&mut self) -> Result<Option<Wakeup>, ClockError> {
         let w = self.inner.next_cycle()?;
-        if let Some(w) = &w
-            && Some(w.info.cycle) == self.crash_at
+        // The first cycle at or after the fault's (a node that skipped ticks still crashes).
+        if let (Some(w), Some(at)) = (&w, self.crash_at)
+            && w.info.cycle >= at
         {
             // As a crash would: no report, no goodbye, ports left for the others to find dead.
             let _ = nix::sys::signal::raise(nix::sys::signal::Signal::SIGKILL);

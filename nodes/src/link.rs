@@ -11,9 +11,9 @@
 //! of one already processed is dropped.
 //!
 //! A link made after a robot died (`Link::opening`) joins two ends whose common information is
-//! unknown: the first grid either end receives on it is fused conservatively (`conservative.rs`),
-//! and each end's first message is a grid. Once the answer to that grid comes, the grid it answered
-//! is what both hold as common, and the link works as any other.
+//! unknown: each end's first message is a grid, and the first grid either end receives on it is
+//! fused conservatively (`conservative.rs`), the answer to its own first grid included. Once that
+//! answer comes, the grid it carried is what both hold as common, and the link works as any other.
 //!
 //! The paper's rule (`Rule::CommitOnSend`) is kept for comparison: ends take turns by cycle parity,
 //! and a sender takes what it sent as common at once, whether it arrived or not.
@@ -108,6 +108,8 @@ pub struct Link {
     opening: bool,
     /// A grid of ours went on this link (commit-on-send: what ends the opening).
     sent_grid: bool,
+    /// A grid of the peer's was fused on this link: only the first is fused conservatively.
+    got_grid: bool,
     pub counts: LinkCounts,
 }
 
@@ -126,6 +128,7 @@ impl Link {
             retry_after: retry_after.max(1),
             opening: false,
             sent_grid: false,
+            got_grid: false,
             counts: LinkCounts::default(),
         }
     }
@@ -193,12 +196,13 @@ impl Link {
     ) -> Result<Receipt, LinkError> {
         if self.rule == Rule::CommitOnSend {
             let grid = incoming.ok_or(LinkError::NoGrid)?;
-            if self.opening && !self.sent_grid {
+            if self.opening && !self.got_grid {
                 self.fuse_conservatively(node, grid, scratch)?;
             } else {
                 self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
-                self.opening = false;
             }
+            self.got_grid = true;
+            self.opening &= !self.sent_grid;
             return Ok(Receipt::Fused);
         }
         if message.number < self.next {
@@ -221,11 +225,15 @@ impl Link {
             Kind::Pass => Receipt::Passed,
             Kind::Grid => {
                 let grid = incoming.ok_or(LinkError::NoGrid)?;
-                if self.opening && !answered {
+                // The answer to our first grid is fused conservatively too: dividing it by our
+                // grid would count twice what it shares with the answer of another link of
+                // ours that is opening at the same time (both may hold a dead robot's news).
+                if self.opening && !self.got_grid {
                     self.fuse_conservatively(node, grid, scratch)?;
                 } else {
                     self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
                 }
+                self.got_grid = true;
                 Receipt::Fused
             }
         };
@@ -393,5 +401,58 @@ mod tests {
             &mut scratch,
         );
         assert_eq!(err, Err(LinkError::OutOfOrder { expected: 1, got: 1 }));
+    }
+
+    #[test]
+    fn two_links_opening_at_once_do_not_count_twice_what_both_peers_share() {
+        // A hub died; leaf 0 knew P, leaves 1 and 2 both knew P and Q (Q came through the hub
+        // but had not reached 0). 0 opens links to both and sends P on each; each answers P + Q.
+        let prior = grid(&[1.0; 8]);
+        let p = [0.9f32, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2];
+        let q = [0.2f32, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9];
+        // The prior times likelihoods, volumes kept: P_k as a filter would hold it.
+        let know = |looks: &[&[f32; 8]]| {
+            let mut g = prior.clone();
+            for l in looks {
+                g.cells_mut().iter_mut().zip(l.iter()).for_each(|(c, v)| *c *= v);
+                g.renormalise().unwrap_or_else(|e| panic!("{e}"));
+            }
+            g
+        };
+        let mut node0 = know(&[&p]);
+        let both = know(&[&p, &q]);
+        let mut scratch = prior.clone();
+        let mut links: Vec<(Link, Link, DensityGrid)> = (1..=2)
+            .map(|k| {
+                (
+                    Link::opening(0, k, &prior, Rule::Acknowledged, 3),
+                    Link::opening(k, 0, &prior, Rule::Acknowledged, 3),
+                    both.clone(),
+                )
+            })
+            .collect();
+        let firsts: Vec<DensityGrid> = links.iter().map(|_| node0.clone()).collect();
+        for ((a, b, leaf), first) in links.iter_mut().zip(&firsts) {
+            let out = a.outgoing(&node0, -1e-6, 0, true).unwrap_or_else(|| panic!("0 sends"));
+            assert_eq!(out.message.kind, Kind::Grid, "a new link starts with a grid");
+            a.sent(out, Some(first), 0);
+            b.receive(out.message, leaf, Some(first), &mut scratch)
+                .unwrap_or_else(|e| panic!("{e}"));
+        }
+        for (a, b, leaf) in links.iter_mut() {
+            let out = b
+                .outgoing(leaf, -1e-6, 1, true)
+                .unwrap_or_else(|| panic!("the leaf answers"));
+            assert_eq!(out.message.kind, Kind::Grid);
+            b.sent(out, Some(leaf), 1);
+            let answer = leaf.clone();
+            a.receive(out.message, &mut node0, Some(&answer), &mut scratch)
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(a.agreed(), b.agreed(), "both ends hold the answer as common");
+        }
+        // Everyone together knows P and Q once each: 0 must not claim Q twice.
+        for i in 0..8 {
+            assert!(node0.mass_at(i) >= both.mass_at(i) * (1.0 - 1e-4), "cell {i}");
+        }
     }
 }

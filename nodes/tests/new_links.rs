@@ -234,8 +234,8 @@ fn new_links_never_count_twice_and_both_ends_rebase_on_the_same_grid() {
                 "the hub's three live neighbours are joined by two links"
             );
             assert_eq!(
-                s.conservative_fusions, 2,
-                "seed {seed}: one conservative fusion per new link, at the end that first receives"
+                s.conservative_fusions, 4,
+                "seed {seed}: on each new link, each end fuses its first grid conservatively"
             );
             assert!(
                 s.spread < 1e-4,

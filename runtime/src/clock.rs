@@ -561,6 +561,10 @@ impl LockstepDriver {
             }
             let all = self.done_flags.iter().zip(&self.gone).all(|(d, g)| *d || *g);
             let timed_out = cycle != READY && self.timeout.is_some_and(|t| began.elapsed() > t);
+            if timed_out && !all {
+                // A short timeout must not hide a death: the silent ones are looked at first.
+                self.mark_dead(cycle);
+            }
             if all || timed_out {
                 for p in 0..self.done_flags.len() {
                     let late = !self.done_flags[p] && !self.gone[p];

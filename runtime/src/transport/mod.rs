@@ -381,6 +381,7 @@ impl Transport {
             prefix: format!("{}/", self.prefix),
             remote: self.remote.as_ref().map(|r| r.watch()).transpose()?,
             seen: Default::default(),
+            missing: Default::default(),
         })
     }
 }
@@ -391,9 +392,11 @@ pub struct PeerWatch {
     config: Option<Config>,
     prefix: String,
     remote: Option<remote::RemoteWatch>,
-    /// Participants of this host once seen alive: one no longer listed at all is dead too (another
-    /// run of the domain may have cleaned up after it already).
+    /// Participants of this host once seen alive: one not listed alive in two looks in a row is
+    /// dead too (another run of the domain may have cleaned up after it already); the second look
+    /// keeps a passing state from counting.
     seen: std::cell::RefCell<std::collections::HashSet<String>>,
+    missing: std::cell::RefCell<std::collections::HashSet<String>>,
 }
 
 impl PeerWatch {
@@ -416,14 +419,16 @@ impl PeerWatch {
             }
             CallbackProgression::Continue
         });
-        if let Ok(mut seen) = self.seen.try_borrow_mut()
+        if let (Ok(mut seen), Ok(mut missing)) = (self.seen.try_borrow_mut(), self.missing.try_borrow_mut())
             && listed.is_ok()
         {
-            for name in seen.iter().filter(|n| !alive.contains(*n)) {
-                if !dead.contains(name) {
-                    dead.push(name.clone());
-                }
-            }
+            let now: std::collections::HashSet<String> = seen
+                .iter()
+                .filter(|n| !alive.contains(*n) && !dead.contains(*n))
+                .cloned()
+                .collect();
+            dead.extend(now.intersection(&missing).cloned());
+            *missing = now;
             seen.extend(alive);
         }
         dead
