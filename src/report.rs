@@ -58,6 +58,29 @@ pub struct FaultTotals {
     pub passed_over: u64,
 }
 
+impl FaultTotals {
+    /// Adds what a node's report says.
+    pub fn add_node(&mut self, f: &asn_node::Faults) {
+        self.tree_changes = self.tree_changes.max(f.tree_changes);
+        self.conservative_fusions += f.conservative_fusions;
+        self.other_tree_frames += f.other_tree_frames;
+    }
+
+    /// Adds who died and when (the simulator's report), out of `cycles` run.
+    pub fn with_sim(mut self, s: &Scenario, sim: Option<&SimReport>, cycles: u64) -> Self {
+        for (name, &g) in sim.iter().flat_map(|r| &r.gone_at) {
+            if s.robots.iter().any(|r| &r.name == name) {
+                self.died_s.insert(name.clone(), g as f64 * s.period_s);
+                self.down_s
+                    .insert(name.clone(), cycles.saturating_sub(g) as f64 * s.period_s);
+            }
+        }
+        self.injected = s.faults.iter().filter(|f| f.at_s < s.duration_s).count();
+        self.passed_over = sim.map_or(0, |r| r.passed_over);
+        self
+    }
+}
+
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Summary {
@@ -184,9 +207,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         bytes += n.bytes_sent;
         bad += n.bad_messages;
         add_traffic(&mut links.traffic, &n.traffic);
-        faults.tree_changes = faults.tree_changes.max(n.faults.tree_changes);
-        faults.conservative_fusions += n.faults.conservative_fusions;
-        faults.other_tree_frames += n.faults.other_tree_frames;
+        faults.add_node(&n.faults);
         links.frames_late += n.frames_late;
         per_node.insert(
             r.name.clone(),
@@ -247,20 +268,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
             bytes_per_grid: if msgs > 0 { bytes as f64 / msgs as f64 } else { 0.0 },
             ..links
         },
-        faults: {
-            let cycles = sim.as_ref().map_or(most_cycles, |r| r.cycles);
-            for (name, &g) in sim.iter().flat_map(|r| &r.gone_at) {
-                if s.robots.iter().any(|r| &r.name == name) {
-                    faults.died_s.insert(name.clone(), g as f64 * s.period_s);
-                    faults
-                        .down_s
-                        .insert(name.clone(), cycles.saturating_sub(g) as f64 * s.period_s);
-                }
-            }
-            faults.injected = s.faults.iter().filter(|f| f.at_s < s.duration_s).count();
-            faults.passed_over = sim.as_ref().map_or(0, |r| r.passed_over);
-            faults
-        },
+        faults: faults.with_sim(s, sim.as_ref(), sim.as_ref().map_or(most_cycles, |r| r.cycles)),
         cycle_ms: ms(&cycle),
         stage_ms: stages.iter().map(|(k, h)| (k.clone(), ms(h))).collect(),
         wall_s,

@@ -86,6 +86,8 @@ pub struct StressReport {
     pub interrupted: bool,
     /// Processes that wrote no report.
     pub missing_reports: Vec<String>,
+    /// Nodes that died, and what their deaths did to the others.
+    pub faults: crate::report::FaultTotals,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -201,6 +203,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
     let (mut misses, mut overruns, mut cycles, mut cpu_s, mut rss, mut msgs, mut bytes) = (0, 0, 0, 0.0, 0.0, 0, 0);
     let (mut pss, mut private, mut peak, mut bad) = (0.0, 0.0, 0.0f64, 0);
     let mut pks = Vec::new();
+    let mut faults = crate::report::FaultTotals::default();
     for r in &s.robots {
         let Some(n) = read::<NodeReport>(&out.join("nodes").join(format!("{}.json", r.name)))? else {
             missing.push(r.name.clone());
@@ -220,6 +223,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         msgs += n.messages_sent;
         bytes += n.bytes_sent;
         bad += n.bad_messages;
+        faults.add_node(&n.faults);
         pks.push(n.pk_final);
     }
     let spread =
@@ -254,6 +258,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         crashed: launch.crashed.clone(),
         interrupted: launch.interrupted,
         missing_reports: missing,
+        faults: faults.with_sim(&s, sim.as_ref(), sim.as_ref().map_or(0, |r| r.cycles)),
     };
     write_json(&out.join("stress.json"), &report)?;
     let mut hgrm = Vec::new();
