@@ -780,6 +780,26 @@ fn another_local_user_can_neither_block_nor_corrupt_asn() {
     let (code, err) = run_here("truncated");
     assert_eq!(code, Some(0), "{err}");
     assert!(processes_of_run(&dir).is_empty());
+    // The old prefix's files of ours went when it was given up; this test's domain goes now.
+    let left = |p: &str| {
+        std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(p))
+            .map(|e| e.path())
+            .collect::<Vec<_>>()
+    };
+    assert!(
+        left(&prefix)
+            .iter()
+            .all(|p| std::fs::symlink_metadata(p).is_ok_and(|m| m.uid() != 0)),
+        "files of ours under the abandoned prefix: {:?}",
+        left(&prefix)
+    );
+    for p in left(&fresh) {
+        let _ = std::fs::remove_file(p);
+    }
 }
 
 #[test]

@@ -147,6 +147,20 @@ impl Link {
         self.opening
     }
 
+    /// A grid from the peer into `node`: by the channel filter, or, for the first one on a new link
+    /// (the answer to our own first grid included), conservatively. Dividing that answer by our
+    /// grid would count twice what it shares with the answer on another new link of ours (both may
+    /// hold a dead robot's news).
+    fn fuse(&mut self, node: &mut DensityGrid, grid: &DensityGrid, scratch: &mut DensityGrid) -> Result<(), LinkError> {
+        if self.opening && !self.got_grid {
+            self.fuse_conservatively(node, grid, scratch)?;
+        } else {
+            self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
+        }
+        self.got_grid = true;
+        Ok(())
+    }
+
     /// The first grid on a new link, fused without a common estimate: the peer's and ours may
     /// overlap, so a weighted geometric mean instead of the division.
     fn fuse_conservatively(
@@ -195,13 +209,7 @@ impl Link {
         scratch: &mut DensityGrid,
     ) -> Result<Receipt, LinkError> {
         if self.rule == Rule::CommitOnSend {
-            let grid = incoming.ok_or(LinkError::NoGrid)?;
-            if self.opening && !self.got_grid {
-                self.fuse_conservatively(node, grid, scratch)?;
-            } else {
-                self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
-            }
-            self.got_grid = true;
+            self.fuse(node, incoming.ok_or(LinkError::NoGrid)?, scratch)?;
             self.opening &= !self.sent_grid;
             return Ok(Receipt::Fused);
         }
@@ -224,16 +232,7 @@ impl Link {
         let receipt = match message.kind {
             Kind::Pass => Receipt::Passed,
             Kind::Grid => {
-                let grid = incoming.ok_or(LinkError::NoGrid)?;
-                // The answer to our first grid is fused conservatively too: dividing it by our
-                // grid would count twice what it shares with the answer of another link of
-                // ours that is opening at the same time (both may hold a dead robot's news).
-                if self.opening && !self.got_grid {
-                    self.fuse_conservatively(node, grid, scratch)?;
-                } else {
-                    self.channel.receive(node, grid, scratch).map_err(LinkError::Fusion)?;
-                }
-                self.got_grid = true;
+                self.fuse(node, incoming.ok_or(LinkError::NoGrid)?, scratch)?;
                 Receipt::Fused
             }
         };

@@ -159,7 +159,8 @@ impl Domain {
     }
 
     /// Checks every file under the prefix: one of another user's means the prefix is known to them,
-    /// so a new one is made and kept; ours that others could write are made private. Call it with no
+    /// so a new one is made and kept, and our own files under the old one are removed (nothing of
+    /// ours uses them any more); ours that others could write are made private. Call it with no
     /// run of this domain's processes under way that it could disturb (a launcher, before it starts
     /// its children); runs already going keep their prefix.
     pub fn secure(&mut self) -> Result<SecureReport, DomainError> {
@@ -172,6 +173,11 @@ impl Domain {
         {
             let old = std::mem::replace(&mut self.prefix, new_prefix()?);
             write_prefix(&self.root, &self.prefix, true)?;
+            for p in &files {
+                if std::fs::symlink_metadata(p).is_ok_and(|m| m.uid() == me && m.file_type().is_file()) {
+                    let _ = std::fs::remove_file(p);
+                }
+            }
             report.replaced_prefix = Some(old);
             return Ok(report);
         }
