@@ -56,14 +56,62 @@ pub struct FaultTotals {
     pub other_tree_frames: u64,
     /// Node-cycles the lockstep went on without (a hung node, `failures.lockstep_timeout_s`).
     pub passed_over: u64,
+    /// Times each robot's node was restarted after a crash (`on_crash = "restart"`).
+    pub restarts: BTreeMap<String, u32>,
+    /// Each restarted node's last return, as the node saw it.
+    pub rejoins: Vec<RejoinTotals>,
+    /// Messages from other processes that failed their checks: dropped, never fused.
+    pub messages_rejected: u64,
+    /// Messages a radio lost or the transport dropped (the protocol sends grids again).
+    pub messages_dropped: u64,
+}
+
+/// A node back from a restart.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RejoinTotals {
+    pub robot: String,
+    /// The time of the cycle it failed to finish.
+    pub failed_s: f64,
+    /// The time of the first cycle it ran again.
+    pub back_s: f64,
+    /// Cycles it did not run.
+    pub cycles_missed: u64,
 }
 
 impl FaultTotals {
     /// Adds what a node's report says.
-    pub fn add_node(&mut self, f: &asn_node::Faults) {
+    pub fn add_node(&mut self, n: &NodeReport, period_s: f64) {
+        let f = &n.faults;
         self.tree_changes = self.tree_changes.max(f.tree_changes);
         self.conservative_fusions += f.conservative_fusions;
         self.other_tree_frames += f.other_tree_frames;
+        self.messages_rejected += n.bad_messages;
+        let t = &n.traffic;
+        self.messages_dropped += t.radio.dropped + t.team_radio.dropped + t.transport_dropped;
+        // The node's own account: the driver's on the wall clock is only as fine as its looks.
+        if let Some(r) = &n.resumed
+            && let Some(first) = r.first_cycle
+        {
+            let missed = first.saturating_sub(r.checkpoint_cycle + 1);
+            self.rejoins.push(RejoinTotals {
+                robot: n.name.clone(),
+                failed_s: (r.checkpoint_cycle + 1) as f64 * period_s,
+                back_s: first as f64 * period_s,
+                cycles_missed: missed,
+            });
+            *self.down_s.entry(n.name.clone()).or_default() += missed as f64 * period_s;
+        }
+    }
+
+    /// Adds the restarts the launcher made.
+    pub fn with_launch(mut self, s: &Scenario, launch: &LaunchReport) -> Self {
+        for (name, &n) in launch.restarts.iter().map(|(name, n)| (name, n)) {
+            if n > 0 && s.robots.iter().any(|r| &r.name == name) {
+                self.restarts.insert(name.clone(), n);
+            }
+        }
+        self
     }
 
     /// Adds who died and when (the simulator's report), out of `cycles` run.
@@ -207,7 +255,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         bytes += n.bytes_sent;
         bad += n.bad_messages;
         add_traffic(&mut links.traffic, &n.traffic);
-        faults.add_node(&n.faults);
+        faults.add_node(&n, s.period_s);
         links.frames_late += n.frames_late;
         per_node.insert(
             r.name.clone(),
@@ -268,7 +316,9 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
             bytes_per_grid: if msgs > 0 { bytes as f64 / msgs as f64 } else { 0.0 },
             ..links
         },
-        faults: faults.with_sim(s, sim.as_ref(), sim.as_ref().map_or(most_cycles, |r| r.cycles)),
+        faults: faults
+            .with_sim(s, sim.as_ref(), sim.as_ref().map_or(most_cycles, |r| r.cycles))
+            .with_launch(s, launch),
         cycle_ms: ms(&cycle),
         stage_ms: stages.iter().map(|(k, h)| (k.clone(), ms(h))).collect(),
         wall_s,
@@ -424,6 +474,17 @@ pub fn print_table(s: &Summary, out: &Path) {
             s.faults.down_s.get(name).copied().unwrap_or(0.0)
         );
     }
+    for r in &s.faults.rejoins {
+        asn_runtime::outln!(
+            "  {:<28} {} at {:.0} s, back at {:.0} s ({} cycle{} missed)",
+            "robot restarted",
+            r.robot,
+            r.failed_s,
+            r.back_s,
+            r.cycles_missed,
+            if r.cycles_missed == 1 { "" } else { "s" }
+        );
+    }
     if s.faults.tree_changes > 0 {
         asn_runtime::outln!(
             "  {:<28} {} ({} conservative fusions on new links)",
@@ -454,8 +515,10 @@ mod tests {
             unfused_detections: 0,
             teammates_known: 2,
             frames_late: 0,
+            robot_stopped: true,
             traffic: Default::default(),
             faults: Default::default(),
+            resumed: None,
             rt: Default::default(),
             participant: asn_runtime::ParticipantReport {
                 name: "hornet".into(),

@@ -426,6 +426,7 @@ pub fn launch(
         program: exe.clone(),
         args: sim_args,
         primary: true,
+        restartable: false,
         host: host("sim"),
     }];
     let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
@@ -448,6 +449,7 @@ pub fn launch(
             program: exe.clone(),
             args,
             primary: false,
+            restartable: true,
             host: host(&r.name),
         });
     }
@@ -459,12 +461,17 @@ pub fn launch(
             program: exe,
             args,
             primary: false,
+            restartable: false,
             host: host("monitor"),
         });
     }
     let policy = match s.on_crash {
         OnCrash::StopAll => CrashPolicy::StopAll,
         OnCrash::KeepRunning => CrashPolicy::KeepRunning,
+        OnCrash::Restart => CrashPolicy::Restart {
+            max: s.restart.max,
+            backoff: std::time::Duration::from_secs_f64(s.restart.backoff_s),
+        },
     };
     let opts = LaunchOptions {
         policy,

@@ -223,7 +223,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         msgs += n.messages_sent;
         bytes += n.bytes_sent;
         bad += n.bad_messages;
-        faults.add_node(&n.faults);
+        faults.add_node(&n, s.period_s);
         pks.push(n.pk_final);
     }
     let spread =
@@ -258,7 +258,9 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         crashed: launch.crashed.clone(),
         interrupted: launch.interrupted,
         missing_reports: missing,
-        faults: faults.with_sim(&s, sim.as_ref(), sim.as_ref().map_or(0, |r| r.cycles)),
+        faults: faults
+            .with_sim(&s, sim.as_ref(), sim.as_ref().map_or(0, |r| r.cycles))
+            .with_launch(&s, &launch),
     };
     write_json(&out.join("stress.json"), &report)?;
     let mut hgrm = Vec::new();

@@ -1,6 +1,7 @@
 //! Robots that fail, injected into whole multi-process runs as a user starts them: the hub of the
 //! paper's star killed for good at 29 s (`configs/acfr-hub-lost.toml`), the survivors re-forming the
-//! tree after the grace period, over shared memory and across hosts.
+//! tree after the grace period, over shared memory and across hosts; the hub crashing and restarted
+//! from its checkpoint (`configs/acfr-restart.toml`); a node that hangs.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -185,5 +186,149 @@ fn a_hung_node_is_passed_over_with_a_lockstep_timeout_and_rejoins() {
     assert!(s["pk_spread"].as_f64().unwrap_or(1.0) < 0.01, "{}", s["pk_spread"]);
     let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
     assert!(over <= EPSILON, "a node rose {over} above the centralized filter");
+    assert_no_children_left(&dir);
+}
+
+/// `configs/acfr-restart.toml` with its map path made absolute and no pictures, edited by `edit`.
+fn restart_scenario(dir: &Path, edit: impl Fn(String) -> String) -> std::path::PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{e}"));
+    let text = std::fs::read_to_string(root.join("configs/acfr-restart.toml"))
+        .unwrap_or_default()
+        .replace(
+            "map = \"maps/acfr.yaml\"",
+            &format!("map = \"{}\"", root.join("configs/maps/acfr.yaml").display()),
+        )
+        .replace("pictures = true", "pictures = false");
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, edit(text)).unwrap_or_else(|e| panic!("{e}"));
+    path
+}
+
+#[test]
+fn a_crashed_hub_restarts_from_its_checkpoint_and_rejoins_without_counting_twice() {
+    let dir = out_dir("restart");
+    let scenario = restart_scenario(&dir, |t| t);
+    let scenario = scenario.to_string_lossy().to_string();
+    let args = [&scenario[..], "--duration", "60"];
+    let out = run(&args, &dir);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("robot restarted              hornet at 29 s, back at 30 s"),
+        "{text}"
+    );
+    let s = summary(&dir);
+    let f = &s["faults"];
+    assert_eq!(f["restarts"]["hornet"].as_u64(), Some(1), "{f}");
+    // Killed at the start of cycle 29, back for cycle 30: the barrier waited for it.
+    let missed = f["rejoins"][0]["cycles_missed"].as_u64().unwrap_or(u64::MAX);
+    assert!(missed <= 3, "{f}");
+    assert_eq!(f["died_s"], serde_json::json!({}), "{f}");
+    assert_eq!(f["tree_changes"].as_u64(), Some(0), "the tree is kept: {f}");
+    assert_eq!(f["conservative_fusions"].as_u64(), Some(0), "{f}");
+    assert_eq!(s["deadline_misses"].as_u64(), Some(0));
+    assert_eq!(s["bad_messages"].as_u64(), Some(0));
+    assert_eq!(per_node(&s).len(), 3, "every node wrote its report");
+    // Resynchronised through the acknowledgements: nobody ever rises above the centralized filter
+    // of all observations (double counting would), and the team agrees again.
+    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(over <= EPSILON, "a node rose {over} above the centralized filter");
+    let pk = pk_by_time(&dir);
+    let agreed = (30..=45).find(|t| pk.get(t).is_some_and(|v| v.len() == 3 && spread(v) <= 0.02));
+    assert!(agreed.is_some(), "{:?}", pk.range(29..46).collect::<Vec<_>>());
+    let hornet: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("nodes/hornet.json")).unwrap_or_default())
+            .unwrap_or_default();
+    assert_eq!(
+        hornet["resumed"]["checkpoint_cycle"].as_u64(),
+        Some(28),
+        "{}",
+        hornet["resumed"]
+    );
+    assert!(dir.join("checkpoints/hornet.ckpt").exists());
+
+    // The same seed, the same run: the restart repeats exactly.
+    let again = out_dir("restart-again");
+    run(&args, &again);
+    let csv = |d: &Path| std::fs::read_to_string(d.join("pk.csv")).unwrap_or_default();
+    assert_eq!(csv(&dir), csv(&again));
+    for d in [&dir, &again] {
+        assert_no_children_left(d);
+    }
+}
+
+#[test]
+fn on_the_wall_clock_a_node_killed_at_any_moment_is_back_within_three_cycles() {
+    let dir = out_dir("restart-wall");
+    // No injected fault: the test kills it from outside, wherever in its cycle it is.
+    let scenario = restart_scenario(&dir, |t| {
+        t.replace("[[faults]]\nrobot = \"hornet\"\nat_s = 29\nkind = \"crash\"\n", "")
+    });
+    let mut child = asn()
+        .arg("run")
+        .arg(&scenario)
+        .args(["--realtime", "--duration", "16", "--out"])
+        .arg(&dir)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    wait_for_roles(&dir, &["sim", "hornet", "monitor"]);
+    let rows = || std::fs::read_to_string(dir.join("pk.csv")).map_or(0, |t| t.lines().count());
+    let t0 = std::time::Instant::now();
+    while rows() < 1 + 3 * 5 && t0.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(37));
+    }
+    common::kill_node_of_run(&dir, "hornet");
+    let status = wait_or_kill(&mut child, std::time::Duration::from_secs(120));
+    assert_eq!(status.code(), Some(0));
+    let s = summary(&dir);
+    let f = &s["faults"];
+    assert_eq!(f["restarts"]["hornet"].as_u64(), Some(1), "{f}");
+    let missed = f["rejoins"][0]["cycles_missed"].as_u64().unwrap_or(u64::MAX);
+    assert!(missed <= 3, "back after {missed} cycles: {f}");
+    // Its neighbours kept their rate.
+    let latency: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("latency.json")).unwrap_or_default())
+            .unwrap_or_default();
+    for n in ["mozzy", "dragonfly"] {
+        let m = &latency["nodes"][n]["deadline_misses"];
+        assert_eq!(m.as_u64(), Some(0), "{n}: {m}");
+    }
+    assert_eq!(f["tree_changes"].as_u64(), Some(0), "{f}");
+    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(over <= EPSILON, "a node rose {over} above the centralized filter");
+    assert_no_children_left(&dir);
+}
+
+#[test]
+fn when_the_monitor_dies_the_search_goes_on_and_the_outputs_say_what_is_missing() {
+    let dir = out_dir("restart-monitor");
+    let scenario = restart_scenario(&dir, |t| t.replace("duration_s = 231", "duration_s = 400"));
+    let mut child = asn()
+        .arg("run")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&dir)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let procs = wait_for_roles(&dir, &["sim", "monitor"]);
+    let monitor = procs.iter().find(|(_, r)| r == "monitor").map_or(0, |p| p.0);
+    let rows = || std::fs::read_to_string(dir.join("pk.csv")).map_or(0, |t| t.lines().count());
+    let t0 = std::time::Instant::now();
+    while rows() < 1 + 3 * 40 && t0.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    signal(monitor, "KILL");
+    let status = wait_or_kill(&mut child, std::time::Duration::from_secs(180));
+    // The monitor is not restarted (it keeps no checkpoint): a crash, reported as one.
+    assert_eq!(status.code(), Some(3));
+    let s = summary(&dir);
+    assert_eq!(s["cycles"].as_u64(), Some(400), "the search ran to its end");
+    assert_eq!(s["missing_reports"], serde_json::json!(["monitor"]));
+    assert_eq!(per_node(&s).len(), 3);
+    assert_eq!(s["crashed"], serde_json::json!(["monitor"]));
+    // Hornet still crashed at 29 s and came back, the monitor gone or not.
+    assert_eq!(s["faults"]["restarts"]["hornet"].as_u64(), Some(1));
     assert_no_children_left(&dir);
 }

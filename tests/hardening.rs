@@ -578,6 +578,11 @@ fn a_killed_simulator_leaves_the_figures_of_those_that_reported() {
     assert_eq!(s["collisions"], Value::Null, "unknown without the simulator: {s}");
     assert_eq!(s["missing_reports"], serde_json::json!(["sim"]));
     assert!(s["pk_final"].as_f64().is_some_and(|p| p > 0.0));
+    // Every node told its robot to stand still, wrote its report and ended.
+    for n in ["hornet", "mozzy", "dragonfly"] {
+        let r = json(&dir.join(format!("nodes/{n}.json")));
+        assert_eq!(r["robot_stopped"], Value::Bool(true), "{n}");
+    }
     let rows = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
     assert!(rows.lines().count() > 100 && rows.ends_with('\n'));
     assert_no_children_left(&dir);

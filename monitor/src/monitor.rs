@@ -112,6 +112,8 @@ struct Monitor {
     follower_of: Vec<usize>,
     /// The centralized filter's P_k over time, for the picture.
     central_pk: Vec<(f64, f64)>,
+    /// When a live node did not run its cycle (restarting, or hung and passed over), for the picture.
+    missed: Vec<(f64, f64)>,
 }
 
 impl Monitor {
@@ -128,6 +130,13 @@ impl Monitor {
         self.members.update(j + 1, wait)?;
         for i in 0..self.watched.len() {
             let alive = self.members.finished(self.follower_of[i], j);
+            if !alive && self.members.gone_at(self.follower_of[i]).is_none() {
+                let period = self.r.s.period_s;
+                match self.missed.last_mut() {
+                    Some(last) if (last.1 - t_s).abs() < 1e-9 => last.1 = t_s + period,
+                    _ => self.missed.push((t_s, t_s + period)),
+                }
+            }
             let w = &mut self.watched[i];
             // Over Zenoh the tick may come before a node's messages of the cycle (the node sent
             // them before it reported done); a node that died or stopped sending is not waited for.
@@ -299,8 +308,10 @@ impl Monitor {
             let pk: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.pk.clone()).collect();
             let aff: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.affinity.clone()).collect();
             let s = &self.r.s;
-            // Outages, and each robot lost from its death until the tree re-formed without it.
+            // Outages, cycles a live node did not run, and each robot lost from its death until the
+            // tree re-formed without it.
             let mut shaded: Vec<(f64, f64)> = s.network.outages.iter().map(|o| (o.from_s, o.until_s)).collect();
+            shaded.extend_from_slice(&self.missed);
             for &f in &self.follower_of {
                 if let Some(g) = self.members.gone_at(f) {
                     let t = g as f64 * s.period_s;
@@ -469,6 +480,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         unfused_detections: 0,
         members: Membership::open(t, o.participants.len())?,
         central_pk: Vec::with_capacity(total as usize),
+        missed: Vec::with_capacity(64),
         follower_of: s
             .robots
             .iter()

@@ -26,7 +26,7 @@ pub struct Prediction {
 }
 
 /// What communication leaves for telemetry: the channels' state and the traffic so far.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct LinkSummary {
     /// The smallest Hellinger affinity between the estimate and a channel estimate (0: all agree).
     pub affinity_to_channel_min: f64,
@@ -35,7 +35,7 @@ pub struct LinkSummary {
 }
 
 /// What the node counts over a run, for its report.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct Tally {
     pub first_detection_cycle: Option<u64>,
     /// Messages from other processes that failed their checks: dropped, never fused.
@@ -49,6 +49,9 @@ pub struct Tally {
     /// Lockstep cycles that started without a neighbour's frame of the cycle before (a transport
     /// that failed to deliver in time).
     pub frames_late: u64,
+    /// The stop command (speed 0) went to the robot at the end.
+    #[serde(skip)]
+    pub stop_sent: bool,
 }
 
 /// What the links and their radios did over a run (the node's report).
@@ -95,6 +98,8 @@ pub struct NodeCtx {
     pub tally: Tally,
     pub traffic: Traffic,
     pub faults: Faults,
+    /// The first cycle this process ran (a restarted node's differs from 0).
+    pub first_cycle: Option<u64>,
     events: Option<Arc<ArrayQueue<CycleEvent>>>,
 }
 
@@ -107,6 +112,7 @@ impl NodeCtx {
             tally: Tally::default(),
             traffic: Traffic::default(),
             faults: Faults::default(),
+            first_cycle: None,
             events,
         }
     }

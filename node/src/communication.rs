@@ -23,6 +23,8 @@ use crate::opener::LinkOpener;
 use crate::radio::{DelayLine, Radio, Verdict};
 use crate::tree_view::TreeView;
 
+mod checkpoint;
+
 /// How long a lockstep cycle waits for a neighbour's frame of the last cycle (it was sent before
 /// the neighbour reported that cycle done, so only a transport that failed takes this long).
 const FRAME_WAIT: Duration = Duration::from_secs(10);
@@ -85,6 +87,14 @@ pub struct Communication {
     retired: crate::belief::Traffic,
     retired_conservative: u64,
     last_cycle: Option<u64>,
+    /// What each link sends this cycle, decided before anything is published.
+    sends: Vec<Send>,
+    /// Where the node's state is kept every cycle (`on_crash = "restart"`).
+    checkpoint: Option<asn_runtime::checkpoint::Checkpoint>,
+    /// Restored from a checkpoint, and not run since.
+    resumed: bool,
+    /// The first cycle run after a restart: frames sent before it are dropped.
+    drop_before: Option<u64>,
 }
 
 /// What a link publishes this cycle, besides a delayed frame that is due.
@@ -138,7 +148,17 @@ impl Communication {
             retired: Default::default(),
             retired_conservative: 0,
             last_cycle: None,
+            sends: Vec::with_capacity(16),
+            checkpoint: None,
+            resumed: false,
+            drop_before: None,
         }
+    }
+
+    /// Keeps the node's state in `checkpoint` every cycle, before anything is published.
+    pub fn with_checkpoint(mut self, checkpoint: asn_runtime::checkpoint::Checkpoint) -> Self {
+        self.checkpoint = Some(checkpoint);
+        self
     }
 
     /// Follows the membership; when the tree changes, drops the links to robots given up for dead
@@ -191,6 +211,10 @@ impl Communication {
     /// Reads: `belief.grid`, `belief.pose`, the neighbours' link and team topics. Writes:
     /// `belief.grid` (fused), our link and team topics, `teammates` and `links` for the later stages.
     pub fn communicate(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
+        if std::mem::take(&mut self.resumed) {
+            self.drop_before = Some(c.cycle);
+        }
+        ctx.first_cycle.get_or_insert(c.cycle);
         self.follow_tree(ctx, c)?;
         // One step per cycle since the last one run, as the estimate (both ends predict alike).
         let steps = self.last_cycle.map_or(1, |l| c.cycle.saturating_sub(l).max(1));
@@ -228,6 +252,9 @@ impl Communication {
                 };
                 let Some(sample) = next else { break };
                 let h = *sample.header();
+                if self.drop_before.is_some_and(|first| h.cycle < first) {
+                    continue;
+                }
                 if h.epoch != l.epoch {
                     drop(sample);
                     ctx.faults.other_tree_frames += 1;
@@ -376,7 +403,21 @@ impl Communication {
         Send::Nothing
     }
 
+    /// Decides every link's message, keeps the checkpoint, then publishes: a node restarted from
+    /// it sends again what it may have sent, never something else under the same number.
     fn send_frames(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
+        self.sends.clear();
+        for i in 0..self.links.len() {
+            let send = if c.cycle < self.links[i].first_frame {
+                Send::Nothing
+            } else {
+                self.offer(i, &ctx.belief.grid, c.cycle, &mut ctx.links)
+            };
+            self.sends.push(send);
+        }
+        if let Err(e) = self.save(ctx, c.cycle) {
+            return Err(StageError::failed("communication", format!("checkpoint: {e}")));
+        }
         for i in 0..self.links.len() {
             let first = self.links[i].first_frame;
             if c.cycle < first {
@@ -387,7 +428,7 @@ impl Communication {
             if c.cycle == first && first > 0 && Self::expects(&self.tree, peer, 0, c.cycle - 1) {
                 wait_matched(&self.links[i].tx);
             }
-            let send = self.offer(i, &ctx.belief.grid, c.cycle, &mut ctx.links);
+            let send = self.sends[i];
             let l = &mut self.links[i];
             let epoch = l.epoch;
             let tx = &l.tx;
@@ -417,6 +458,7 @@ impl Communication {
     /// pose) to every neighbour, and leaves the nearest teammates for planning.
     fn exchange_team(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         let Some(team) = &mut self.team else { return Ok(()) };
+        let drop_before = self.drop_before;
         for i in 0..self.team_links.len() {
             let (peer, first) = (self.team_links[i].peer, self.team_links[i].first_frame);
             let waits = self.lockstep && c.cycle > 0 && Self::expects(&self.tree, peer, first, c.cycle - 1);
@@ -431,6 +473,9 @@ impl Communication {
                     l.rx.next_any()?
                 };
                 let Some(sample) = next else { break };
+                if drop_before.is_some_and(|first| sample.header().cycle < first) {
+                    continue;
+                }
                 // An empty table only marks the cycle.
                 if sample.header().sender == l.peer && sample.payload().is_empty() {
                     continue;

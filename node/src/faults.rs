@@ -14,14 +14,17 @@ pub struct WithFaults<'a> {
 }
 
 impl<'a> WithFaults<'a> {
-    /// The faults of robot `name` in the scenario.
+    /// The faults of robot `name` in the scenario. They strike its first process only: one
+    /// restarted after the crash goes on.
     pub fn new(inner: &'a mut dyn CycleClock, r: &Resolved, name: &str) -> Self {
+        let first_life = asn_runtime::launcher::restart_count() == 0;
         let crash_at =
             r.s.faults
                 .iter()
                 .filter(|f| f.robot == name && f.kind == FaultKind::Crash)
                 .map(|f| (f.at_s / r.s.period_s).round() as u64)
-                .min();
+                .min()
+                .filter(|_| first_life);
         Self { inner, crash_at }
     }
 }

@@ -32,6 +32,12 @@ impl Fusion {
         }
     }
 
+    /// A fusion that resumes an estimate of cycle `cycle` (a restart from a checkpoint).
+    pub fn resumed(mut self, cycle: u64) -> Self {
+        self.last_cycle = Some(cycle);
+        self
+    }
+
     /// Reads: `belief.pose`, `belief.detected`, `belief.prediction`. Writes: `belief.grid`, and the
     /// first detection's cycle.
     pub fn fuse(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {

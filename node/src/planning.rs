@@ -20,6 +20,7 @@ pub struct Planning {
     motion: Arc<MotionModel>,
     scratch: MotionScratch,
     commands: Writer<CmdMsg>,
+    last_cycle: Option<u64>,
 }
 
 impl Planning {
@@ -39,6 +40,7 @@ impl Planning {
             scratch: motion.scratch(),
             motion,
             commands,
+            last_cycle: None,
         }
     }
 
@@ -60,7 +62,9 @@ impl Planning {
             _pad: 0,
             cycle: c.cycle,
             heading_rate_rad_s: plan.heading_rate_rad_s,
+            speed_m_s: self.planner.platform.speed_m_s,
         })?;
+        self.last_cycle = Some(c.cycle);
         Ok(())
     }
 }
@@ -72,5 +76,18 @@ impl Stage<NodeCtx> for Planning {
 
     fn process(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         self.plan(ctx, c)
+    }
+
+    /// The node's last word to its robot, whatever ended the run (its end, a stop, the simulator or
+    /// driver gone, a failed cycle): stand still.
+    fn stop(&mut self, ctx: &mut NodeCtx) {
+        let _ = self.commands.send(CmdMsg {
+            robot: self.me,
+            _pad: 0,
+            cycle: self.last_cycle.map_or(0, |c| c + 1),
+            heading_rate_rad_s: 0.0,
+            speed_m_s: 0.0,
+        });
+        ctx.tally.stop_sent = true;
     }
 }

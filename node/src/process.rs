@@ -45,6 +45,18 @@ pub enum NodeError {
     Output(#[from] asn_runtime::output::OutputError),
     #[error("the report: {0}")]
     Report(String),
+    #[error("restarted, but {0}; it cannot rejoin without its state")]
+    NoCheckpoint(String),
+    #[error(transparent)]
+    Checkpoint(#[from] asn_runtime::checkpoint::CheckpointError),
+}
+
+/// Where a node keeps its state between a crash and its restart (`on_crash = "restart"`).
+pub struct Resume {
+    /// The checkpoint to write every cycle.
+    pub checkpoint: asn_runtime::checkpoint::Checkpoint,
+    /// The one to start from (a restart).
+    pub from: Option<asn_runtime::checkpoint::Saved>,
 }
 
 /// How a node process was asked to run.
@@ -88,12 +100,28 @@ pub struct NodeReport {
     pub teammates_known: usize,
     /// Lockstep cycles that started without a neighbour's frame of the cycle before.
     pub frames_late: u64,
+    /// The robot was told to stand still at the end (its last command had speed 0).
+    pub robot_stopped: bool,
     /// What the links and their radios did.
     pub traffic: crate::Traffic,
     /// What robots that failed did to this node.
     pub faults: crate::Faults,
+    /// Set when this process is a restart of the node (`on_crash = "restart"`).
+    pub resumed: Option<Resumed>,
     pub rt: RtReport,
     pub participant: ParticipantReport,
+}
+
+/// How a restarted node came back.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Resumed {
+    /// Restarts of the node so far.
+    pub restarts: u32,
+    /// The cycle of the checkpoint it started from.
+    pub checkpoint_cycle: u64,
+    /// The first cycle it ran; the ones between were missed.
+    pub first_cycle: Option<u64>,
 }
 
 /// The stages of robot `robot` over `t`, and the context they share, from the scenario.
@@ -106,6 +134,7 @@ pub fn build(
     followers: Option<&[String]>,
     monitor: bool,
     events: Option<Arc<crossbeam::queue::ArrayQueue<asn_runtime::stage::CycleEvent>>>,
+    resume: Option<Resume>,
 ) -> Result<(Executor<NodeCtx>, NodeCtx), NodeError> {
     let s = &r.s;
     let (_, map) = setup::maps(s)?;
@@ -132,7 +161,7 @@ pub fn build(
         .shares_positions()
         .then(|| (Team::new(robot, s.robots.len()), team_links));
     let start = s.robots[robot].start;
-    let ctx = NodeCtx::new(
+    let mut ctx = NodeCtx::new(
         belief_at(&prior, Pose2::new(start[0], start[1], start[2].to_radians())),
         events,
     );
@@ -152,24 +181,27 @@ pub fn build(
         )),
         ms(b.sensing),
     );
-    ex.add(
-        Box::new(Fusion::new(motion.clone(), detection, map.clone())),
-        ms(b.fusion),
+    let mut comm = Communication::new(
+        me,
+        lockstep,
+        s.filter.d_thresh,
+        encoding,
+        motion.clone(),
+        links,
+        team,
+        &prior,
+        tree,
     );
-    ex.add(
-        Box::new(Communication::new(
-            me,
-            lockstep,
-            s.filter.d_thresh,
-            encoding,
-            motion.clone(),
-            links,
-            team,
-            &prior,
-            tree,
-        )),
-        ms(b.communication),
-    );
+    let mut fusion = Fusion::new(motion.clone(), detection, map.clone());
+    if let Some(resume) = resume {
+        if let Some(mut saved) = resume.from {
+            comm.restore(&mut ctx, &mut saved)?;
+            fusion = fusion.resumed(saved.cycle);
+        }
+        comm = comm.with_checkpoint(resume.checkpoint);
+    }
+    ex.add(Box::new(fusion), ms(b.fusion));
+    ex.add(Box::new(comm), ms(b.communication));
     let planner = setup::planner(s, robot, &detection, &map);
     ex.add(
         Box::new(Planning::new(
@@ -218,7 +250,12 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         .ok_or_else(|| NodeError::NotAParticipant(o.name.clone()))?;
     p.lap("scenario");
     let t = p.shared_transport();
-    let (mut ex, mut ctx) = build(r, robot, &t, Some(&o.participants), o.monitor, Some(p.events()))?;
+    let resume = resume(&o)?;
+    let resumed_at = resume.as_ref().and_then(|r| r.from.as_ref()).map(|s| s.cycle);
+    let (mut ex, mut ctx) = build(r, robot, &t, Some(&o.participants), o.monitor, Some(p.events()), resume)?;
+    if let Some(c) = resumed_at {
+        asn_runtime::outln!("restarted from the checkpoint of cycle {c}");
+    }
     p.lap("node");
     let realtime = r.s.clock == ClockMode::Realtime;
     let mut clock = LockstepFollower::new(p.transport(), me as u32, o.participants.len(), realtime, p.stop())?;
@@ -246,8 +283,14 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         unfused_detections: ctx.tally.unfused_detections,
         teammates_known: ctx.tally.teammates_known,
         frames_late: ctx.tally.frames_late,
+        robot_stopped: ctx.tally.stop_sent,
         traffic: ctx.traffic,
         faults: ctx.faults,
+        resumed: resumed_at.map(|c| Resumed {
+            restarts: asn_runtime::launcher::restart_count(),
+            checkpoint_cycle: c,
+            first_cycle: ctx.first_cycle,
+        }),
         rt,
         participant: p.report(&ex),
     };
@@ -258,6 +301,32 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     p.finish();
     result?;
     Ok(report)
+}
+
+/// The checkpoint this node keeps, and on a restart the one it starts from.
+fn resume(o: &NodeOptions) -> Result<Option<Resume>, NodeError> {
+    if o.scenario.s.on_crash != asn_world::scenario::OnCrash::Restart {
+        return Ok(None);
+    }
+    let dir = o.out.join("checkpoints");
+    let checkpoint = asn_runtime::checkpoint::Checkpoint::new(&dir, &o.name)?;
+    let from = if asn_runtime::launcher::restart_count() > 0 {
+        // Without its state a node would fuse against channel estimates its peers no longer share:
+        // it fails instead, and after the last restart the team goes on without it.
+        match asn_runtime::checkpoint::Saved::load(&dir, &o.name) {
+            Ok(Some(s)) => Some(s),
+            Ok(None) => {
+                return Err(NodeError::NoCheckpoint(format!(
+                    "{} is missing",
+                    checkpoint.path().display()
+                )));
+            }
+            Err(e) => return Err(NodeError::NoCheckpoint(e.to_string())),
+        }
+    } else {
+        None
+    };
+    Ok(Some(Resume { checkpoint, from }))
 }
 
 /// A belief that knows only the prior, at `pose`.

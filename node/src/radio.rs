@@ -54,7 +54,30 @@ pub struct Radio {
     pub counts: RadioCounts,
 }
 
+/// What a radio carries from cycle to cycle (its random stream, when it is free, its counts): what
+/// a checkpoint keeps of it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RadioState {
+    state: u64,
+    busy_until: f64,
+    counts: RadioCounts,
+}
+
 impl Radio {
+    pub fn state(&self) -> RadioState {
+        RadioState {
+            state: self.state,
+            busy_until: self.busy_until,
+            counts: self.counts,
+        }
+    }
+
+    pub fn restore(&mut self, s: RadioState) {
+        self.state = s.state;
+        self.busy_until = if s.busy_until.is_finite() { s.busy_until } else { 0.0 };
+        self.counts = s.counts;
+    }
+
     /// The radio of the link `from` → `to` in a run of seed `seed`.
     pub fn new(config: RadioConfig, period_s: f64, seed: u64, from: u32, to: u32) -> Self {
         Self {
@@ -157,6 +180,11 @@ impl<H: Copy, E: Copy> DelayLine<H, E> {
 
     pub fn is_empty(&self) -> bool {
         self.queue.is_empty()
+    }
+
+    /// The frames held, in order: when each is due, its header and payload.
+    pub fn frames(&self) -> impl ExactSizeIterator<Item = (u64, &H, &[E])> {
+        self.queue.iter().map(|(at, h, p)| (*at, h, p.as_slice()))
     }
 }
 

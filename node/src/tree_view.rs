@@ -76,6 +76,27 @@ impl TreeView {
         Ok((Some(mine), arrived))
     }
 
+    /// Robots in the team.
+    pub fn robots(&self) -> usize {
+        self.dead.len()
+    }
+
+    /// What a checkpoint keeps: who was given up for dead, the tree in force, the changes so far.
+    pub fn state(&self) -> (&[bool], u32, u64) {
+        (&self.dead, self.epoch, self.changes)
+    }
+
+    /// Takes back a kept state; false, and nothing changed, when it is for another team.
+    pub fn restore(&mut self, dead: Vec<bool>, epoch: u32, changes: u64) -> bool {
+        if dead.len() != self.dead.len() {
+            return false;
+        }
+        self.dead = dead;
+        self.epoch = epoch;
+        self.changes = changes;
+        true
+    }
+
     /// Whether `robot` finished `cycle` (alive then and not passed over by a lockstep timeout), so
     /// that its frame of that cycle is to be waited for.
     pub fn alive_through(&self, robot: usize, cycle: u64) -> bool {

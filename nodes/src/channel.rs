@@ -7,6 +7,7 @@
 
 use crate::grid::{DensityGrid, GridError, hellinger};
 
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct Channel {
     pub peer: u32,
     pub common: DensityGrid,

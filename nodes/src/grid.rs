@@ -93,6 +93,24 @@ impl DensityGrid {
         Self { geom, cells, volume }
     }
 
+    /// A grid read back from elsewhere (a checkpoint): its cells the geometry's count, finite and
+    /// non-negative, its volume in [0, 1].
+    pub fn checked(geom: GridGeometry, cells: Vec<f32>, volume: f64) -> Result<Self, GridError> {
+        if cells.len() != geom.len() {
+            return Err(GridError::WrongSize {
+                expected: geom.len(),
+                got: cells.len(),
+            });
+        }
+        if !(0.0..=1.0).contains(&volume) {
+            return Err(GridError::NotFinite);
+        }
+        match check_cells(&cells) {
+            Ok(()) | Err(GridError::NoMass) => Ok(Self { geom, cells, volume }),
+            Err(e) => Err(e),
+        }
+    }
+
     pub fn cells(&self) -> &[f32] {
         &self.cells
     }
@@ -172,6 +190,55 @@ pub fn hellinger(p: &[f32], q: &[f32]) -> f64 {
         f64::NEG_INFINITY
     } else {
         (2.0 * bc.ln()).min(0.0)
+    }
+}
+
+/// A grid is written as its geometry, its volume and its cells as bytes (one copy, no per-cell
+/// calls), and read back checked.
+impl serde::Serialize for DensityGrid {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeTuple;
+        struct Bytes<'a>(&'a [u8]);
+        impl serde::Serialize for Bytes<'_> {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                s.serialize_bytes(self.0)
+            }
+        }
+        let mut t = s.serialize_tuple(3)?;
+        t.serialize_element(&self.geom)?;
+        t.serialize_element(&self.volume)?;
+        t.serialize_element(&Bytes(bytemuck::cast_slice(&self.cells)))?;
+        t.end()
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for DensityGrid {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct ByteBuf(Vec<u8>);
+        impl<'de> serde::Deserialize<'de> for ByteBuf {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct V;
+                impl<'de> serde::de::Visitor<'de> for V {
+                    type Value = ByteBuf;
+                    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                        f.write_str("the bytes of a grid's cells")
+                    }
+                    fn visit_bytes<E: serde::de::Error>(self, v: &[u8]) -> Result<ByteBuf, E> {
+                        Ok(ByteBuf(v.to_vec()))
+                    }
+                    fn visit_byte_buf<E: serde::de::Error>(self, v: Vec<u8>) -> Result<ByteBuf, E> {
+                        Ok(ByteBuf(v))
+                    }
+                }
+                d.deserialize_bytes(V)
+            }
+        }
+        let (geom, volume, ByteBuf(bytes)) = <(GridGeometry, f64, ByteBuf)>::deserialize(d)?;
+        if !bytes.len().is_multiple_of(4) {
+            return Err(serde::de::Error::custom("a grid's cells are not whole f32s"));
+        }
+        let cells: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        DensityGrid::checked(geom, cells, volume).map_err(serde::de::Error::custom)
     }
 }
 

@@ -23,7 +23,7 @@ use crate::grid::{DensityGrid, GridError};
 use crate::motion::{MotionModel, MotionScratch};
 
 /// How the two ends agree on their common estimate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum Rule {
     /// Numbered messages, one at a time, the channel estimate committed once the peer answered.
     #[default]
@@ -33,7 +33,7 @@ pub enum Rule {
 }
 
 /// What a message carries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Kind {
     /// The turn, and no grid.
     Pass,
@@ -42,7 +42,7 @@ pub enum Kind {
 }
 
 /// A message on a link; its grid, for `Kind::Grid`, travels beside it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Message {
     /// Position on the link: 1, 2, 3… (0 under `Rule::CommitOnSend`, which does not number).
     pub number: u32,
@@ -81,7 +81,7 @@ pub struct Outgoing {
 }
 
 /// Counts of a link's traffic.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LinkCounts {
     pub grids_sent: u64,
     pub passes_sent: u64,
@@ -92,6 +92,8 @@ pub struct LinkCounts {
 }
 
 /// One end of a channel: the common estimate and what the protocol needs to keep it common.
+/// Serialisable whole, so that a node restarted from its checkpoint resumes the protocol where it was.
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct Link {
     pub channel: Channel,
     rule: Rule,
@@ -383,6 +385,66 @@ mod tests {
                 .is_some_and(|o| o.message.number == 3)
         );
         let _ = &mut node_a;
+    }
+
+    #[test]
+    fn a_link_restored_from_its_bytes_sends_the_same_message_again_and_goes_on() {
+        let prior = grid(&[1.0; 8]);
+        let (mut a, mut b) = (
+            Link::new(0, 1, &prior, Rule::Acknowledged, 3),
+            Link::new(1, 0, &prior, Rule::Acknowledged, 3),
+        );
+        let node_a = grid(&[1.0, 2.0, 1.0, 1.0, 1.0, 1.0, 3.0, 1.0]);
+        let (mut node_b, mut scratch) = (prior.clone(), prior.clone());
+        let out = a.outgoing(&node_a, -1e-6, 0, true).unwrap_or_else(|| panic!("a sends"));
+        a.sent(out, Some(&node_a), 0);
+        // b got message 1; a's process died before it heard the answer, and is restored.
+        assert_eq!(
+            b.receive(out.message, &mut node_b, Some(&node_a), &mut scratch),
+            Ok(Receipt::Fused)
+        );
+        let bytes = postcard::to_allocvec(&a).unwrap_or_else(|e| panic!("{e}"));
+        let mut a: Link = postcard::from_bytes(&bytes).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(postcard::to_allocvec(&a).ok(), Some(bytes));
+        // The answer was lost with the dead process: a sends message 1 again, with the kept grid.
+        let again = a
+            .outgoing(&node_a, -1e-6, 3, true)
+            .unwrap_or_else(|| panic!("sent again"));
+        assert!(again.again && again.message == out.message);
+        assert_eq!(a.pending().map(|p| p.cells().to_vec()), Some(node_a.cells().to_vec()));
+        a.sent(again, a.pending().cloned().as_ref(), 3);
+        let pending = a.pending().cloned();
+        let before = node_b.clone();
+        // b drops the copy: nothing is fused twice.
+        assert_eq!(
+            b.receive(again.message, &mut node_b, pending.as_ref(), &mut scratch),
+            Ok(Receipt::Duplicate)
+        );
+        assert_eq!(node_b.cells(), before.cells());
+        let pass = b
+            .outgoing(&node_b, -1e-6, 4, true)
+            .unwrap_or_else(|| panic!("b answers"));
+        b.sent(pass, None, 4);
+        let mut node_a = node_a;
+        assert_eq!(
+            a.receive(pass.message, &mut node_a, None, &mut scratch),
+            Ok(Receipt::Passed)
+        );
+        assert_eq!(a.channel.common.cells(), b.channel.common.cells());
+    }
+
+    #[test]
+    fn a_grid_read_back_must_be_a_pseudo_pdf_of_its_geometry() {
+        let g = grid(&[1.0, 2.0, 1.0, 1.0, 1.0, 1.0, 3.0, 1.0]);
+        let bytes = postcard::to_allocvec(&g).unwrap_or_else(|e| panic!("{e}"));
+        let back: DensityGrid = postcard::from_bytes(&bytes).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back, g);
+        let nan = DensityGrid::from_parts(GEOM, vec![f32::NAN; 8], 1.0);
+        let bytes = postcard::to_allocvec(&nan).unwrap_or_else(|e| panic!("{e}"));
+        assert!(postcard::from_bytes::<DensityGrid>(&bytes).is_err());
+        let short = DensityGrid::from_parts(GEOM, vec![0.5; 2], 1.0);
+        let bytes = postcard::to_allocvec(&short).unwrap_or_else(|e| panic!("{e}"));
+        assert!(postcard::from_bytes::<DensityGrid>(&bytes).is_err());
     }
 
     #[test]

@@ -29,6 +29,17 @@ impl Team {
         &self.entries
     }
 
+    /// Takes back a table this node kept (a checkpoint): false, and nothing changed, when its
+    /// length is not the team's or a position is not finite.
+    pub fn restore(&mut self, entries: &[TeamEntry]) -> bool {
+        let fine =
+            entries.len() == self.entries.len() && entries.iter().all(|e| e.x_m.is_finite() && e.y_m.is_finite());
+        if fine {
+            self.entries.copy_from_slice(entries);
+        }
+        fine
+    }
+
     /// Teammates heard of at least once.
     pub fn known(&self) -> usize {
         self.entries

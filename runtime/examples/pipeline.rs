@@ -140,6 +140,7 @@ fn launch() {
         program: exe.clone(),
         args: vec![role.into(), run.clone().into()],
         primary,
+        restartable: false,
         host: None,
     };
     let specs = [spec("subscriber", true), spec("publisher", false)];

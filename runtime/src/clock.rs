@@ -446,6 +446,41 @@ pub struct LockstepDriver {
     pub stopped: bool,
     /// Set when every follower finished the last cycle.
     pub finished: bool,
+    /// Followers that die are waited for while they restart (None: a death is for good).
+    pub restart: Option<RestartWait>,
+    /// Deaths of each follower seen (or told by a new start) so far.
+    deaths: Vec<u32>,
+    /// Since when, and from which cycle on, each follower has been down and waited for.
+    down_since: Vec<Option<(Instant, u64)>>,
+    /// Followers that reported ready and no cycle since: a repeated ready is not a new start.
+    fresh: Vec<bool>,
+    /// Followers that came back in the barrier just ended (their cycle was not run).
+    rejoined: Vec<bool>,
+    /// Every return of a follower that was restarted, in order.
+    pub rejoins: Vec<Rejoin>,
+}
+
+/// How long the driver waits for followers that died to come back.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RestartWait {
+    /// The followers that are restarted; a death of any other is for good.
+    pub restarted: Vec<bool>,
+    /// Deaths a follower may come back from; the next one is for good.
+    pub max: u32,
+    /// How long after it was seen dead a follower may take to report ready again.
+    pub window: Duration,
+}
+
+/// A follower that died came back (a new process reported ready).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rejoin {
+    /// The follower's index.
+    pub follower: usize,
+    /// The cycle it failed to finish.
+    pub failed: u64,
+    /// The first cycle it runs again.
+    pub back_at: u64,
 }
 
 /// How the barrier of one cycle ended.
@@ -493,7 +528,73 @@ impl LockstepDriver {
             check_alive,
             stopped: false,
             finished: false,
+            restart: None,
+            deaths: vec![0; followers],
+            down_since: vec![None; followers],
+            fresh: vec![true; followers],
+            rejoined: vec![false; followers],
+            rejoins: Vec::new(),
         })
+    }
+
+    /// Times each follower died and was waited for (or came back).
+    pub fn deaths(&self) -> &[u32] {
+        &self.deaths
+    }
+
+    /// Takes a follower's report during the barrier of `cycle`: a ready from a follower that ran
+    /// cycles since its last is a new process of it, back after a crash.
+    fn take_done(&mut self, d: DoneMsg, cycle: u64) {
+        let p = d.participant as usize;
+        if p >= self.done_flags.len() || self.gone[p] {
+            return;
+        }
+        if d.cycle != READY {
+            self.fresh[p] = false;
+            if d.cycle == cycle {
+                self.done_flags[p] = true;
+            }
+            return;
+        }
+        if cycle == READY {
+            self.done_flags[p] = true;
+            return;
+        }
+        if self.fresh[p] || self.restart.is_none() {
+            return;
+        }
+        // Back: its cycle in progress is not run; it takes the next tick.
+        let failed = match self.down_since[p].take() {
+            Some((_, c)) => c,
+            None => {
+                self.deaths[p] += 1;
+                cycle
+            }
+        };
+        self.fresh[p] = true;
+        self.done_flags[p] = true;
+        self.rejoined[p] = true;
+        self.rejoins.push(Rejoin {
+            follower: p,
+            failed,
+            back_at: cycle.saturating_add(1),
+        });
+    }
+
+    /// Followers waited for past the restart window are given up for dead.
+    fn give_up_late_restarts(&mut self) {
+        let Some(w) = &self.restart else { return };
+        let window = w.window;
+        for p in 0..self.down_since.len() {
+            if let Some((since, c)) = self.down_since[p]
+                && since.elapsed() > window
+            {
+                self.down_since[p] = None;
+                self.gone[p] = true;
+                self.gone_at[p] = Some(c);
+                self.set_state(p, FollowerState::Gone);
+            }
+        }
     }
 
     /// Each follower's `FollowerState` as the driver's own stages may ask (the simulator does not
@@ -553,11 +654,8 @@ impl LockstepDriver {
         let began = Instant::now();
         loop {
             while let Some(s) = self.done.receive()? {
-                let Some(d) = s.value() else { continue };
-                let p = d.participant as usize;
-                if d.cycle == cycle && p < self.done_flags.len() {
-                    self.done_flags[p] = true;
-                }
+                let Some(d) = s.value().copied() else { continue };
+                self.take_done(d, cycle);
             }
             let all = self.done_flags.iter().zip(&self.gone).all(|(d, g)| *d || *g);
             let timed_out = cycle != READY && self.timeout.is_some_and(|t| began.elapsed() > t);
@@ -567,9 +665,11 @@ impl LockstepDriver {
             }
             if all || timed_out {
                 for p in 0..self.done_flags.len() {
-                    let late = !self.done_flags[p] && !self.gone[p];
+                    let silent = !self.done_flags[p] && !self.gone[p];
+                    self.passed_over += u64::from(silent);
+                    // One back from a restart did not run this cycle either.
+                    let late = silent || std::mem::take(&mut self.rejoined[p]);
                     self.late[p] = late;
-                    self.passed_over += u64::from(late);
                     if !self.gone[p] {
                         self.set_state(
                             p,
@@ -593,14 +693,26 @@ impl LockstepDriver {
                 self.mark_dead(cycle);
                 quiet_since = Instant::now();
             }
+            self.give_up_late_restarts();
         }
     }
 
-    /// Asks who died; those newly dead failed to finish `cycle` (`READY`: before the first).
+    /// Asks who died; those newly dead failed to finish `cycle` (`READY`: before the first). With a
+    /// restart policy, one that may still come back is waited for instead.
     fn mark_dead(&mut self, cycle: u64) {
         self.last_check = Instant::now();
         for p in (self.check_alive)() {
-            if p < self.gone.len() && !self.gone[p] {
+            if p < self.gone.len() && !self.gone[p] && self.down_since[p].is_none() {
+                if let Some(w) = &self.restart
+                    && cycle != READY
+                    && w.restarted.get(p).copied().unwrap_or(false)
+                    && self.deaths[p] < w.max
+                {
+                    self.deaths[p] += 1;
+                    self.fresh[p] = false;
+                    self.down_since[p] = Some((Instant::now(), cycle));
+                    continue;
+                }
                 self.gone[p] = true;
                 self.gone_at[p] = Some(if cycle == READY { 0 } else { cycle });
                 self.set_state(p, FollowerState::Gone);
@@ -627,9 +739,19 @@ impl LockstepDriver {
 impl CycleClock for LockstepDriver {
     fn next_cycle(&mut self) -> Result<Option<Wakeup>, ClockError> {
         let k = self.next;
-        if self.wall.is_some() && self.last_check.elapsed() > Duration::from_secs(1) {
-            // Nobody is waited for on the wall clock: the dead are looked for once a second.
-            self.mark_dead(self.next);
+        if self.wall.is_some() {
+            // Nobody is waited for on the wall clock; reports are read for followers back from a
+            // restart, and the dead are looked for once a second.
+            while let Some(s) = self.done.receive()? {
+                let Some(d) = s.value().copied() else { continue };
+                self.take_done(d, self.next.saturating_sub(1));
+            }
+            self.rejoined.iter_mut().for_each(|r| *r = false);
+            self.done_flags.iter_mut().for_each(|d| *d = false);
+            if self.last_check.elapsed() > Duration::from_secs(1) {
+                self.mark_dead(self.next);
+            }
+            self.give_up_late_restarts();
         }
         if let Some(wall) = &mut self.wall {
             let w = wall.next_cycle()?;

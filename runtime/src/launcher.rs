@@ -74,6 +74,9 @@ pub struct ChildSpec {
     pub args: Vec<std::ffi::OsString>,
     /// When this child ends, the run ends (the simulator).
     pub primary: bool,
+    /// Under `CrashPolicy::Restart`, whether it is started again (a process that keeps a
+    /// checkpoint); one that is not runs under `KeepRunning`.
+    pub restartable: bool,
     /// The emulated host it runs in; None: this host, as the launcher.
     pub host: Option<crate::host::EmulatedHost>,
 }
@@ -85,6 +88,37 @@ pub enum CrashPolicy {
     StopAll,
     /// Let the others run on.
     KeepRunning,
+    /// Start a child that crashed again (not the primary), at most `max` times, waiting
+    /// `backoff · 2^(n−1)` (at most `MAX_BACKOFF`) before its n-th restart; then as `KeepRunning`.
+    /// Before it starts, what its dead iceoryx2 node left is removed, so that its ports can be
+    /// made anew.
+    Restart {
+        /// Restarts allowed per child.
+        max: u32,
+        /// The wait before the first restart.
+        backoff: Duration,
+    },
+}
+
+/// The longest wait before a restart, however many came before.
+pub const MAX_BACKOFF: Duration = Duration::from_secs(30);
+
+/// The wait before restart number `n` (1 for the first) under a base back-off of `backoff`.
+pub fn restart_backoff(backoff: Duration, n: u32) -> Duration {
+    backoff
+        .saturating_mul(1u32 << n.saturating_sub(1).min(20))
+        .min(MAX_BACKOFF)
+}
+
+/// The environment variable that tells a child it was restarted, and how many times.
+pub const RESTART_ENV: &str = "ASN_RESTART";
+
+/// How many times this process was restarted by the launcher (0: its first start).
+pub fn restart_count() -> u32 {
+    std::env::var(RESTART_ENV)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
 }
 
 /// How a child process ended.
@@ -109,6 +143,8 @@ pub struct LaunchReport {
     pub interrupted: bool,
     /// Dead iceoryx2 nodes whose leftovers were removed after the run.
     pub stale_nodes_removed: usize,
+    /// Each child's name and how many times it was restarted, in the order they were started.
+    pub restarts: Vec<(String, u32)>,
 }
 
 impl LaunchReport {
@@ -128,9 +164,14 @@ struct Running {
     name: String,
     child: Child,
     primary: bool,
+    restartable: bool,
     end: Option<ChildEnd>,
     pipes: Vec<JoinHandle<()>>,
     last_error: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    restarts: u32,
+    /// When it is to be started again, and how it ended (it crashed, and the policy restarts it).
+    /// Its process is reaped then: nothing may be sent to its pid.
+    restart_at: Option<(Instant, ChildEnd)>,
 }
 
 fn forward(
@@ -156,13 +197,16 @@ fn forward(
     })
 }
 
-fn spawn(spec: &ChildSpec, opts: &LaunchOptions) -> std::io::Result<Running> {
+fn spawn(spec: &ChildSpec, opts: &LaunchOptions, restarts: u32) -> std::io::Result<Running> {
     let mut cmd = Command::new(&spec.program);
     cmd.args(&spec.args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .envs(opts.domain.env());
+    if restarts > 0 {
+        cmd.env(RESTART_ENV, restarts.to_string());
+    }
     // Own process group: Ctrl-C reaches the launcher, which stops the children in order. If the
     // launcher itself dies, the kernel sends each child SIGTERM.
     cmd.process_group(0);
@@ -220,9 +264,12 @@ fn spawn(spec: &ChildSpec, opts: &LaunchOptions) -> std::io::Result<Running> {
         name: spec.name.clone(),
         child,
         primary: spec.primary,
+        restartable: spec.restartable && !spec.primary,
         end: None,
         pipes,
         last_error,
+        restarts,
+        restart_at: None,
     })
 }
 
@@ -244,7 +291,7 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
         let started = if stop_requested() {
             Err(std::io::Error::new(std::io::ErrorKind::Interrupted, "interrupted"))
         } else {
-            spawn(spec, opts)
+            spawn(spec, opts, 0)
         };
         match started {
             Ok(r) => running.push(r),
@@ -263,11 +310,20 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
     loop {
         let mut primary_ended = false;
         let mut must_stop = false;
-        for r in running.iter_mut().filter(|r| r.end.is_none()) {
+        for r in running.iter_mut().filter(|r| r.end.is_none() && r.restart_at.is_none()) {
             if let Ok(Some(status)) = r.child.try_wait() {
                 let end = end_of(status);
                 if end != ChildEnd::Exited(0) {
                     crate::errln!("[asn] {} ended abnormally: {end:?}", r.name);
+                    match policy {
+                        CrashPolicy::Restart { max, backoff } if r.restartable && r.restarts < max => {
+                            let wait = restart_backoff(backoff, r.restarts + 1);
+                            crate::errln!("[asn] {} restarts in {:.1} s", r.name, wait.as_secs_f64());
+                            r.restart_at = Some((Instant::now() + wait, end));
+                            continue;
+                        }
+                        _ => {}
+                    }
                     crashed.push(r.name.clone());
                     must_stop |= policy == CrashPolicy::StopAll || r.primary;
                 }
@@ -275,6 +331,7 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
                 r.end = Some(end);
             }
         }
+        restart_due(&mut running, specs, opts, &mut crashed);
         if stop_requested() {
             interrupted = true;
             break;
@@ -288,12 +345,20 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
         on_poll();
         std::thread::sleep(Duration::from_millis(50));
     }
+    // A child still waiting for its restart when the run ends has crashed for good.
+    for r in running.iter_mut() {
+        if let Some((_, end)) = r.restart_at.take() {
+            crashed.push(r.name.clone());
+            r.end = Some(end);
+        }
+    }
     if !interrupted && crashed.is_empty() {
         // A normal end: the others finish their last cycle and write their reports on their own.
         linger(&mut running, grace, &mut crashed);
     }
     stop_all(&mut running, grace);
     let stale_nodes_removed = crate::transport::remove_stale_resources(opts.domain);
+    let restarts = running.iter().map(|r| (r.name.clone(), r.restarts)).collect();
     let ends = running
         .iter()
         .map(|r| (r.name.clone(), r.end.clone().unwrap_or(ChildEnd::Exited(-1))))
@@ -312,13 +377,48 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
         errors,
         interrupted,
         stale_nodes_removed,
+        restarts,
     })
+}
+
+/// Starts again the children whose restart is due, once what their dead iceoryx2 nodes left is
+/// removed (a service admits one publisher of a grid: the dead one's port would hold its place).
+/// One that cannot be started has crashed for good.
+fn restart_due(running: &mut [Running], specs: &[ChildSpec], opts: &LaunchOptions, crashed: &mut Vec<String>) {
+    let now = Instant::now();
+    let due: Vec<usize> = (0..running.len())
+        .filter(|&i| running[i].restart_at.as_ref().is_some_and(|(t, _)| *t <= now))
+        .collect();
+    if due.is_empty() {
+        return;
+    }
+    crate::transport::remove_stale_resources(opts.domain);
+    for i in due {
+        let old = &mut running[i];
+        for p in old.pipes.drain(..) {
+            let _ = p.join();
+        }
+        let n = old.restarts + 1;
+        match specs.iter().find(|s| s.name == old.name).map(|s| spawn(s, opts, n)) {
+            Some(Ok(new)) => {
+                crate::errln!("[asn] {} restarted ({n} of the restarts allowed)", new.name);
+                running[i] = new;
+            }
+            found => {
+                if let Some(Err(e)) = found {
+                    crate::errln!("[asn] {} could not be restarted: {e}", old.name);
+                }
+                old.end = old.restart_at.take().map(|(_, end)| end);
+                crashed.push(old.name.clone());
+            }
+        }
+    }
 }
 
 /// Ctrl-Z: stops every child's process group, then the launcher; on `fg` continues them all.
 fn suspend_with(running: &[Running]) {
     let groups = |s: Signal| {
-        for r in running.iter().filter(|r| r.end.is_none()) {
+        for r in running.iter().filter(|r| r.end.is_none() && r.restart_at.is_none()) {
             let _ = nix::sys::signal::killpg(Pid::from_raw(r.child.id() as i32), s);
         }
     };

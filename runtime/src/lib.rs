@@ -8,6 +8,7 @@
 
 #![warn(missing_docs)]
 
+pub mod checkpoint;
 pub mod clock;
 pub mod domain;
 pub mod host;

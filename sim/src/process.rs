@@ -63,6 +63,9 @@ pub struct SimReport {
     pub gone_at: BTreeMap<String, u64>,
     /// Follower-cycles the lockstep went on without (`failures.lockstep_timeout_s`).
     pub passed_over: u64,
+    /// Each return of a participant restarted after a crash (`on_crash = "restart"`): the cycle it
+    /// failed to finish and the first it ran again.
+    pub rejoins: Vec<RejoinEntry>,
     pub first_detectable_s: Option<f64>,
     pub wall_s: f64,
     /// Monotonic time at which every follower was up and connected (the common start).
@@ -70,6 +73,15 @@ pub struct SimReport {
     /// iceoryx2 shared memory of the run's domain once everything was connected.
     pub shm_mb: f64,
     pub participant: ParticipantReport,
+}
+
+/// A participant back from a restart, as `sim.json` lists it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RejoinEntry {
+    pub name: String,
+    pub failed_cycle: u64,
+    pub back_at_cycle: u64,
 }
 
 /// Draws a person start from the scenario's prior (rejection sampling over free space).
@@ -207,10 +219,16 @@ impl SimCtx {
             while let Some(c) = p.cmd.receive()? {
                 let Some(c) = c.value().copied() else { continue };
                 // Another robot's command, or no number: dropped and counted.
-                if c.robot as usize != i || !c.heading_rate_rad_s.is_finite() {
+                if c.robot as usize != i
+                    || !c.heading_rate_rad_s.is_finite()
+                    || !(0.0..f64::INFINITY).contains(&c.speed_m_s)
+                {
                     self.bad_commands += 1;
+                } else if c.speed_m_s == 0.0 {
+                    // A stop holds whatever cycle it came in.
+                    fresh = Some((0.0, 0.0));
                 } else if cycle.is_none_or(|k| c.cycle == k) {
-                    fresh = Some(c.heading_rate_rad_s);
+                    fresh = Some((c.heading_rate_rad_s, c.speed_m_s));
                 }
             }
             p.silent = if fresh.is_some() { 0 } else { p.silent + 1 };
@@ -324,6 +342,21 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         p.stop(),
     )?;
     driver.timeout = s.failures.lockstep_timeout_s.map(Duration::from_secs_f64);
+    if s.on_crash == asn_world::scenario::OnCrash::Restart {
+        // The longest back-off, and as long again to start.
+        let window = 2 * asn_runtime::launcher::MAX_BACKOFF;
+        // The nodes keep checkpoints; the monitor does not and is not restarted.
+        let restarted = o
+            .participants
+            .iter()
+            .map(|p| s.robots.iter().any(|r| &r.name == p))
+            .collect();
+        driver.restart = Some(asn_runtime::clock::RestartWait {
+            restarted,
+            max: s.restart.max,
+            window,
+        });
+    }
     let mut ctx = SimCtx {
         world,
         ports,
@@ -372,6 +405,15 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
             .filter_map(|(g, n)| Some((n.clone(), (*g)?)))
             .collect(),
         passed_over: driver.passed_over,
+        rejoins: driver
+            .rejoins
+            .iter()
+            .map(|r| RejoinEntry {
+                name: o.participants.get(r.follower).cloned().unwrap_or_default(),
+                failed_cycle: r.failed,
+                back_at_cycle: r.back_at,
+            })
+            .collect(),
         first_detectable_s: ctx.first_detectable,
         wall_s: t0.elapsed().as_secs_f64(),
         ready_monotonic_ns,

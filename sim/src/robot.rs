@@ -17,6 +17,8 @@ pub struct SimRobot {
     pub max_rate_rad_s: f64,
     /// The heading rate in force and how many cycles it has been held without a fresh command.
     pub command_rad_s: f64,
+    /// The speed commanded, up to the platform's (0: stand still).
+    pub command_speed_m_s: f64,
     pub command_age: u32,
     pub missed_commands: u64,
     pub collisions: u64,
@@ -40,6 +42,7 @@ impl SimRobot {
             radius_m,
             max_rate_rad_s,
             command_rad_s: 0.0,
+            command_speed_m_s: speed_m_s,
             command_age: 0,
             missed_commands: 0,
             collisions: 0,
@@ -60,10 +63,12 @@ impl SimRobot {
     }
 
     /// A fresh command for this cycle, or none: the last one is held one cycle, then the robot stops turning and waits.
-    pub fn command(&mut self, fresh: Option<f64>) {
+    /// Takes this cycle's command (heading rate, speed), if one came.
+    pub fn command(&mut self, fresh: Option<(f64, f64)>) {
         match fresh {
-            Some(u) => {
+            Some((u, v)) => {
                 self.command_rad_s = u.clamp(-self.max_rate_rad_s, self.max_rate_rad_s);
+                self.command_speed_m_s = v.clamp(0.0, self.speed_m_s);
                 self.command_age = 0;
             }
             None => {
@@ -108,10 +113,11 @@ impl SimRobot {
 
     /// Advances one cycle of `dt_s` in sub-steps. `others` are the other robots' bodies.
     pub fn step(&mut self, map: &asn_world::OccupancyMap, others: &[Circle], dt_s: f64) {
-        if self.command_age > 1 {
-            // No command for more than one cycle: stand still until the node speaks again.
+        if self.command_age > 1 || self.command_speed_m_s <= 0.0 {
+            // No command for more than one cycle, or told to stop: stand still until the node speaks.
             return;
         }
+        let speed = self.speed_m_s.min(self.command_speed_m_s);
         let sub = 10;
         let h = dt_s / sub as f64;
         // Distances are free travel of the body's edge along the arc's chord.
@@ -121,14 +127,14 @@ impl SimRobot {
             // when it does not (a teammate in the way, a corner cut closer than planned).
             if self.arc_free(map, others, slow_m) >= slow_m {
                 self.avoid_side = None;
-                let next = self.pose.advance_arc(self.speed_m_s, self.command_rad_s, h);
+                let next = self.pose.advance_arc(speed, self.command_rad_s, h);
                 if self.fits(map, others, &next) {
                     self.pose = next;
                     continue;
                 }
             }
             let (ahead, left, right) = self.free_travel(map, others);
-            let v = self.speed_m_s * ((ahead - stop_m) / (slow_m - stop_m)).clamp(0.0, 1.0);
+            let v = speed * ((ahead - stop_m) / (slow_m - stop_m)).clamp(0.0, 1.0);
             let mut u = self.command_rad_s;
             if ahead < slow_m {
                 // Keep the side chosen when the manoeuvre began: re-deciding each step dithers in corners.
@@ -154,7 +160,7 @@ impl SimRobot {
     fn arc_free(&self, map: &asn_world::OccupancyMap, others: &[Circle], max_m: f64) -> f64 {
         let r = self.radius_m + MARGIN_M;
         let step = 0.05;
-        let v = self.speed_m_s.max(1e-6);
+        let v = self.speed_m_s.min(self.command_speed_m_s).max(1e-6);
         let mut s = step;
         while s <= max_m + 1e-9 {
             let p = self.pose.advance_arc(v, self.command_rad_s, s / v);

@@ -22,7 +22,7 @@ fn a_robot_driven_straight_at_a_wall_stops_short_of_it() {
     // In the corridor heading east toward the outside wall at x = 15.85.
     let mut r = SimRobot::new("r", Pose2::new(12.0, 7.0, 0.0), 0.15, 0.25, 20f64.to_radians());
     for _ in 0..60 {
-        r.command(Some(0.0));
+        r.command(Some((0.0, f64::INFINITY)));
         r.step(&map, &[], 1.0);
         assert!(
             body_fits(&map, r.pose.x_m, r.pose.y_m, 0.25),
@@ -46,7 +46,7 @@ fn a_clear_commanded_arc_is_followed_even_with_a_wall_just_ahead() {
     let rate = 40f64.to_radians();
     let start = Pose2::new(2.0, 1.35, std::f64::consts::FRAC_PI_2);
     let mut r = SimRobot::new("r", start, 0.15, 0.25, rate);
-    r.command(Some(rate));
+    r.command(Some((rate, f64::INFINITY)));
     r.step(&map, &[], 1.0);
     let planned = start.advance_arc(0.15, rate, 1.0);
     let off = (r.pose.x_m - planned.x_m).hypot(r.pose.y_m - planned.y_m);
@@ -54,7 +54,7 @@ fn a_clear_commanded_arc_is_followed_even_with_a_wall_just_ahead() {
     assert!((r.pose.heading_rad - planned.heading_rad).abs() < 1e-6);
     // The same robot driven straight on slows down and turns away instead.
     let mut s = SimRobot::new("s", start, 0.15, 0.25, rate);
-    s.command(Some(0.0));
+    s.command(Some((0.0, f64::INFINITY)));
     s.step(&map, &[], 1.0);
     assert!(s.pose.heading_rad != start.heading_rad && s.pose.y_m < 1.35 + 0.15);
     assert_eq!(r.collisions + s.collisions, 0);
@@ -72,8 +72,8 @@ fn robots_never_drive_into_each_other() {
         20f64.to_radians(),
     );
     for _ in 0..40 {
-        a.command(Some(0.0));
-        b.command(Some(0.0));
+        a.command(Some((0.0, f64::INFINITY)));
+        b.command(Some((0.0, f64::INFINITY)));
         a.step(&map, &[b.body()], 1.0);
         b.step(&map, &[a.body()], 1.0);
         let gap = (a.pose.x_m - b.pose.x_m).hypot(a.pose.y_m - b.pose.y_m);

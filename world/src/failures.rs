@@ -53,6 +53,46 @@ impl Default for FailuresConfig {
     }
 }
 
+/// How a crashed node is started again under `on_crash = "restart"`: the n-th restart of a node
+/// waits `backoff_s · 2^(n−1)` (at most 30 s); after `max` restarts its next crash is for good.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartConfig {
+    #[serde(default = "restart_max")]
+    pub max: u32,
+    #[serde(default = "restart_backoff")]
+    pub backoff_s: f64,
+}
+
+fn restart_max() -> u32 {
+    3
+}
+
+fn restart_backoff() -> f64 {
+    0.2
+}
+
+impl Default for RestartConfig {
+    fn default() -> Self {
+        Self {
+            max: restart_max(),
+            backoff_s: restart_backoff(),
+        }
+    }
+}
+
+/// The longest base back-off (the launcher caps every wait at 30 s).
+pub const MAX_BACKOFF_S: f64 = 30.0;
+
+/// Checks the restart policy's numbers.
+pub fn check_restart(r: &RestartConfig) -> Result<(), Invalid> {
+    use crate::scenario::limits::*;
+    let ranges = Ranges;
+    ranges.range("restart.max", f64::from(r.max), Closed(0.0), Closed(100.0))?;
+    ranges.range("restart.backoff_s", r.backoff_s, Closed(0.0), Closed(MAX_BACKOFF_S))?;
+    Ok(())
+}
+
 /// The most faults a scenario may inject.
 pub const MAX_FAULTS: usize = 10_000;
 

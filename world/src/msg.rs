@@ -94,7 +94,7 @@ pub struct PoseMsg {
     pub heading_rad: f64,
 }
 
-/// Heading-rate command for one robot.
+/// Command for one robot: its speed (the platform's while it searches; 0 stops it) and heading rate.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 #[type_name("asn::CmdMsg")]
@@ -103,6 +103,7 @@ pub struct CmdMsg {
     pub _pad: u32,
     pub cycle: u64,
     pub heading_rate_rad_s: f64,
+    pub speed_m_s: f64,
 }
 
 /// What a node saw and believes after a cycle: read by the monitor's centralized filter.

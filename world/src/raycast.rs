@@ -1,7 +1,7 @@
 //! Exact grid traversal (Amanatides & Woo): every cell a ray crosses is visited, none skipped.
 
 /// Placement of a regular grid in the world frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GridGeometry {
     pub width: usize,
     pub height: usize,

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-pub use crate::failures::{FailuresConfig, Fault, FaultKind};
+pub use crate::failures::{FailuresConfig, Fault, FaultKind, RestartConfig};
 pub use crate::network::{
     ChannelRule, Encoding, Hosts, LinkOutages, LinkTransport, Network, NetworkConfig, Outage, RadioConfig,
     RadioLinkConfig, Topology,
@@ -53,6 +53,9 @@ pub struct Scenario {
     /// Faults injected into the run (`[[faults]]`).
     #[serde(default)]
     pub faults: Vec<Fault>,
+    /// How a node that crashed is restarted (`on_crash = "restart"`).
+    #[serde(default)]
+    pub restart: RestartConfig,
 }
 
 fn one() -> f64 {
@@ -73,6 +76,8 @@ pub enum OnCrash {
     #[default]
     StopAll,
     KeepRunning,
+    /// A node that crashed is started again from its checkpoint (`[restart]`); the others run on.
+    Restart,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -725,6 +730,7 @@ impl Scenario {
         }
         let names: Vec<&str> = self.robots.iter().map(|r| r.name.as_str()).collect();
         crate::failures::check(&self.faults, &self.failures, &names)?;
+        crate::failures::check_restart(&self.restart)?;
         Network::resolve(self)?;
         Ok(())
     }

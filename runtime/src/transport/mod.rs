@@ -429,8 +429,10 @@ impl PeerWatch {
                 .collect();
             dead.extend(now.intersection(&missing).cloned());
             *missing = now;
-            seen.extend(alive);
+            seen.extend(alive.iter().cloned());
         }
+        // A new process of a participant (restarted) is alive whatever its dead one left.
+        dead.retain(|n| !alive.contains(n));
         dead
     }
 }
