@@ -91,12 +91,12 @@ impl FaultTotals {
         self.messages_dropped += t.radio.dropped + t.team_radio.dropped + t.transport_dropped;
         // The node's own account: the driver's on the wall clock is only as fine as its looks.
         if let Some(r) = &n.resumed
-            && let Some(first) = r.first_cycle
+            && let (Some(first), Some(checkpoint_cycle)) = (r.first_cycle, r.checkpoint_cycle)
         {
-            let missed = first.saturating_sub(r.checkpoint_cycle + 1);
+            let missed = first.saturating_sub(checkpoint_cycle + 1);
             self.rejoins.push(RejoinTotals {
                 robot: n.name.clone(),
-                failed_s: (r.checkpoint_cycle + 1) as f64 * period_s,
+                failed_s: (checkpoint_cycle + 1) as f64 * period_s,
                 back_s: first as f64 * period_s,
                 cycles_missed: missed,
             });
@@ -122,6 +122,20 @@ impl FaultTotals {
                 self.down_s
                     .insert(name.clone(), cycles.saturating_sub(g) as f64 * s.period_s);
             }
+        }
+        // A node back without its state has no account of its own: the driver's.
+        for r in sim.iter().flat_map(|r| &r.rejoins) {
+            if self.rejoins.iter().any(|j| j.robot == r.name) {
+                continue;
+            }
+            let missed = r.back_at_cycle.saturating_sub(r.failed_cycle);
+            *self.down_s.entry(r.name.clone()).or_default() += missed as f64 * s.period_s;
+            self.rejoins.push(RejoinTotals {
+                robot: r.name.clone(),
+                failed_s: r.failed_cycle as f64 * s.period_s,
+                back_s: r.back_at_cycle as f64 * s.period_s,
+                cycles_missed: missed,
+            });
         }
         self.injected = s.faults.iter().filter(|f| f.at_s < s.duration_s).count();
         self.passed_over = sim.map_or(0, |r| r.passed_over);

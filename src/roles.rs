@@ -164,8 +164,17 @@ pub fn node(a: NodeArgs) -> Result<u8, Failure> {
         out: a.role.out.clone(),
         remote: a.role.remote(),
     };
-    asn_node::run(o, &Domain::current()?)?;
-    finished()
+    match asn_node::run(o, &Domain::current()?) {
+        // Not a failure of the run: the crash it follows was its failure.
+        Err(e @ asn_node::NodeError::LostState) => {
+            asn_runtime::errln!("error: {e}");
+            Ok(3)
+        }
+        r => {
+            r?;
+            finished()
+        }
+    }
 }
 
 pub fn monitor(a: RoleArgs) -> Result<u8, Failure> {

@@ -332,3 +332,66 @@ fn when_the_monitor_dies_the_search_goes_on_and_the_outputs_say_what_is_missing(
     assert_eq!(s["faults"]["restarts"]["hornet"].as_u64(), Some(1));
     assert_no_children_left(&dir);
 }
+
+#[test]
+fn a_node_restarted_without_its_state_is_given_up_and_the_team_re_forms() {
+    let dir = out_dir("restart-no-state");
+    let lose = |t: String| t.replace("kind = \"crash\"", "kind = \"crash-without-state\"");
+    let scenario = restart_scenario(&dir, lose);
+    let run_it = |d: &Path| {
+        asn()
+            .arg("run")
+            .arg(&scenario)
+            .args(["--duration", "60", "--out"])
+            .arg(d)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"))
+    };
+    let out = run_it(&dir);
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(text.contains("restarted without its state"), "{text}");
+    // Hornet did not come back: a failure of the run, after all its cycles.
+    assert_eq!(out.status.code(), Some(3), "{text}");
+    assert!(text.contains("the others ran all 60 cycles"), "{text}");
+    let s = summary(&dir);
+    let f = &s["faults"];
+    assert_eq!(f["died_s"]["hornet"].as_f64(), Some(29.0), "{f}");
+    assert_eq!(f["tree_changes"].as_u64(), Some(1), "{f}");
+    assert!(f["restarts"]["hornet"].as_u64().unwrap_or(0) >= 1, "{f}");
+    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(over <= EPSILON, "a survivor rose {over} above the centralized filter");
+    assert_eq!(per_node(&s).keys().collect::<Vec<_>>(), ["dragonfly", "mozzy"]);
+    let again = out_dir("restart-no-state-again");
+    run_it(&again);
+    assert_eq!(per_node(&summary(&again)), per_node(&s));
+    for d in [&dir, &again] {
+        assert_no_children_left(d);
+    }
+}
+
+#[test]
+fn a_restart_across_hosts_gives_the_shared_memory_results() {
+    let dir = out_dir("restart-shm");
+    let scenario = restart_scenario(&dir, |t| t);
+    let scenario = scenario.to_string_lossy().to_string();
+    let base = [&scenario[..], "--duration", "60", "--radio-encoding", "raw"];
+    run(&base, &dir);
+    // Across emulated hosts the simulator learns of the death through Zenoh liveliness, and the
+    // new process declares its token again; without root, over Zenoh on one host.
+    let remote: &[&str] = if nix::unistd::geteuid().is_root() {
+        &["--hosts", "per-robot"]
+    } else {
+        &["--transport", "zenoh"]
+    };
+    let far = out_dir("restart-far");
+    run(&[&base[..], remote].concat(), &far);
+    let csv = |d: &Path| std::fs::read_to_string(d.join("pk.csv")).unwrap_or_default();
+    assert_eq!(csv(&dir), csv(&far), "{remote:?}");
+    let (a, b) = (summary(&dir), summary(&far));
+    assert_eq!(a["faults"], b["faults"]);
+    assert_eq!(b["faults"]["restarts"]["hornet"].as_u64(), Some(1));
+    assert_eq!(b["links"]["frames_late"].as_u64(), Some(0));
+    for d in [&dir, &far] {
+        assert_no_children_left(d);
+    }
+}

@@ -239,7 +239,11 @@ impl Communication {
         let cells = geom.len();
         for i in 0..self.links.len() {
             let (peer, first) = (self.links[i].peer, self.links[i].first_frame);
-            let waits = self.lockstep && c.cycle > 0 && Self::expects(&self.tree, peer, first, c.cycle - 1);
+            // Frames sent before a restart went to the dead process: none to wait for.
+            let waits = self.lockstep
+                && c.cycle > 0
+                && self.drop_before.is_none_or(|f| c.cycle > f)
+                && Self::expects(&self.tree, peer, first, c.cycle - 1);
             let l = &mut self.links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
@@ -461,7 +465,11 @@ impl Communication {
         let drop_before = self.drop_before;
         for i in 0..self.team_links.len() {
             let (peer, first) = (self.team_links[i].peer, self.team_links[i].first_frame);
-            let waits = self.lockstep && c.cycle > 0 && Self::expects(&self.tree, peer, first, c.cycle - 1);
+            // Frames sent before a restart went to the dead process: none to wait for.
+            let waits = self.lockstep
+                && c.cycle > 0
+                && self.drop_before.is_none_or(|f| c.cycle > f)
+                && Self::expects(&self.tree, peer, first, c.cycle - 1);
             let l = &mut self.team_links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;

@@ -11,21 +11,35 @@ use asn_world::scenario::{FaultKind, Resolved};
 pub struct WithFaults<'a> {
     inner: &'a mut dyn CycleClock,
     crash_at: Option<u64>,
+    /// The checkpoint to lose with the crash (`crash-without-state`).
+    lose: Option<std::path::PathBuf>,
 }
 
 impl<'a> WithFaults<'a> {
     /// The faults of robot `name` in the scenario. They strike its first process only: one
     /// restarted after the crash goes on.
-    pub fn new(inner: &'a mut dyn CycleClock, r: &Resolved, name: &str) -> Self {
+    /// `checkpoint` is where the node keeps its state, if it does.
+    pub fn new(
+        inner: &'a mut dyn CycleClock,
+        r: &Resolved,
+        name: &str,
+        checkpoint: Option<std::path::PathBuf>,
+    ) -> Self {
         let first_life = asn_runtime::launcher::restart_count() == 0;
-        let crash_at =
+        let first =
             r.s.faults
                 .iter()
-                .filter(|f| f.robot == name && f.kind == FaultKind::Crash)
-                .map(|f| (f.at_s / r.s.period_s).round() as u64)
-                .min()
+                .filter(|f| f.robot == name)
+                .map(|f| ((f.at_s / r.s.period_s).round() as u64, f.kind))
+                .min_by_key(|(at, _)| *at)
                 .filter(|_| first_life);
-        Self { inner, crash_at }
+        Self {
+            inner,
+            crash_at: first.map(|(at, _)| at),
+            lose: first
+                .filter(|(_, k)| *k == FaultKind::CrashWithoutState)
+                .and(checkpoint),
+        }
     }
 }
 
@@ -37,6 +51,9 @@ impl CycleClock for WithFaults<'_> {
             && w.info.cycle >= at
         {
             // As a crash would: no report, no goodbye, ports left for the others to find dead.
+            if let Some(p) = &self.lose {
+                let _ = std::fs::remove_file(p);
+            }
             let _ = nix::sys::signal::raise(nix::sys::signal::Signal::SIGKILL);
         }
         Ok(w)

@@ -45,10 +45,10 @@ pub enum NodeError {
     Output(#[from] asn_runtime::output::OutputError),
     #[error("the report: {0}")]
     Report(String),
-    #[error("restarted, but {0}; it cannot rejoin without its state")]
-    NoCheckpoint(String),
     #[error(transparent)]
     Checkpoint(#[from] asn_runtime::checkpoint::CheckpointError),
+    #[error("restarted without its state (its checkpoint is gone); the team goes on without it")]
+    LostState,
 }
 
 /// Where a node keeps its state between a crash and its restart (`on_crash = "restart"`).
@@ -57,6 +57,8 @@ pub struct Resume {
     pub checkpoint: asn_runtime::checkpoint::Checkpoint,
     /// The one to start from (a restart).
     pub from: Option<asn_runtime::checkpoint::Saved>,
+    /// A restart found no usable checkpoint: the node tells the team and ends.
+    pub lost_state: bool,
 }
 
 /// How a node process was asked to run.
@@ -118,8 +120,8 @@ pub struct NodeReport {
 pub struct Resumed {
     /// Restarts of the node so far.
     pub restarts: u32,
-    /// The cycle of the checkpoint it started from.
-    pub checkpoint_cycle: u64,
+    /// The cycle of the checkpoint it started from; None: it had none and started without its state.
+    pub checkpoint_cycle: Option<u64>,
     /// The first cycle it ran; the ones between were missed.
     pub first_cycle: Option<u64>,
 }
@@ -252,6 +254,8 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     let t = p.shared_transport();
     let resume = resume(&o)?;
     let resumed_at = resume.as_ref().and_then(|r| r.from.as_ref()).map(|s| s.cycle);
+    let lost_state = resume.as_ref().is_some_and(|r| r.lost_state);
+    let checkpoint_path = resume.as_ref().map(|r| r.checkpoint.path().to_path_buf());
     let (mut ex, mut ctx) = build(r, robot, &t, Some(&o.participants), o.monitor, Some(p.events()), resume)?;
     if let Some(c) = resumed_at {
         asn_runtime::outln!("restarted from the checkpoint of cycle {c}");
@@ -267,8 +271,22 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     }
     p.transport().wait_matched(MATCH_WAIT)?;
     p.lap("stages");
+    if lost_state {
+        // Rejoining with a blank estimate would let its neighbours' shared news come back to them
+        // through it a second time: it is given up instead, and the team re-forms without it.
+        clock.lost_state();
+        clock.ready().map_err(RunError::from)?;
+        let mut members = Membership::open(&t, o.participants.len())?;
+        let t0 = std::time::Instant::now();
+        while members.gone_at(me).is_none() && t0.elapsed() < MATCH_WAIT && !p.stop().requested() {
+            let _ = members.update(u64::MAX, std::time::Duration::from_millis(100));
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        p.finish();
+        return Err(NodeError::LostState);
+    }
     clock.ready().map_err(RunError::from)?;
-    let mut clock = crate::faults::WithFaults::new(&mut clock, r, &o.name);
+    let mut clock = crate::faults::WithFaults::new(&mut clock, r, &o.name, checkpoint_path);
     let result = p.run(&mut ex, &mut ctx, &mut clock);
     let report = NodeReport {
         name: o.name.clone(),
@@ -288,7 +306,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         faults: ctx.faults,
         resumed: resumed_at.map(|c| Resumed {
             restarts: asn_runtime::launcher::restart_count(),
-            checkpoint_cycle: c,
+            checkpoint_cycle: Some(c),
             first_cycle: ctx.first_cycle,
         }),
         rt,
@@ -310,23 +328,28 @@ fn resume(o: &NodeOptions) -> Result<Option<Resume>, NodeError> {
     }
     let dir = o.out.join("checkpoints");
     let checkpoint = asn_runtime::checkpoint::Checkpoint::new(&dir, &o.name)?;
-    let from = if asn_runtime::launcher::restart_count() > 0 {
-        // Without its state a node would fuse against channel estimates its peers no longer share:
-        // it fails instead, and after the last restart the team goes on without it.
-        match asn_runtime::checkpoint::Saved::load(&dir, &o.name) {
-            Ok(Some(s)) => Some(s),
-            Ok(None) => {
-                return Err(NodeError::NoCheckpoint(format!(
-                    "{} is missing",
-                    checkpoint.path().display()
-                )));
+    let (mut from, mut lost_state) = (None, false);
+    if asn_runtime::launcher::restart_count() > 0 {
+        // Without its state a node must not fuse against channel estimates its peers no longer
+        // share: it starts from the prior, and every link opens anew on both ends.
+        let why = match asn_runtime::checkpoint::Saved::load(&dir, &o.name) {
+            Ok(Some(s)) => {
+                from = Some(s);
+                None
             }
-            Err(e) => return Err(NodeError::NoCheckpoint(e.to_string())),
+            Ok(None) => Some(format!("{} is missing", checkpoint.path().display())),
+            Err(e) => Some(e.to_string()),
+        };
+        if let Some(why) = why {
+            asn_runtime::errln!("warning: {why}");
+            lost_state = true;
         }
-    } else {
-        None
-    };
-    Ok(Some(Resume { checkpoint, from }))
+    }
+    Ok(Some(Resume {
+        checkpoint,
+        from,
+        lost_state,
+    }))
 }
 
 /// A belief that knows only the prior, at `pose`.

@@ -210,14 +210,19 @@ pub struct TickMsg {
 pub struct DoneMsg {
     /// The follower's index, `0..followers`.
     pub participant: u32,
-    /// Explicit padding, so that every byte of the message is defined; always 0.
-    pub _pad: u32,
+    /// With `READY`: `LOST_STATE` when a restarted follower came back without its state.
+    pub flags: u32,
     /// The cycle finished, or `READY`.
     pub cycle: u64,
 }
 
 /// The cycle a follower reports once all its ports exist: the driver waits for it before tick 0.
 pub const READY: u64 = u64::MAX;
+
+/// A `DoneMsg` flag: the follower was restarted and lost its state (no usable checkpoint). What the
+/// others share with it is no longer known, so the driver gives it up for dead at the cycle it
+/// failed, as if it had not come back.
+pub const LOST_STATE: u32 = 1;
 
 /// The control topics and their wake-up events, for `followers` followers.
 pub struct Control {
@@ -281,6 +286,8 @@ pub struct LockstepFollower {
     stop_pending: bool,
     stop: Stop,
     realtime: bool,
+    /// Sent with ready (`LOST_STATE`).
+    flags: u32,
     /// Real time only: run each cycle this long after its tick, so that many followers do not all
     /// wake at once (`--stagger`).
     pub phase_ns: u64,
@@ -308,6 +315,7 @@ impl LockstepFollower {
             stop_pending: false,
             stop,
             realtime,
+            flags: 0,
             phase_ns: 0,
         })
     }
@@ -340,10 +348,15 @@ impl LockstepFollower {
         self.report(READY)
     }
 
+    /// This follower was restarted without its state: its ready says so.
+    pub fn lost_state(&mut self) {
+        self.flags |= LOST_STATE;
+    }
+
     fn report(&mut self, cycle: u64) -> Result<(), ClockError> {
         self.done.send(DoneMsg {
             participant: self.participant,
-            _pad: 0,
+            flags: if cycle == READY { self.flags } else { 0 },
             cycle,
         })?;
         self.done_event.notify()?;
@@ -571,6 +584,12 @@ impl LockstepDriver {
                 cycle
             }
         };
+        if d.flags & LOST_STATE != 0 {
+            self.gone[p] = true;
+            self.gone_at[p] = Some(failed);
+            self.set_state(p, FollowerState::Gone);
+            return;
+        }
         self.fresh[p] = true;
         self.done_flags[p] = true;
         self.rejoined[p] = true;

@@ -14,6 +14,8 @@ pub enum FaultKind {
     /// SIGKILL at the start of the cycle: the process dies without a word, its report unwritten.
     #[default]
     Crash,
+    /// As `Crash`, and its checkpoint is lost with it (a wiped disk): a restart starts without state.
+    CrashWithoutState,
 }
 
 /// A fault injected into a run: robot `robot`'s node suffers `kind` at the cycle of `at_s`. Cycles,
