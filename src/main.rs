@@ -3,6 +3,7 @@
 
 mod bench;
 mod bench_all;
+mod eval;
 mod hosts;
 mod needs;
 mod overrides;
@@ -34,6 +35,7 @@ enum Command {
     Run(run::RunArgs),
     /// Stress test: N node processes at a fixed rate on the wall clock; writes stress.json.
     Stress(stress::StressArgs),
+    Eval(eval::EvalArgs),
     /// The simulator alone, for nodes started by hand (`asn node`) on another terminal.
     Sim(roles::RoleArgs),
     /// One search node (a robot's onboard process).
@@ -112,6 +114,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Stress(a) => stress::run(a),
+        Command::Eval(a) => eval::run(a),
         Command::Sim(a) => roles::sim(a),
         Command::Node(a) => roles::node(a),
         Command::Monitor(a) => roles::monitor(a),

@@ -254,3 +254,69 @@ pub fn curves(
     }
     save(path, buf, w, h)
 }
+
+/// One band per series over time: `(t, mean, low, high)` drawn as the mean's line over a pale band
+/// from low to high (an evaluation's runs over seeds).
+pub fn bands(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    names: &[String],
+    series: &[Vec<(f64, f64, f64, f64)>],
+) -> Result<(), MonitorError> {
+    register_font();
+    let (w, h) = (800u32, 480u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let t_max = series.iter().flat_map(|s| s.last().map(|p| p.0)).fold(1.0, f64::max);
+        let y_hi = series
+            .iter()
+            .flatten()
+            .map(|p| p.3)
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(30)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t_max, 0.0..(y_hi * 1.02).max(0.01))
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("t [s]")
+            .y_desc(y_desc)
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(plot_err)?;
+        for (i, s) in series.iter().enumerate() {
+            let c = colour(i);
+            let outline: Vec<(f64, f64)> = s
+                .iter()
+                .map(|p| (p.0, p.2))
+                .chain(s.iter().rev().map(|p| (p.0, p.3)))
+                .filter(|p| p.1.is_finite())
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(outline, c.mix(0.18).filled())))
+                .map_err(plot_err)?;
+            chart
+                .draw_series(LineSeries::new(s.iter().map(|p| (p.0, p.1)), c.stroke_width(2)))
+                .map_err(plot_err)?
+                .label(names.get(i).cloned().unwrap_or_default())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 14, y + 4)], c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    save(path, buf, w, h)
+}
