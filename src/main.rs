@@ -50,16 +50,39 @@ enum Command {
     /// The receiving process of `asn bench transport`.
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
-    /// Write a generated map (the acfr office) as a ROS map_server YAML + PGM.
+    /// Write a generated map as a ROS map_server YAML + PGM: `acfr` (our drawing of the paper's
+    /// office) or `office` (a floor of any size from a seed: corridors, rooms with doors, furniture).
     Map {
-        /// Which map: only `acfr` for now.
+        /// Which map: `acfr` or `office`.
         name: String,
         #[arg(long, default_value = "configs/maps/acfr.yaml")]
         out: PathBuf,
+        #[command(flatten)]
+        office: OfficeArgs,
     },
 }
 
 /// Bad input (a file, a field, a flag): one line naming it, exit code 2.
+/// The size of a generated office floor (`asn map office`).
+#[derive(clap::Args)]
+struct OfficeArgs {
+    /// Width in metres (office).
+    #[arg(long, default_value_t = 60.0)]
+    width: f64,
+    /// Height in metres (office).
+    #[arg(long, default_value_t = 40.0)]
+    height: f64,
+    /// Rooms, spread over both sides of every corridor (office).
+    #[arg(long, default_value_t = 24)]
+    rooms: usize,
+    /// The floor's seed (office).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Cell size in metres (office).
+    #[arg(long, default_value_t = 0.1)]
+    resolution: f64,
+}
+
 pub struct UserError(pub String);
 
 /// Exit codes (the README has the table).
@@ -118,7 +141,7 @@ fn main() -> ExitCode {
         Command::Sim(a) => roles::sim(a),
         Command::Node(a) => roles::node(a),
         Command::Monitor(a) => roles::monitor(a),
-        Command::Map { name, out } => write_map(&name, &out),
+        Command::Map { name, out, office } => write_map(&name, &out, &office),
         Command::Bench { what } => bench::run(what),
         Command::BenchPeer(a) => bench::peer(a),
     };
@@ -131,15 +154,23 @@ fn main() -> ExitCode {
     }
 }
 
-fn write_map(name: &str, out: &std::path::Path) -> Result<u8, Failure> {
-    if name != "acfr" {
-        return Err(UserError(format!("unknown map `{name}`: only `acfr` can be generated")).into());
-    }
+fn write_map(name: &str, out: &std::path::Path, o: &OfficeArgs) -> Result<u8, Failure> {
+    let map = match name {
+        "acfr" => asn_world::acfr::draw(),
+        "office" => asn_world::office::generate(&asn_world::office::OfficeSpec {
+            width_m: o.width,
+            height_m: o.height,
+            rooms: o.rooms,
+            seed: o.seed,
+            resolution_m: o.resolution,
+        })
+        .map_err(UserError)?,
+        _ => return Err(UserError(format!("unknown map `{name}`: `acfr` or `office`")).into()),
+    };
     if let Some(dir) = out.parent() {
         std::fs::create_dir_all(dir).map_err(|e| UserError(format!("{}: {e}", dir.display())))?;
     }
-    asn_world::map::save_pgm_map(&asn_world::acfr::draw(), out)
-        .map_err(|e| UserError(format!("{}: {e}", out.display())))?;
+    asn_world::map::save_pgm_map(&map, out).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
     asn_runtime::outln!("wrote {} and its .pgm", out.display());
     Ok(0)
 }

@@ -176,7 +176,8 @@ pub struct Summary {
     /// Cycles the nodes missed (overran, or did not run because they were stopped), summed.
     pub deadline_misses: u64,
     /// Unknown (null) without the simulator's report.
-    pub collisions: Option<u64>,
+    /// Contacts of the robots by kind, each counted once (unknown without the simulator's report).
+    pub collisions: Option<asn_sim::robot::Contacts>,
     /// Messages every node dropped because they failed their checks.
     pub bad_messages: u64,
     pub messages_sent: u64,
@@ -434,7 +435,13 @@ pub fn print_table(s: &Summary, out: &Path) {
     asn_runtime::outln!(
         "  {:<28} {}",
         "collisions",
-        or_dash(s.collisions.map(|c| c.to_string()))
+        or_dash(s.collisions.map(|c| format!(
+            "{} (robot–robot {}, robot–wall {}, robot–person {})",
+            c.total(),
+            c.robot_robot,
+            c.robot_wall,
+            c.robot_person
+        )))
     );
     if s.bad_messages > 0 {
         asn_runtime::outln!("  {:<28} {} (dropped, never fused)", "bad messages", s.bad_messages);

@@ -110,7 +110,7 @@ fn a_person_near_a_robot_is_detected_within_a_few_cycles() {
             let hit = detect(&ranges);
             single_scan_hits += usize::from(hit && c == 0);
             seen |= hit;
-            person.step(&map, 0.2, &mut rng);
+            person.step(&map, &[], 0.2, &mut rng);
         }
         found += usize::from(seen);
     }

@@ -44,7 +44,10 @@ fn short_paper_scenario_writes_every_output() {
     // The star's 4 directed links carry a table of 3 entries (16 bytes each, header 16) every cycle.
     assert_eq!(s["team_messages_sent"], 45 * 4);
     assert_eq!(s["team_bytes_sent"], 45 * 4 * (3 * 16 + 16));
-    assert_eq!(s["collisions"], 0);
+    assert_eq!(
+        s["collisions"],
+        serde_json::json!({"robot_robot": 0, "robot_wall": 0, "robot_person": 0})
+    );
     assert_eq!(s["detected"], false, "no person in the paper's scenario");
     let pk = s["pk_final"].as_f64().unwrap_or(-1.0);
     assert!(pk > 0.1 && pk < 1.0, "P_k {pk}");
@@ -354,7 +357,10 @@ fn the_depot_map_with_five_robots_runs_to_completion() {
     let s = summary(&dir);
     assert_eq!(s["robots"], 5);
     assert_eq!(s["cycles"], 60);
-    assert_eq!(s["collisions"], 0);
+    assert_eq!(
+        s["collisions"],
+        serde_json::json!({"robot_robot": 0, "robot_wall": 0, "robot_person": 0})
+    );
     assert_eq!(
         s["detected"], false,
         "no person on the depot map: a detection is a false positive"

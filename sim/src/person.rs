@@ -13,6 +13,8 @@ pub const LEG_RADIUS_M: f64 = 0.06;
 const LEG_SPREAD_M: f64 = 0.3;
 /// Clearance the person keeps from walls (their body is wider than their legs).
 const BODY_RADIUS_M: f64 = 0.2;
+/// How far a person keeps from a robot's body when it can.
+const PERSONAL_SPACE_M: f64 = 0.1;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Motion {
@@ -69,8 +71,9 @@ impl Person {
         })
     }
 
-    /// Moves for `dt_s` in sub-steps; never enters blocked space.
-    pub fn step(&mut self, map: &OccupancyMap, dt_s: f64, rng: &mut impl Rng) {
+    /// Moves for `dt_s` in sub-steps; never enters blocked space, nor comes closer to a robot body
+    /// of `robots` it already touches (a robot may drive into a person standing still).
+    pub fn step(&mut self, map: &OccupancyMap, robots: &[Circle], dt_s: f64, rng: &mut impl Rng) {
         let (vx, vy) = match self.motion {
             Motion::RandomWalk { sigma_m_s } => {
                 let n = Normal::new(0.0, sigma_m_s).unwrap_or_else(|_| unreachable!("sigma validated > 0"));
@@ -91,12 +94,20 @@ impl Person {
         let sub = 10;
         let h = dt_s / sub as f64;
         for _ in 0..sub {
-            let (nx, ny) = (self.x_m + vx * h, self.y_m + vy * h);
-            if Self::fits(map, nx, ny) {
+            let (x, y) = (self.x_m, self.y_m);
+            let clear = |nx: f64, ny: f64| {
+                Self::fits(map, nx, ny)
+                    && robots.iter().all(|r| {
+                        let d = |px: f64, py: f64| (r.center[0] - px).hypot(r.center[1] - py);
+                        d(nx, ny) > r.radius_m + BODY_RADIUS_M + PERSONAL_SPACE_M || d(nx, ny) >= d(x, y)
+                    })
+            };
+            let (nx, ny) = (x + vx * h, y + vy * h);
+            if clear(nx, ny) {
                 (self.x_m, self.y_m) = (nx, ny);
-            } else if Self::fits(map, nx, self.y_m) {
+            } else if clear(nx, y) {
                 self.x_m = nx;
-            } else if Self::fits(map, self.x_m, ny) {
+            } else if clear(x, ny) {
                 self.y_m = ny;
             }
         }

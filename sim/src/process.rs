@@ -52,7 +52,8 @@ pub struct SimReport {
     pub cycles: u64,
     /// The run was stopped (Ctrl-C, SIGTERM) before its last cycle.
     pub stopped: bool,
-    pub collisions: u64,
+    /// Contacts of the robots, counted once each, by kind.
+    pub collisions: crate::robot::Contacts,
     pub missed_commands: u64,
     /// Commands that failed their checks.
     pub bad_commands: u64,
@@ -387,7 +388,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
     let report = SimReport {
         cycles: ctx.ticks,
         stopped: ctx.ticks < cycles || (ctx.lockstep && !driver.finished),
-        collisions: ctx.world.collisions(),
+        collisions: ctx.world.contacts(),
         missed_commands: ctx.world.robots.iter().map(|r| r.missed_commands).sum(),
         bad_commands: ctx.bad_commands,
         late_commands: ctx.late_commands,

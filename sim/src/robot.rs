@@ -8,6 +8,35 @@ use asn_world::raycast::ray_circle;
 use crate::laser::Circle;
 use crate::person::body_fits;
 
+/// Contacts a robot made, counted once each (from the sub-step it began until it moved freely again).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Contacts {
+    pub robot_robot: u64,
+    pub robot_wall: u64,
+    pub robot_person: u64,
+}
+
+impl Contacts {
+    pub fn add(&mut self, o: &Contacts) {
+        self.robot_robot += o.robot_robot;
+        self.robot_wall += o.robot_wall;
+        self.robot_person += o.robot_person;
+    }
+
+    pub fn total(&self) -> u64 {
+        self.robot_robot + self.robot_wall + self.robot_person
+    }
+}
+
+/// What a robot touched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Touch {
+    Wall,
+    Robot,
+    Person,
+}
+
 #[derive(Debug, Clone)]
 pub struct SimRobot {
     pub name: String,
@@ -21,7 +50,9 @@ pub struct SimRobot {
     pub command_speed_m_s: f64,
     pub command_age: u32,
     pub missed_commands: u64,
-    pub collisions: u64,
+    pub contacts: Contacts,
+    /// The contact in progress, if any.
+    touching: Option<Touch>,
     /// Turn direction of the avoidance manoeuvre in progress (+1 left, −1 right).
     avoid_side: Option<f64>,
 }
@@ -45,7 +76,8 @@ impl SimRobot {
             command_speed_m_s: speed_m_s,
             command_age: 0,
             missed_commands: 0,
-            collisions: 0,
+            contacts: Contacts::default(),
+            touching: None,
             avoid_side: None,
         }
     }
@@ -111,8 +143,9 @@ impl SimRobot {
         (ahead, left, right)
     }
 
-    /// Advances one cycle of `dt_s` in sub-steps. `others` are the other robots' bodies.
-    pub fn step(&mut self, map: &asn_world::OccupancyMap, others: &[Circle], dt_s: f64) {
+    /// Advances one cycle of `dt_s` in sub-steps. `others` are the other bodies near it: the first
+    /// `robots` of them other robots, the rest the person's legs.
+    pub fn step(&mut self, map: &asn_world::OccupancyMap, others: &[Circle], robots: usize, dt_s: f64) {
         if self.command_age > 1 || self.command_speed_m_s <= 0.0 {
             // No command for more than one cycle, or told to stop: stand still until the node speaks.
             return;
@@ -130,6 +163,7 @@ impl SimRobot {
                 let next = self.pose.advance_arc(speed, self.command_rad_s, h);
                 if self.fits(map, others, &next) {
                     self.pose = next;
+                    self.touching = None;
                     continue;
                 }
             }
@@ -148,9 +182,18 @@ impl SimRobot {
             let next = self.pose.advance_arc(v, u, h);
             if self.fits(map, others, &next) {
                 self.pose = next;
+                self.touching = None;
             } else {
-                // Would touch: turn in place instead and count the contact.
-                self.collisions += 1;
+                // Would touch: turn in place instead, and count the contact once.
+                let touch = self.touched(map, others, robots, &next);
+                if self.touching != Some(touch) {
+                    match touch {
+                        Touch::Wall => self.contacts.robot_wall += 1,
+                        Touch::Robot => self.contacts.robot_robot += 1,
+                        Touch::Person => self.contacts.robot_person += 1,
+                    }
+                    self.touching = Some(touch);
+                }
                 self.pose = self.pose.advance_arc(0.0, u, h);
             }
         }
@@ -172,6 +215,20 @@ impl SimRobot {
         max_m
     }
 
+    /// What a body at `p` would touch (the map first).
+    fn touched(&self, map: &asn_world::OccupancyMap, others: &[Circle], robots: usize, p: &Pose2) -> Touch {
+        if !body_fits(map, p.x_m, p.y_m, self.radius_m) {
+            return Touch::Wall;
+        }
+        let hit = others
+            .iter()
+            .position(|o| (o.center[0] - p.x_m).hypot(o.center[1] - p.y_m) <= o.radius_m + self.radius_m);
+        match hit {
+            Some(i) if i >= robots => Touch::Person,
+            _ => Touch::Robot,
+        }
+    }
+
     fn fits(&self, map: &asn_world::OccupancyMap, others: &[Circle], p: &Pose2) -> bool {
         Self::fits_as(map, others, p, self.radius_m)
     }
@@ -182,5 +239,30 @@ impl SimRobot {
             && others
                 .iter()
                 .all(|o| (o.center[0] - p.x_m).hypot(o.center[1] - p.y_m) > o.radius_m + radius_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_contact_is_told_apart_by_what_was_touched() {
+        let map = asn_world::acfr::draw();
+        let r = SimRobot::new("r", Pose2::new(8.0, 7.0, 0.0), 0.15, 0.25, 1.0);
+        let others = [
+            Circle {
+                center: [8.6, 7.0],
+                radius_m: 0.25,
+            },
+            Circle {
+                center: [7.6, 7.0],
+                radius_m: 0.06,
+            },
+        ];
+        assert_eq!(r.touched(&map, &others, 1, &Pose2::new(8.2, 7.0, 0.0)), Touch::Robot);
+        assert_eq!(r.touched(&map, &others, 1, &Pose2::new(7.8, 7.0, 0.0)), Touch::Person);
+        // The corridor's wall at y = 8 m.
+        assert_eq!(r.touched(&map, &others, 1, &Pose2::new(8.0, 7.85, 0.0)), Touch::Wall);
     }
 }

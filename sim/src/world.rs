@@ -127,7 +127,8 @@ impl SimWorld {
     /// Bodies other than robot `skip` (its own body does not block its beams) that come within
     /// `reach_m` of its centre: farther ones cannot touch its rays, and skipping them keeps a
     /// thousand-robot world linear per robot.
-    fn bodies_near(&mut self, skip: usize, reach_m: f64) {
+    /// The bodies within reach of robot `skip` into `circles`, the robots first; how many robots.
+    fn bodies_near(&mut self, skip: usize, reach_m: f64) -> usize {
         self.circles.clear();
         let c = self.robots[skip].pose;
         let near = |b: &Circle| (b.center[0] - c.x_m).hypot(b.center[1] - c.y_m) <= reach_m + b.radius_m;
@@ -136,9 +137,11 @@ impl SimWorld {
                 self.circles.push(r.body());
             }
         }
+        let robots = self.circles.len();
         if let Some(p) = &self.person {
             self.circles.extend(p.legs().into_iter().filter(|b| near(b)));
         }
+        robots
     }
 
     /// Robot `i`'s scan into `out`.
@@ -166,13 +169,16 @@ impl SimWorld {
         for i in 0..self.robots.len() {
             // Robots move in order; each sees the others where they are now.
             let reach = self.robots[i].reach_m(dt_s);
-            self.bodies_near(i, reach);
+            let robots = self.bodies_near(i, reach);
             let circles = std::mem::take(&mut self.circles);
-            self.robots[i].step(&self.map, &circles, dt_s);
+            self.robots[i].step(&self.map, &circles, robots, dt_s);
             self.circles = circles;
         }
         if let Some(mut p) = self.person.take() {
-            p.step(&self.map, dt_s, &mut self.rng);
+            // A person keeps clear of the robots, as a person would.
+            self.circles.clear();
+            self.circles.extend(self.robots.iter().map(|r| r.body()));
+            p.step(&self.map, &self.circles, dt_s, &mut self.rng);
             self.person = Some(p);
         }
     }
@@ -222,8 +228,13 @@ impl SimWorld {
         rows
     }
 
-    pub fn collisions(&self) -> u64 {
-        self.robots.iter().map(|r| r.collisions).sum()
+    /// Every robot's contacts, by kind.
+    pub fn contacts(&self) -> crate::robot::Contacts {
+        let mut c = crate::robot::Contacts::default();
+        for r in &self.robots {
+            c.add(&r.contacts);
+        }
+        c
     }
 
     pub fn rng(&mut self) -> &mut impl Rng {

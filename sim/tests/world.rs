@@ -23,7 +23,7 @@ fn a_robot_driven_straight_at_a_wall_stops_short_of_it() {
     let mut r = SimRobot::new("r", Pose2::new(12.0, 7.0, 0.0), 0.15, 0.25, 20f64.to_radians());
     for _ in 0..60 {
         r.command(Some((0.0, f64::INFINITY)));
-        r.step(&map, &[], 1.0);
+        r.step(&map, &[], 0, 1.0);
         assert!(
             body_fits(&map, r.pose.x_m, r.pose.y_m, 0.25),
             "entered the wall at {:?}",
@@ -31,7 +31,7 @@ fn a_robot_driven_straight_at_a_wall_stops_short_of_it() {
         );
     }
     assert!(r.pose.x_m < 15.85 - 0.25, "{:?}", r.pose);
-    assert_eq!(r.collisions, 0);
+    assert_eq!(r.contacts.total(), 0);
 }
 
 #[test]
@@ -47,7 +47,7 @@ fn a_clear_commanded_arc_is_followed_even_with_a_wall_just_ahead() {
     let start = Pose2::new(2.0, 1.35, std::f64::consts::FRAC_PI_2);
     let mut r = SimRobot::new("r", start, 0.15, 0.25, rate);
     r.command(Some((rate, f64::INFINITY)));
-    r.step(&map, &[], 1.0);
+    r.step(&map, &[], 0, 1.0);
     let planned = start.advance_arc(0.15, rate, 1.0);
     let off = (r.pose.x_m - planned.x_m).hypot(r.pose.y_m - planned.y_m);
     assert!(off < 1e-6, "left the commanded arc by {off} m: {:?}", r.pose);
@@ -55,9 +55,9 @@ fn a_clear_commanded_arc_is_followed_even_with_a_wall_just_ahead() {
     // The same robot driven straight on slows down and turns away instead.
     let mut s = SimRobot::new("s", start, 0.15, 0.25, rate);
     s.command(Some((0.0, f64::INFINITY)));
-    s.step(&map, &[], 1.0);
+    s.step(&map, &[], 0, 1.0);
     assert!(s.pose.heading_rad != start.heading_rad && s.pose.y_m < 1.35 + 0.15);
-    assert_eq!(r.collisions + s.collisions, 0);
+    assert_eq!(r.contacts.total() + s.contacts.total(), 0);
 }
 
 #[test]
@@ -74,8 +74,8 @@ fn robots_never_drive_into_each_other() {
     for _ in 0..40 {
         a.command(Some((0.0, f64::INFINITY)));
         b.command(Some((0.0, f64::INFINITY)));
-        a.step(&map, &[b.body()], 1.0);
-        b.step(&map, &[a.body()], 1.0);
+        a.step(&map, &[b.body()], 1, 1.0);
+        b.step(&map, &[a.body()], 1, 1.0);
         let gap = (a.pose.x_m - b.pose.x_m).hypot(a.pose.y_m - b.pose.y_m);
         assert!(gap > 0.5, "robots overlap: {gap}");
     }
@@ -89,7 +89,7 @@ fn the_random_walk_person_never_enters_blocked_cells_and_repeats_with_its_seed()
         let mut p = Person::new(2.0, 10.0, Motion::RandomWalk { sigma_m_s: 0.35 }, 0.8);
         let mut path = Vec::new();
         for _ in 0..2000 {
-            p.step(&map, 1.0, &mut rng);
+            p.step(&map, &[], 1.0, &mut rng);
             for leg in p.legs() {
                 let (c, r) = map.world_to_cell(leg.center[0], leg.center[1]).unwrap_or((0, 0));
                 assert_eq!(
@@ -123,7 +123,7 @@ fn the_wanderer_walks_between_rooms() {
     let mut p = Person::new(2.0, 10.0, Motion::Wanderer, 0.8);
     let mut rooms = std::collections::BTreeSet::new();
     for _ in 0..600 {
-        p.step(&map, 1.0, &mut rng);
+        p.step(&map, &[], 1.0, &mut rng);
         assert!(Person::fits(&map, p.x_m, p.y_m));
         for (name, [x0, y0, x1, y1]) in asn_world::acfr::ROOMS {
             if p.x_m > *x0 && p.x_m < *x1 && p.y_m > *y0 && p.y_m < *y1 {
@@ -169,4 +169,26 @@ fn legs_and_robots_appear_in_the_scan_where_they_are() {
     // With nothing, the open map's edge: 5 m along every axis beam.
     scan(&map, &laser(), &pose, &[], &mut rng, &mut out);
     assert!((out[90] - 5.0).abs() < 1e-4 && (out[0] - 5.0).abs() < 1e-4);
+}
+
+#[test]
+fn a_person_keeps_clear_of_a_robot_standing_in_the_way() {
+    let map = asn_world::acfr::draw();
+    let robot = SimRobot::new("r", Pose2::new(8.0, 7.0, 0.0), 0.15, 0.25, 20f64.to_radians()).body();
+    let mut rng = StdRng::seed_from_u64(3);
+    // A walk in the corridor right beside the robot: its body never reaches the robot's.
+    let mut p = Person::new(8.7, 7.0, Motion::RandomWalk { sigma_m_s: 0.5 }, 0.8);
+    let mut closest = f64::INFINITY;
+    for _ in 0..3000 {
+        p.step(&map, std::slice::from_ref(&robot), 0.2, &mut rng);
+        closest = closest.min((p.x_m - robot.center[0]).hypot(p.y_m - robot.center[1]));
+    }
+    assert!(
+        closest > 0.25 + 0.2,
+        "the person came within {closest} m of the robot's centre"
+    );
+    assert!(
+        closest < 1.0,
+        "the walk never came near the robot ({closest} m): no test"
+    );
 }

@@ -144,7 +144,7 @@ pub fn write(
     let head: String = times.iter().map(|t| format!(" P_k at {t:.0} s |")).collect();
     let _ = writeln!(
         md,
-        "| scenario | runs | final P_k: mean | 95% interval (t) | min | max |{head} detected | median time to detection (Kaplan–Meier) | mean time to detection (restricted to the run) | collisions, mean |"
+        "| scenario | runs | final P_k: mean | 95% interval (t) | min | max |{head} detected | median time to detection (Kaplan–Meier) | mean time to detection (restricted to the run) | contacts per run (robot–robot, –wall, –person) |"
     );
     let _ = writeln!(
         md,
@@ -172,7 +172,17 @@ pub fn write(
             })
             .collect();
         let km = KaplanMeier::new(&ttd, horizon);
-        let coll: Vec<f64> = of(&runs, label).filter_map(|r| f(&r.summary, "collisions")).collect();
+        let coll: Vec<f64> = of(&runs, label)
+            .filter_map(|r| {
+                let c = r.summary.get("collisions")?;
+                Some(
+                    ["robot_robot", "robot_wall", "robot_person"]
+                        .iter()
+                        .filter_map(|k| f(c, k))
+                        .sum(),
+                )
+            })
+            .collect();
         let _ = writeln!(
             md,
             "| {label} | {} | {} | ± {} | {} | {} |{at} {}/{} ({:.0}%) | {} | {} s | {} |",

@@ -1,54 +1,12 @@
 //! Our drawing of an office floor in the spirit of the paper's Fig. 4a: about 16 x 14 m, rooms on
 //! both sides of a corridor, doors, and furniture. `asn map acfr` writes it as a ROS map.
 
-use crate::map::{Cell, OccupancyMap};
+use crate::drawing::Canvas;
+use crate::map::OccupancyMap;
 
 pub const RESOLUTION_M: f64 = 0.05;
 pub const WIDTH_M: f64 = 16.0;
 pub const HEIGHT_M: f64 = 14.0;
-const WALL_M: f64 = 0.15;
-
-struct Canvas {
-    map: Vec<Cell>,
-    w: usize,
-    h: usize,
-}
-
-impl Canvas {
-    fn rect(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, cell: Cell) {
-        let to_px = |v: f64| (v / RESOLUTION_M).round() as i64;
-        let (c0, c1) = (to_px(x0.min(x1)).max(0), to_px(x0.max(x1)).min(self.w as i64));
-        let (r0, r1) = (to_px(y0.min(y1)).max(0), to_px(y0.max(y1)).min(self.h as i64));
-        for r in r0..r1 {
-            for c in c0..c1 {
-                self.map[r as usize * self.w + c as usize] = cell;
-            }
-        }
-    }
-
-    /// A wall from (x0, y) to (x1, y), centred on y.
-    fn hwall(&mut self, x0: f64, x1: f64, y: f64) {
-        self.rect(x0, y - WALL_M / 2.0, x1, y + WALL_M / 2.0, Cell::Occupied);
-    }
-
-    fn vwall(&mut self, x: f64, y0: f64, y1: f64) {
-        self.rect(x - WALL_M / 2.0, y0, x + WALL_M / 2.0, y1, Cell::Occupied);
-    }
-
-    /// A door of width `w_m` centred at (x, y) in a horizontal wall.
-    fn hdoor(&mut self, x: f64, y: f64, w_m: f64) {
-        self.rect(x - w_m / 2.0, y - WALL_M, x + w_m / 2.0, y + WALL_M, Cell::Free);
-    }
-
-    fn vdoor(&mut self, x: f64, y: f64, w_m: f64) {
-        self.rect(x - WALL_M, y - w_m / 2.0, x + WALL_M, y + w_m / 2.0, Cell::Free);
-    }
-
-    fn furniture(&mut self, x: f64, y: f64, w: f64, h: f64) {
-        self.rect(x, y, x + w, y + h, Cell::Occupied);
-    }
-}
-
 /// Rooms by name with their extents, used by scenarios to place prior mass.
 pub const ROOMS: &[(&str, [f64; 4])] = &[
     ("lab", [0.0, 8.0, 4.0, 14.0]),
@@ -62,18 +20,8 @@ pub const ROOMS: &[(&str, [f64; 4])] = &[
 ];
 
 pub fn draw() -> OccupancyMap {
-    let w = (WIDTH_M / RESOLUTION_M).round() as usize;
-    let h = (HEIGHT_M / RESOLUTION_M).round() as usize;
-    let mut cv = Canvas {
-        map: vec![Cell::Free; w * h],
-        w,
-        h,
-    };
-    // Outside walls.
-    cv.rect(0.0, 0.0, WIDTH_M, WALL_M, Cell::Occupied);
-    cv.rect(0.0, HEIGHT_M - WALL_M, WIDTH_M, HEIGHT_M, Cell::Occupied);
-    cv.rect(0.0, 0.0, WALL_M, HEIGHT_M, Cell::Occupied);
-    cv.rect(WIDTH_M - WALL_M, 0.0, WIDTH_M, HEIGHT_M, Cell::Occupied);
+    let mut cv = Canvas::new(WIDTH_M, HEIGHT_M, RESOLUTION_M);
+    cv.outline(WIDTH_M, HEIGHT_M);
     // Corridor walls with doors into every room.
     cv.hwall(0.0, WIDTH_M, 8.0);
     cv.hwall(0.0, WIDTH_M, 6.0);
@@ -106,12 +54,13 @@ pub fn draw() -> OccupancyMap {
     cv.furniture(8.4, 1.2, 1.4, 0.7);
     cv.furniture(11.2, 0.4, 4.2, 0.6); // store shelves
     cv.furniture(13.0, 2.8, 0.6, 2.2);
-    OccupancyMap::new(w, h, RESOLUTION_M, [0.0, 0.0], cv.map)
+    cv.into_map()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::map::Cell;
 
     #[test]
     fn office_has_rooms_and_open_doors() {

@@ -2,12 +2,14 @@
 //! the office map we search in, and the layouts of the messages that travel between processes.
 
 pub mod acfr;
+pub mod drawing;
 pub mod failures;
 pub mod files;
 pub mod hosts;
 pub mod map;
 pub mod msg;
 pub mod network;
+pub mod office;
 pub mod pose;
 pub mod prior_image;
 pub mod raycast;

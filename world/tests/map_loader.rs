@@ -138,3 +138,38 @@ fn the_checked_in_office_map_is_the_generators_output() {
         "configs/maps/acfr.pgm is stale: run `asn map acfr`"
     );
 }
+
+#[test]
+fn generated_office_floors_load_back_as_drawn() {
+    let dir = scratch("generated");
+    for (w, h, rooms, seed, res) in [(20.0, 15.0, 6, 1, 0.05), (100.0, 60.0, 40, 7, 0.1)] {
+        let spec = asn_world::office::OfficeSpec {
+            width_m: w,
+            height_m: h,
+            rooms,
+            seed,
+            resolution_m: res,
+        };
+        let drawn = asn_world::office::generate(&spec).unwrap_or_else(|e| panic!("{e}"));
+        let yaml = dir.join(format!("office-{w}x{h}.yaml"));
+        asn_world::map::save_pgm_map(&drawn, &yaml).unwrap_or_else(|e| panic!("{e}"));
+        let m = OccupancyMap::load(&yaml).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((m.width, m.height, m.resolution_m), (drawn.width, drawn.height, res));
+        assert!(m.cells() == drawn.cells(), "{w} x {h}");
+    }
+    // The 60 x 40 m floor of `configs/office-60x40.toml` is the generator's, as its comment says.
+    let yaml = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/office-60x40.yaml");
+    let m = OccupancyMap::load(&yaml).unwrap_or_else(|e| panic!("{e}"));
+    let spec = asn_world::office::OfficeSpec {
+        width_m: 60.0,
+        height_m: 40.0,
+        rooms: 24,
+        seed: 1,
+        resolution_m: 0.1,
+    };
+    let drawn = asn_world::office::generate(&spec).unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        m.cells() == drawn.cells(),
+        "configs/maps/office-60x40.pgm is stale: run `asn map office`"
+    );
+}
