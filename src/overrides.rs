@@ -115,7 +115,14 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     }
     let map = OccupancyMap::load(&s.map).map_err(crate::input)?;
     let names = robot_names(s, n);
-    s.robots = place_robots(&map, &names, s.platform.radius_m, o.spacing_m.unwrap_or(1.0), s.seed)?;
+    let mut placed = place_robots(&map, &names, s.platform.radius_m, o.spacing_m.unwrap_or(1.0), s.seed)?;
+    // New starts, the same robots: one of the scenario keeps its own speed, turn rate and sensor.
+    for r in &mut placed {
+        if let Some(old) = s.robots.iter().find(|o| o.name == r.name) {
+            (r.speed_m_s, r.max_rate_deg_s, r.detection) = (old.speed_m_s, old.max_rate_deg_s, old.detection);
+        }
+    }
+    s.robots = placed;
     s.network.hub = Some(names[0].clone());
     // Outages name the scenario's robots, which these replace.
     s.network.outages.clear();
@@ -200,6 +207,8 @@ fn place_robots(
                 name: name.clone(),
                 start: [x, y, heading],
                 speed_m_s: None,
+                max_rate_deg_s: None,
+                detection: None,
             });
             placed = true;
             break;
@@ -257,6 +266,8 @@ fn lattice_poses(
                 name: name.clone(),
                 start: [x, y, rng.random_range(-180.0..180.0)],
                 speed_m_s: None,
+                max_rate_deg_s: None,
+                detection: None,
             })
             .collect(),
     )

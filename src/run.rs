@@ -96,7 +96,9 @@ pub fn resolve_scenario(mut s: Scenario, o: &Overrides) -> Result<Scenario, User
     }
     let map = asn_world::OccupancyMap::load(&s.map).map_err(input)?;
     check_against_map(&s, &map)?;
-    asn_nodes::setup::detection_model(&s).map_err(input)?;
+    for robot in 0..s.robots.len() {
+        asn_nodes::setup::detection_model(&s, robot).map_err(input)?;
+    }
     let fm = asn_nodes::filter_map::FilterMap::from_map(&map, s.filter.resolution_m);
     asn_nodes::setup::prior(&s, &fm).map_err(input)?;
     asn_sim::process::check_prior_image(&s).map_err(input)?;

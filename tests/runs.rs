@@ -310,6 +310,8 @@ fn bad_scenarios_name_the_field() {
         ("outage_robot", base.replace("hub = \"hornet\"", "hub = \"hornet\"\noutages = [{ between = [\"hornet\", \"wasp\"], from_s = 5, until_s = 9 }]"), "network.outages[0].between"),
         ("outage_link", base.replace("hub = \"hornet\"", "hub = \"hornet\"\noutages = [{ between = [\"mozzy\", \"dragonfly\"], from_s = 5, until_s = 9 }]"), "not linked"),
         ("outage_times", base.replace("hub = \"hornet\"", "hub = \"hornet\"\noutages = [{ between = [\"hornet\", \"mozzy\"], from_s = 9, until_s = 5 }]"), "from_s < until_s"),
+        ("sensor", base.replace("start = [5.0, 7.0, 180.0]", "start = [5.0, 7.0, 180.0]\ndetection = { range_full_m = 3.0 }"), "robots[1].detection.range_full_m"),
+        ("turn", base.replace("start = [5.0, 7.0, 180.0]", "start = [5.0, 7.0, 180.0]\nmax_rate_deg_s = 0"), "robots[1].max_rate_deg_s"),
     ];
     for (name, text, expect) in cases {
         let path = dir.join(format!("{name}.toml"));
@@ -497,4 +499,50 @@ fn a_stress_the_machine_cannot_hold_is_refused_before_starting() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("10000 robots") && err.contains("needs about"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+#[test]
+fn a_team_of_unlike_robots_fuses_each_look_with_its_own_sensor() {
+    let dir = out_dir("hetero");
+    // Hornet sees twice as far, mozzy turns twice as fast, dragonfly is slower.
+    let scenario = common::scenario_in(&dir, "hetero", |t| {
+        t.replace(
+            "start = [8.0, 7.0, 0.0]",
+            "start = [8.0, 7.0, 0.0]\ndetection = { range_full_m = 2.0, range_max_m = 4.0, peak = 0.95 }",
+        )
+        .replace(
+            "start = [5.0, 7.0, 180.0]",
+            "start = [5.0, 7.0, 180.0]\nmax_rate_deg_s = 40",
+        )
+        .replace("start = [11.0, 7.0, 0.0]", "start = [11.0, 7.0, 0.0]\nspeed_m_s = 0.1")
+        .replace("pictures = true", "pictures = false")
+    });
+    let scenario = scenario.to_string_lossy().to_string();
+    run(&[&scenario, "--duration", "60"], &dir);
+    let s = summary(&dir);
+    // The monitor applies every look with the model of the robot that made it: had it used one
+    // model for all, the nodes (which use their own) would part from it.
+    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(over <= 0.003, "a node rose {over} above the centralized filter");
+    let same = out_dir("hetero-same");
+    let plain = common::scenario_in(&same, "plain", |t| t.replace("pictures = true", "pictures = false"));
+    run(&[&plain.to_string_lossy(), "--duration", "60"], &same);
+    // A sensor of twice the reach covers more with its first looks (later the searches part ways).
+    let central_at = |d: &Path, t: f64| {
+        std::fs::read_to_string(d.join("pk.csv"))
+            .unwrap_or_default()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
+            .find(|f| f[0].parse::<f64>().ok() == Some(t))
+            .and_then(|f| f[4].parse::<f64>().ok())
+            .unwrap_or(f64::NAN)
+    };
+    let (a, b) = (central_at(&dir, 10.0), central_at(&same, 10.0));
+    assert!(a > 1.5 * b, "at 10 s: unlike team {a}, like team {b}");
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
+    assert!(config.contains("range_max_m = 4.0"), "{config}");
+    for d in [&dir, &same] {
+        assert_no_children_left(d);
+    }
 }

@@ -82,9 +82,11 @@ fn observation_ok(o: &ObservationMsg, i: usize) -> bool {
 struct Monitor {
     r: Resolved,
     map: FilterMap,
-    det: DetectionModel,
+    /// Each robot's detection model and footprint: the centralized filter applies every look with
+    /// the sensor that made it.
+    det: Vec<DetectionModel>,
     motion: TabulatedMotion,
-    footprint: Footprint,
+    footprint: Vec<Footprint>,
     central: DensityGrid,
     scratch: Vec<f32>,
     watched: Vec<Watched>,
@@ -191,9 +193,10 @@ impl Monitor {
                 rec.pose(i, t_s, &pose)?;
                 rec.status(i, t_s, &o)?;
             }
-            self.footprint.compute(&self.det, &self.map, &pose);
+            let fp = &mut self.footprint[i];
+            fp.compute(&self.det[i], &self.map, &pose);
             if o.detected != 0 {
-                if self.footprint.apply_detection(&mut self.central).is_err() {
+                if fp.apply_detection(&mut self.central).is_err() {
                     self.unfused_detections += 1;
                 }
                 if self.detection.is_none() {
@@ -203,8 +206,7 @@ impl Monitor {
                     }
                 }
             } else {
-                self.footprint
-                    .apply_no_detection(&mut self.central)
+                fp.apply_no_detection(&mut self.central)
                     .map_err(MonitorError::Central)?;
             }
         }
@@ -412,7 +414,9 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
     let s = &r.s;
     let (_, map) = setup::maps(s)?;
     let prior = setup::prior(s, &map)?;
-    let det = setup::detection_model(s)?;
+    let det = (0..s.robots.len())
+        .map(|i| setup::detection_model(s, i))
+        .collect::<Result<Vec<_>, _>>()?;
     let motion = TabulatedMotion::new(&map, setup::random_walk(s))?;
     let me = o
         .participants
@@ -455,7 +459,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
     let realtime = s.clock == ClockMode::Realtime;
     let mut clock = LockstepFollower::new(t, me as u32, o.participants.len(), realtime, p.stop())?;
     let mut m = Monitor {
-        footprint: Footprint::new(&det, &map),
+        footprint: det.iter().map(|d| Footprint::new(d, &map)).collect(),
         central: prior.clone(),
         scratch: vec![0.0; cells],
         incoming: prior,

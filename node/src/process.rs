@@ -142,7 +142,7 @@ pub fn build(
     let (_, map) = setup::maps(s)?;
     let map = Arc::new(map);
     let prior = setup::prior(s, &map)?;
-    let detection = setup::detection_model(s)?;
+    let detection = setup::detection_model(s, robot)?;
     let motion = Arc::new(MotionModel::new(&map, setup::random_walk(s))?);
     let name = s.robots[robot].name.clone();
     let cells = map.geom.len();
@@ -176,7 +176,7 @@ pub fn build(
             me,
             lockstep,
             s.laser.beams,
-            s.detection.range_max_m,
+            s.detection_of(robot).range_max_m,
             t.reader(&topics::scan(&name, s.laser.beams))?,
             t.reader(&topics::pose(&name))?,
             map.clone(),

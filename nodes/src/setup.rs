@@ -31,8 +31,9 @@ pub enum SetupError {
     NoFreeCell(std::path::PathBuf),
 }
 
-pub fn detection_model(s: &Scenario) -> Result<DetectionModel, SetupError> {
-    let d = &s.detection;
+/// Robot `robot`'s detection model (`[detection]`, with the robot's own fields in place).
+pub fn detection_model(s: &Scenario, robot: usize) -> Result<DetectionModel, SetupError> {
+    let d = &s.detection_of(robot);
     let m = DetectionModel {
         peak: d.peak,
         range_full_m: d.range_full_m,
@@ -53,8 +54,8 @@ pub fn random_walk(s: &Scenario) -> RandomWalk {
 
 pub fn platform(s: &Scenario, robot: usize) -> PlatformModel {
     PlatformModel {
-        speed_m_s: s.robots[robot].speed_m_s.unwrap_or(s.platform.speed_m_s),
-        max_rate_rad_s: s.platform.max_rate_deg_s.to_radians(),
+        speed_m_s: s.speed_of(robot),
+        max_rate_rad_s: s.max_rate_deg_s_of(robot).to_radians(),
         dt_s: s.period_s,
         radius_m: s.platform.radius_m,
     }
@@ -67,7 +68,7 @@ pub fn planner(s: &Scenario, robot: usize, model: &DetectionModel, map: &FilterM
         asn_world::scenario::PlannerMode::Lookahead => p.with_lookahead(crate::lookahead::LookaheadConfig {
             weight: s.planner.lookahead_weight,
             half_distance_m: s.planner.half_distance_m,
-            window_m: s.detection.range_max_m,
+            window_m: s.detection_of(robot).range_max_m,
         }),
     }
 }

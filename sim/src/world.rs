@@ -29,7 +29,8 @@ pub struct SimWorld {
     pub person: Option<Person>,
     pub laser: LaserSpec,
     pub pose_noise_m: f64,
-    pub detection_range_m: f64,
+    /// Each robot's sensor range, for the ground truth's "detectable".
+    pub detection_range_m: Vec<f64>,
     rng: StdRng,
     circles: Vec<Circle>,
     scanner: crate::laser::Scanner,
@@ -59,7 +60,7 @@ impl SimWorld {
         let mut robots: Vec<SimRobot> = Vec::new();
         for (i, r) in scenario.robots.iter().enumerate() {
             let pose = Pose2::new(r.start[0], r.start[1], r.start[2].to_radians());
-            let speed = r.speed_m_s.unwrap_or(p.speed_m_s);
+            let speed = scenario.speed_of(i);
             if !body_fits(&map, pose.x_m, pose.y_m, p.radius_m) {
                 return Err(WorldError::RobotInWall {
                     index: i,
@@ -83,7 +84,7 @@ impl SimWorld {
                 pose,
                 speed,
                 p.radius_m,
-                p.max_rate_deg_s.to_radians(),
+                scenario.max_rate_deg_s_of(i).to_radians(),
             ));
         }
         let person = match scenario.person.model {
@@ -117,7 +118,9 @@ impl SimWorld {
                 noise_sigma_m: l.noise_sigma_m,
             },
             pose_noise_m: l.pose_noise_m,
-            detection_range_m: scenario.detection.range_max_m,
+            detection_range_m: (0..scenario.robots.len())
+                .map(|i| scenario.detection_of(i).range_max_m)
+                .collect(),
             rng,
             circles: Vec::new(),
             scanner: Default::default(),
@@ -186,9 +189,9 @@ impl SimWorld {
     /// Whether any robot has the person within the detection range, in its field of view and in sight.
     pub fn person_detectable(&mut self) -> bool {
         let Some(p) = self.person.clone() else { return false };
-        let range = self.detection_range_m;
         let half_fov = 0.5 * self.laser.fov_rad;
         (0..self.robots.len()).any(|i| {
+            let range = self.detection_range_m.get(i).copied().unwrap_or(0.0);
             let r = &self.robots[i].pose;
             let (dx, dy) = (p.x_m - r.x_m, p.y_m - r.y_m);
             let d = dx.hypot(dy);

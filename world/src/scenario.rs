@@ -228,6 +228,86 @@ pub struct RobotConfig {
     /// Overrides `platform.speed_m_s` for this robot.
     #[serde(default)]
     pub speed_m_s: Option<f64>,
+    /// Overrides `platform.max_rate_deg_s` for this robot.
+    #[serde(default)]
+    pub max_rate_deg_s: Option<f64>,
+    /// Overrides fields of `[detection]` for this robot's sensor (a heterogeneous team).
+    #[serde(default)]
+    pub detection: Option<DetectionOverride>,
+}
+
+/// The fields of `[detection]` one robot's sensor has otherwise; the others are the team's.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectionOverride {
+    pub peak: Option<f64>,
+    pub range_full_m: Option<f64>,
+    pub range_max_m: Option<f64>,
+    pub bearing_full_deg: Option<f64>,
+    pub bearing_max_deg: Option<f64>,
+}
+
+impl Scenario {
+    /// Robot `robot`'s detection model: `[detection]` with the robot's own fields in place.
+    pub fn detection_of(&self, robot: usize) -> DetectionConfig {
+        let d = &self.detection;
+        let o = self.robots.get(robot).and_then(|r| r.detection).unwrap_or_default();
+        DetectionConfig {
+            peak: o.peak.unwrap_or(d.peak),
+            range_full_m: o.range_full_m.unwrap_or(d.range_full_m),
+            range_max_m: o.range_max_m.unwrap_or(d.range_max_m),
+            bearing_full_deg: o.bearing_full_deg.unwrap_or(d.bearing_full_deg),
+            bearing_max_deg: o.bearing_max_deg.unwrap_or(d.bearing_max_deg),
+        }
+    }
+
+    /// Robot `robot`'s speed.
+    pub fn speed_of(&self, robot: usize) -> f64 {
+        self.robots
+            .get(robot)
+            .and_then(|r| r.speed_m_s)
+            .unwrap_or(self.platform.speed_m_s)
+    }
+
+    /// Robot `robot`'s largest heading rate, in degrees a second.
+    pub fn max_rate_deg_s_of(&self, robot: usize) -> f64 {
+        self.robots
+            .get(robot)
+            .and_then(|r| r.max_rate_deg_s)
+            .unwrap_or(self.platform.max_rate_deg_s)
+    }
+
+    /// The farthest any robot's sensor detects.
+    pub fn detection_range_max_m(&self) -> f64 {
+        (0..self.robots.len())
+            .map(|i| self.detection_of(i).range_max_m)
+            .fold(self.detection.range_max_m, f64::max)
+    }
+}
+
+/// Checks a detection model's numbers; `at` names it (`detection`, `robots[2].detection`).
+fn check_detection(at: &str, d: &DetectionConfig, resolution_m: f64) -> Result<(), Invalid> {
+    use limits::*;
+    let r = Ranges;
+    let field = |name: &str| format!("{at}.{name}");
+    r.range(&field("peak"), d.peak, Open(0.0), Open(1.0))?;
+    r.range(&field("range_max_m"), d.range_max_m, Closed(0.05), Closed(50.0))?;
+    r.range(&field("range_full_m"), d.range_full_m, Closed(0.0), Open(d.range_max_m))?;
+    r.range(&field("bearing_max_deg"), d.bearing_max_deg, Closed(1.0), Closed(180.0))?;
+    r.range(
+        &field("bearing_full_deg"),
+        d.bearing_full_deg,
+        Closed(0.0),
+        Open(d.bearing_max_deg),
+    )?;
+    let reach_cells = d.range_max_m / resolution_m;
+    if reach_cells > MAX_REACH_CELLS {
+        return Err(invalid(
+            field("range_max_m"),
+            format!("the sensor reaches {reach_cells:.0} filter cells; at most {MAX_REACH_CELLS} are allowed"),
+        ));
+    }
+    Ok(())
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -550,34 +630,7 @@ impl Scenario {
                 ),
             ));
         }
-        let d = &self.detection;
-        r.range("detection.peak", d.peak, Open(0.0), Open(1.0))?;
-        r.range("detection.range_max_m", d.range_max_m, Closed(0.05), Closed(50.0))?;
-        r.range(
-            "detection.range_full_m",
-            d.range_full_m,
-            Closed(0.0),
-            Open(d.range_max_m),
-        )?;
-        r.range(
-            "detection.bearing_max_deg",
-            d.bearing_max_deg,
-            Closed(1.0),
-            Closed(180.0),
-        )?;
-        r.range(
-            "detection.bearing_full_deg",
-            d.bearing_full_deg,
-            Closed(0.0),
-            Open(d.bearing_max_deg),
-        )?;
-        let reach_cells = d.range_max_m / f.resolution_m;
-        if reach_cells > MAX_REACH_CELLS {
-            return Err(invalid(
-                "detection.range_max_m",
-                format!("the sensor reaches {reach_cells:.0} filter cells; at most {MAX_REACH_CELLS} are allowed"),
-            ));
-        }
+        check_detection("detection", &self.detection, f.resolution_m)?;
         if self.prior.kind != PriorKind::Gaussians && !self.prior.components.is_empty() {
             return Err(invalid("prior.components", "are for kind = \"gaussians\" only"));
         }
@@ -645,6 +698,12 @@ impl Scenario {
                     Closed(MIN_SPEED_M_S),
                     Closed(MAX_SPEED_M_S),
                 )?;
+            }
+            if let Some(v) = rb.max_rate_deg_s {
+                r.range(&format!("robots[{i}].max_rate_deg_s"), v, Closed(0.1), Closed(360.0))?;
+            }
+            if rb.detection.is_some() {
+                check_detection(&format!("robots[{i}].detection"), &self.detection_of(i), f.resolution_m)?;
             }
             let [x, y, heading] = rb.start;
             if !(x.abs() <= MAX_COORD_M && y.abs() <= MAX_COORD_M && heading.abs() <= 3600.0) {
