@@ -60,6 +60,9 @@ struct Watched {
     trajectory: Vec<(f64, f64)>,
     pk: Vec<(f64, f64)>,
     affinity: Vec<(f64, f64)>,
+    /// When the node sent a grid, and its affinity then (the picture's marks).
+    sends: Vec<(f64, f64)>,
+    messages_sent: u64,
     /// Cycles in a row without this robot's observation.
     silent: u64,
 }
@@ -224,6 +227,10 @@ impl Monitor {
             self.node_over_central_max = self.node_over_central_max.max(o.pk - central);
             w.pk.push((t_s, o.pk));
             w.affinity.push((t_s, o.affinity_to_channel_min));
+            if o.messages_sent > w.messages_sent {
+                w.messages_sent = o.messages_sent;
+                w.sends.push((t_s, o.affinity_to_channel_min));
+            }
             self.csv.row(format_args!(
                 "{t_s:.1},{},{:.6},{:.6},{central:.6}",
                 self.names[i], o.pk, o.affinity_to_channel_min
@@ -297,10 +304,39 @@ impl Monitor {
                 trajectories: &traj,
                 links: &up,
                 hub: net.hub,
+                title: None,
+                detection: self.detection.and_then(|(t, i)| {
+                    let k = (t / self.r.s.period_s).round() as usize;
+                    self.watched[i].trajectory.get(k).copied()
+                }),
             },
         )?;
         self.snapshots.push(path.display().to_string());
         Ok(())
+    }
+
+    /// `snapshots/prior.png`: where the search expects the person before it starts (the paper's
+    /// Fig. 4b), with the robots at their starts.
+    fn prior_picture(&mut self) -> Result<(), MonitorError> {
+        let path = self.out.join("snapshots").join("prior.png");
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| MonitorError::Picture(format!("{}: {e}", dir.display())))?;
+        }
+        let starts: Vec<Vec<(f64, f64)>> = self.r.s.robots.iter().map(|r| vec![(r.start[0], r.start[1])]).collect();
+        pictures::snapshot(
+            &path,
+            &Snapshot {
+                t_s: 0.0,
+                map: &self.map,
+                grid: &self.central,
+                names: &self.names,
+                trajectories: &starts,
+                links: &self.r.net.edges,
+                hub: self.r.net.hub,
+                title: Some("The prior, and the robots at their starts".into()),
+                detection: None,
+            },
+        )
     }
 
     fn finish(mut self) -> Result<MonitorReport, MonitorError> {
@@ -309,6 +345,7 @@ impl Monitor {
             self.snapshot(t_end)?;
             let pk: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.pk.clone()).collect();
             let aff: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.affinity.clone()).collect();
+            let sends: Vec<Vec<(f64, f64)>> = self.watched.iter().map(|w| w.sends.clone()).collect();
             let s = &self.r.s;
             // Outages, cycles a live node did not run, and each robot lost from its death until the
             // tree re-formed without it.
@@ -323,6 +360,7 @@ impl Monitor {
             let marks = pictures::Marks {
                 reference: Some(("centralized", &self.central_pk)),
                 shaded: &shaded,
+                ..Default::default()
             };
             pictures::curves(
                 &self.out.join("pk.png"),
@@ -342,9 +380,25 @@ impl Monitor {
                 None,
                 &pictures::Marks {
                     shaded: &shaded,
+                    level: Some(("d_thresh", self.r.s.filter.d_thresh)),
+                    points: &sends,
                     ..Default::default()
                 },
             )?;
+            // The team's sensors (one picture per distinct model, the first robot's name on it).
+            let mut drawn: Vec<&asn_nodes::detection::DetectionModel> = Vec::new();
+            for (i, d) in self.det.iter().enumerate() {
+                if drawn.contains(&d) {
+                    continue;
+                }
+                let name = if drawn.is_empty() {
+                    "detection_model.png".to_string()
+                } else {
+                    format!("detection_model_{}.png", self.names[i])
+                };
+                pictures::detection_model(&self.out.join(name), d)?;
+                drawn.push(d);
+            }
         }
         if let Some(rec) = self.recorder.take() {
             rec.finish()?;
@@ -441,6 +495,8 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
             trajectory: Vec::with_capacity(total as usize),
             pk: Vec::with_capacity(total as usize),
             affinity: Vec::with_capacity(total as usize),
+            sends: Vec::with_capacity(total as usize),
+            messages_sent: 0,
             silent: 0,
         });
     }
@@ -492,6 +548,9 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
             .collect(),
         r,
     };
+    if m.r.s.output.pictures {
+        m.prior_picture()?;
+    }
     p.transport().wait_matched(REMOTE_WAIT)?;
     clock.ready().map_err(RunError::from)?;
     let mut ex = Executor::new(std::time::Duration::from_secs_f64(m.r.s.period_s));

@@ -52,20 +52,28 @@ pub struct Snapshot<'a> {
     pub trajectories: &'a [Vec<(f64, f64)>],
     pub links: &'a [(usize, usize)],
     pub hub: usize,
+    /// In place of "<hub>'s estimate at t = …" (the prior).
+    pub title: Option<String>,
+    /// Where the person was detected, if they were by now.
+    pub detection: Option<(f64, f64)>,
 }
+
+/// Width of a snapshot's colour bar.
+const BAR_PX: u32 = 115;
 
 pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
     register_font();
     let g = s.map.geom;
     let scale = (900.0 / (g.width as f64 * g.resolution_m)).min(700.0 / (g.height as f64 * g.resolution_m));
     let (w, h) = (
-        ((g.width as f64 * g.resolution_m) * scale) as u32 + 60,
+        ((g.width as f64 * g.resolution_m) * scale) as u32 + 60 + BAR_PX,
         ((g.height as f64 * g.resolution_m) * scale) as u32 + 90,
     );
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(plot_err)?;
+        let whole = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        whole.fill(&WHITE).map_err(plot_err)?;
+        let (root, bar) = whole.split_horizontally(w - BAR_PX);
         let (x0, y0) = (g.origin_m[0], g.origin_m[1]);
         let (x1, y1) = (
             x0 + g.width as f64 * g.resolution_m,
@@ -73,12 +81,14 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
         );
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                format!(
-                    "{}'s estimate at t = {:.0} s   (P_k = {:.3})",
-                    s.names[s.hub],
-                    s.t_s,
-                    s.grid.pk()
-                ),
+                s.title.clone().unwrap_or_else(|| {
+                    format!(
+                        "{}'s estimate at t = {:.0} s   (P_k = {:.3})",
+                        s.names[s.hub],
+                        s.t_s,
+                        s.grid.pk()
+                    )
+                }),
                 ("sans-serif", 20),
             )
             .margin(10)
@@ -109,6 +119,7 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
             Rectangle::new([(cx, cy), (cx + res, cy + res)], colour.filled())
         });
         chart.draw_series(cells).map_err(plot_err)?;
+        colour_bar(&bar, peak as f64 / (res * res))?;
         for &(a, b) in s.links {
             if let (Some(pa), Some(pb)) = (s.trajectories[a].last(), s.trajectories[b].last()) {
                 chart
@@ -132,6 +143,14 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
                     .map_err(plot_err)?;
             }
         }
+        if let Some(p) = s.detection {
+            let red = RGBColor(230, 30, 30);
+            chart
+                .draw_series([Cross::new(p, 9, red.stroke_width(3))])
+                .map_err(plot_err)?
+                .label("detection")
+                .legend(move |(x, y)| Cross::new((x + 7, y), 5, red.stroke_width(2)));
+        }
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
@@ -139,9 +158,48 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
             .label_font(("sans-serif", 13))
             .draw()
             .map_err(plot_err)?;
-        root.present().map_err(plot_err)?;
+        whole.present().map_err(plot_err)?;
     }
     save(path, buf, w, h)
+}
+
+/// The snapshots' colour scale: viridis over the square root of the density, from 0 to `peak`
+/// (per m²), labelled in density.
+fn colour_bar<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    peak: f64,
+) -> Result<(), MonitorError> {
+    let peak = if peak.is_finite() && peak > 0.0 { peak } else { 1.0 };
+    let mut chart = ChartBuilder::on(area)
+        .caption("density [1/m²]", ("sans-serif", 12))
+        .margin_top(40)
+        .margin_bottom(35)
+        .margin_right(8)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..1.0, 0.0..peak)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.2e}"))
+        .label_style(("sans-serif", 11))
+        .draw()
+        .map_err(plot_err)?;
+    let steps = 100;
+    chart
+        .draw_series((0..steps).map(|k| {
+            let (a, b) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
+            let c = ViridisRGB::get_color(a);
+            // The colour is √(density / peak): the band of colour a spans densities a² … b².
+            Rectangle::new(
+                [(0.0, a * a * peak), (1.0, b * b * peak)],
+                RGBColor(c.0, c.1, c.2).filled(),
+            )
+        }))
+        .map_err(plot_err)?;
+    Ok(())
 }
 
 /// What a plot adds to its curves: a reference curve drawn in black, and time windows shaded grey
@@ -150,6 +208,12 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
 pub struct Marks<'a> {
     pub reference: Option<(&'a str, &'a [(f64, f64)])>,
     pub shaded: &'a [(f64, f64)],
+    /// A level drawn across (a threshold), with its label.
+    pub level: Option<(&'a str, f64)>,
+    /// Instants marked on each series, in its colour (a node's sends).
+    pub points: &'a [Vec<(f64, f64)>],
+    /// The x axis' name, when it is not time.
+    pub x_desc: Option<&'a str>,
 }
 
 /// One curve per node over time, with a zoomed panel of the last part when `zoom_from_s` is given.
@@ -177,11 +241,13 @@ pub fn curves(
             let t_max = series.iter().flat_map(|s| s.last().map(|p| p.0)).fold(1.0, f64::max);
             let t_min = if k == 1 { zoom_from_s.unwrap_or(0.0) } else { 0.0 };
             let reference = marks.reference.map_or(&[][..], |r| r.1);
+            let level = marks.level.map(|l| (t_min, l.1));
             let pts = || {
                 series
                     .iter()
                     .flatten()
                     .chain(reference)
+                    .chain(level.iter())
                     .filter(|p| p.0 >= t_min && p.1.is_finite())
             };
             let y_lo = pts().map(|p| p.1).fold(f64::INFINITY, f64::min);
@@ -205,7 +271,7 @@ pub fn curves(
                 .map_err(plot_err)?;
             chart
                 .configure_mesh()
-                .x_desc("t [s]")
+                .x_desc(marks.x_desc.unwrap_or("t [s]"))
                 .y_desc(y_desc)
                 .label_style(("sans-serif", 12))
                 .draw()
@@ -220,6 +286,28 @@ pub fn curves(
                         .map(|&(a, b)| Rectangle::new([(a.max(t_min), y_lo), (b.min(t_max), y_hi)], grey.filled())),
                 )
                 .map_err(plot_err)?;
+            if let Some((label, v)) = marks.level {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(t_min, v), (t_max, v)],
+                        6,
+                        4,
+                        RGBColor(120, 120, 120).stroke_width(1),
+                    ))
+                    .map_err(plot_err)?
+                    .label(label)
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 14, y)], RGBColor(120, 120, 120)));
+            }
+            for (i, pts) in marks.points.iter().enumerate() {
+                let c = colour(i);
+                chart
+                    .draw_series(
+                        pts.iter()
+                            .filter(|p| p.0 >= t_min && p.1.is_finite())
+                            .map(|&p| TriangleMarker::new(p, 5, c.filled())),
+                    )
+                    .map_err(plot_err)?;
+            }
             if let Some((label, r)) = marks.reference {
                 chart
                     .draw_series(LineSeries::new(
@@ -319,4 +407,39 @@ pub fn bands(
         root.present().map_err(plot_err)?;
     }
     save(path, buf, w, h)
+}
+
+/// The detection model's p(D) over range, straight ahead and at two bearings past the full cone
+/// (the paper's Fig. 3).
+pub fn detection_model(path: &Path, m: &asn_nodes::detection::DetectionModel) -> Result<(), MonitorError> {
+    let past = |k: f64| m.bearing_full_rad + k * (m.bearing_max_rad - m.bearing_full_rad);
+    let bearings = [0.0, past(0.5), past(0.85)];
+    let names: Vec<String> = bearings
+        .iter()
+        .map(|b| format!("bearing {:.0}°", b.to_degrees()))
+        .collect();
+    let r_end = 1.2 * m.range_max_m;
+    let series: Vec<Vec<(f64, f64)>> = bearings
+        .iter()
+        .map(|&b| {
+            (0..=240)
+                .map(|k| {
+                    let r = r_end * k as f64 / 240.0;
+                    (r, m.likelihood(r, b))
+                })
+                .collect()
+        })
+        .collect();
+    curves(
+        path,
+        "Detection model p(D) over range",
+        "p(D)",
+        &names,
+        &series,
+        None,
+        &Marks {
+            x_desc: Some("range [m]"),
+            ..Default::default()
+        },
+    )
 }
