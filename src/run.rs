@@ -17,7 +17,7 @@ use crate::{Failure, UserError, input};
 #[derive(Args)]
 pub struct RunArgs {
     /// Scenario file (TOML).
-    #[arg(default_value = "configs/acfr.toml")]
+    #[arg(default_value = DEFAULT_SCENARIO)]
     pub scenario: PathBuf,
     /// Output folder (default runs/<date-time>/); one run at a time writes to it.
     #[arg(long)]
@@ -69,6 +69,27 @@ pub fn timestamp() -> String {
         rem % 3600 / 60,
         rem % 60
     )
+}
+
+/// The scenario `asn run` and `asn stress` take when none is given.
+pub const DEFAULT_SCENARIO: &str = "configs/acfr.toml";
+
+/// The scenario file to read: `path`, or for the default one when it is not in the current folder,
+/// the checkout's that this `asn` was built from; else an error that says where to run from.
+pub fn scenario_path(path: &Path) -> Result<PathBuf, UserError> {
+    if path != Path::new(DEFAULT_SCENARIO) || path.exists() {
+        return Ok(path.to_path_buf());
+    }
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_SCENARIO);
+    if built.exists() {
+        return Ok(built);
+    }
+    let here = std::env::current_dir()
+        .map(|d| d.display().to_string())
+        .unwrap_or_default();
+    Err(UserError(format!(
+        "{DEFAULT_SCENARIO}: not found in {here}; run asn from its checkout's folder, or give a scenario file"
+    )))
 }
 
 /// Loads a scenario file (paths in it relative to it), applies the overrides and checks it.
@@ -274,16 +295,17 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         spacing_m: None,
         links: a.links.clone(),
     };
+    let scenario = scenario_path(&a.scenario)?;
     // A team too large for the machine is refused before its robots are placed.
     if let Some(n) = a.robots {
         overrides::check_robot_count(n)?;
-        let mut probe = Scenario::load(&a.scenario).map_err(input)?;
+        let mut probe = Scenario::load(&scenario).map_err(input)?;
         if let Some(m) = &a.map {
             probe.map = m.clone();
         }
         crate::needs::check(&probe, n, true)?;
     }
-    let s = match resolve(&a.scenario, &o) {
+    let s = match resolve(&scenario, &o) {
         Err(_) if stop_requested() => return Err(interrupted()),
         other => other?,
     };

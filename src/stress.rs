@@ -34,7 +34,7 @@ pub struct StressArgs {
     #[arg(long, default_value_t = 0.1)]
     pub grid_res: f64,
     /// Scenario the robots, models and map come from.
-    #[arg(long, default_value = "configs/acfr.toml")]
+    #[arg(long, default_value = crate::run::DEFAULT_SCENARIO)]
     pub scenario: PathBuf,
     #[arg(long)]
     pub map: Option<PathBuf>,
@@ -149,7 +149,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         spacing_m: Some(a.spacing),
         links: Default::default(),
     };
-    let mut s = Scenario::load(&a.scenario).map_err(crate::input)?;
+    let mut s = Scenario::load(&crate::run::scenario_path(&a.scenario)?).map_err(crate::input)?;
     s.network.topology = a.topology.parse().map_err(|e| UserError(format!("--topology: {e}")))?;
     s.filter.resolution_m = a.grid_res;
     s.period_s = 1.0 / a.rate;

@@ -546,3 +546,18 @@ fn a_team_of_unlike_robots_fuses_each_look_with_its_own_sensor() {
         assert_no_children_left(d);
     }
 }
+
+#[test]
+fn the_default_scenario_is_found_from_any_folder() {
+    let dir = out_dir("elsewhere");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let out = asn()
+        .current_dir(&dir)
+        .args(["run", "--duration", "3", "--out"])
+        .arg(dir.join("run"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(summary(&dir.join("run"))["scenario"], "acfr");
+    assert_no_children_left(&dir);
+}
