@@ -90,12 +90,10 @@ impl Radio {
     }
 
     fn draw(&mut self) -> f64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
+        let mut s = asn_world::splitmix::SplitMix64(self.state);
+        let v = s.next_f64();
+        self.state = s.0;
+        v
     }
 
     /// The most cycles a message of `bytes` can take from sending to delivery.

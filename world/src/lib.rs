@@ -14,6 +14,7 @@ pub mod pose;
 pub mod prior_image;
 pub mod raycast;
 pub mod scenario;
+pub mod splitmix;
 pub mod topics;
 pub mod tree;
 

@@ -5,6 +5,7 @@
 
 use crate::drawing::{Canvas, WALL_M};
 use crate::map::OccupancyMap;
+use crate::splitmix::SplitMix64;
 
 /// Corridor width.
 const CORRIDOR_M: f64 = 2.0;
@@ -22,16 +23,12 @@ pub struct OfficeSpec {
     pub resolution_m: f64,
 }
 
-/// SplitMix64: a small, fixed stream, so a seed gives the same floor everywhere.
-struct Rng(u64);
+/// The floor's random stream: a seed gives the same floor everywhere.
+struct Rng(SplitMix64);
 
 impl Rng {
     fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        self.0.next_f64()
     }
 
     fn range(&mut self, lo: f64, hi: f64) -> f64 {
@@ -73,7 +70,7 @@ pub fn check(s: &OfficeSpec) -> Result<(), String> {
 pub fn generate(s: &OfficeSpec) -> Result<OccupancyMap, String> {
     check(s)?;
     let (w, h) = (s.width_m, s.height_m);
-    let mut rng = Rng(s.seed ^ 0x0FF1_CE00_0000_0000);
+    let mut rng = Rng(SplitMix64(s.seed ^ 0x0FF1_CE00_0000_0000));
     let mut cv = Canvas::new(w, h, s.resolution_m);
     cv.outline(w, h);
     let k = strips(h);
