@@ -31,19 +31,10 @@ fn pk_by_time(dir: &Path) -> BTreeMap<u64, BTreeMap<String, f64>> {
 /// `configs/acfr-hub-lost.toml` with its map path made absolute, no pictures, and `grace` in place
 /// of its grace period, written into `dir`.
 fn hub_lost(dir: &Path, grace: &str) -> std::path::PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{e}"));
-    let text = std::fs::read_to_string(root.join("configs/acfr-hub-lost.toml"))
-        .unwrap_or_default()
-        .replace(
-            "map = \"maps/acfr.yaml\"",
-            &format!("map = \"{}\"", root.join("configs/maps/acfr.yaml").display()),
-        )
-        .replace("pictures = true", "pictures = false")
-        .replace("grace_s = 5", grace);
-    let path = dir.join("scenario.toml");
-    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
-    path
+    common::config_in(dir, "acfr-hub-lost.toml", "scenario", |t| {
+        t.replace("pictures = true", "pictures = false")
+            .replace("grace_s = 5", grace)
+    })
 }
 
 fn spread(v: &BTreeMap<String, f64>) -> f64 {
@@ -121,11 +112,7 @@ fn a_hub_lost_across_hosts_gives_the_shared_memory_results() {
     run(&base, &dir);
     // Across emulated hosts the simulator learns of the death through Zenoh liveliness; without
     // root, over Zenoh on one host.
-    let remote: &[&str] = if nix::unistd::geteuid().is_root() {
-        &["--hosts", "per-robot"]
-    } else {
-        &["--transport", "zenoh"]
-    };
+    let remote = common::far_hosts();
     let far = out_dir("hub-lost-far");
     run(&[&base[..], remote].concat(), &far);
     let (a, b) = (summary(&dir), summary(&far));
@@ -191,18 +178,9 @@ fn a_hung_node_is_passed_over_with_a_lockstep_timeout_and_rejoins() {
 
 /// `configs/acfr-restart.toml` with its map path made absolute and no pictures, edited by `edit`.
 fn restart_scenario(dir: &Path, edit: impl Fn(String) -> String) -> std::path::PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{e}"));
-    let text = std::fs::read_to_string(root.join("configs/acfr-restart.toml"))
-        .unwrap_or_default()
-        .replace(
-            "map = \"maps/acfr.yaml\"",
-            &format!("map = \"{}\"", root.join("configs/maps/acfr.yaml").display()),
-        )
-        .replace("pictures = true", "pictures = false");
-    let path = dir.join("scenario.toml");
-    std::fs::write(&path, edit(text)).unwrap_or_else(|e| panic!("{e}"));
-    path
+    common::config_in(dir, "acfr-restart.toml", "scenario", |t| {
+        edit(t.replace("pictures = true", "pictures = false"))
+    })
 }
 
 #[test]
@@ -378,11 +356,7 @@ fn a_restart_across_hosts_gives_the_shared_memory_results() {
     run(&base, &dir);
     // Across emulated hosts the simulator learns of the death through Zenoh liveliness, and the
     // new process declares its token again; without root, over Zenoh on one host.
-    let remote: &[&str] = if nix::unistd::geteuid().is_root() {
-        &["--hosts", "per-robot"]
-    } else {
-        &["--transport", "zenoh"]
-    };
+    let remote = common::far_hosts();
     let far = out_dir("restart-far");
     run(&[&base[..], remote].concat(), &far);
     let csv = |d: &Path| std::fs::read_to_string(d.join("pk.csv")).unwrap_or_default();

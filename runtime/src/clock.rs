@@ -550,11 +550,6 @@ impl LockstepDriver {
         })
     }
 
-    /// Times each follower died and was waited for (or came back).
-    pub fn deaths(&self) -> &[u32] {
-        &self.deaths
-    }
-
     /// Takes a follower's report during the barrier of `cycle`: a ready from a follower that ran
     /// cycles since its last is a new process of it, back after a crash.
     fn take_done(&mut self, d: DoneMsg, cycle: u64) {

@@ -150,9 +150,15 @@ pub fn wait_or_kill(child: &mut std::process::Child, limit: Duration) -> std::pr
 
 /// The paper's scenario with its map path made absolute, edited by `edit`, written into `dir`.
 pub fn scenario_in(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
+    config_in(dir, "acfr.toml", name, edit)
+}
+
+/// `configs/<config>` (an office scenario) with its map path made absolute, edited by `edit`,
+/// written into `dir` as `<name>.toml`.
+pub fn config_in(dir: &Path, config: &str, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{e}"));
-    let text = std::fs::read_to_string(root.join("configs/acfr.toml"))
+    let text = std::fs::read_to_string(root.join("configs").join(config))
         .unwrap_or_default()
         .replace(
             "map = \"maps/acfr.yaml\"",
@@ -161,4 +167,13 @@ pub fn scenario_in(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> P
     let path = dir.join(format!("{name}.toml"));
     std::fs::write(&path, edit(text)).unwrap_or_else(|e| panic!("{e}"));
     path
+}
+
+/// What makes a run's robots talk across hosts: emulated hosts as root, else Zenoh on one host.
+pub fn far_hosts() -> &'static [&'static str] {
+    if nix::unistd::geteuid().is_root() {
+        &["--hosts", "per-robot"]
+    } else {
+        &["--transport", "zenoh"]
+    }
 }

@@ -167,28 +167,23 @@ impl Communication {
         self.tree.as_ref().map_or(0, |(v, _)| v.robots())
     }
 
-    fn open_link(&self, peer: u32, epoch: u32, first_frame: u64) -> Result<Link, CheckpointError> {
-        let (view, opener) = self
-            .tree
-            .as_ref()
-            .ok_or(CheckpointError::Mismatch("no tree to open links in"))?;
-        if peer as usize >= view.robots() || peer == self.me {
-            return Err(CheckpointError::Mismatch("a link to a robot not in the team"));
+    /// The opener of links to `peer`, a robot of the team other than this one.
+    fn opener_for(&self, peer: u32) -> Result<&crate::opener::LinkOpener, CheckpointError> {
+        match &self.tree {
+            Some((view, opener)) if (peer as usize) < view.robots() && peer != self.me => Ok(opener),
+            Some(_) => Err(CheckpointError::Mismatch("a link to a robot not in the team")),
+            None => Err(CheckpointError::Mismatch("no tree to open links in")),
         }
-        opener
+    }
+
+    fn open_link(&self, peer: u32, epoch: u32, first_frame: u64) -> Result<Link, CheckpointError> {
+        self.opener_for(peer)?
             .link(peer as usize, epoch, first_frame)
             .map_err(|_| CheckpointError::Mismatch("a link of it could not be opened"))
     }
 
     fn open_team_link(&self, peer: u32, first_frame: u64) -> Result<TeamLink, CheckpointError> {
-        let (view, opener) = self
-            .tree
-            .as_ref()
-            .ok_or(CheckpointError::Mismatch("no tree to open links in"))?;
-        if peer as usize >= view.robots() || peer == self.me {
-            return Err(CheckpointError::Mismatch("a team link to a robot not in the team"));
-        }
-        opener
+        self.opener_for(peer)?
             .team_link(peer as usize, first_frame)
             .ok()
             .flatten()
