@@ -226,7 +226,6 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
         .to_vec();
         args.extend(
             [
-                "--stagger",
                 "--grid-res",
                 &a.grid_res.to_string(),
                 "--spacing",

@@ -27,6 +27,34 @@ use clap::{Parser, Subcommand};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// More messages: -v debug, -vv trace (RUST_LOG, when set, chooses instead).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Only warnings and errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+}
+
+/// The crates whose messages -v and -q govern; others show warnings unless RUST_LOG asks for more.
+const OWN_CRATES: [&str; 7] = [
+    "asn",
+    "asn_runtime",
+    "asn_world",
+    "asn_nodes",
+    "asn_node",
+    "asn_sim",
+    "asn_monitor",
+];
+
+static VERBOSITY: std::sync::OnceLock<asn_runtime::log::Verbosity> = std::sync::OnceLock::new();
+
+/// The flags that give a child process this process's verbosity.
+pub fn verbosity_args() -> Vec<std::ffi::OsString> {
+    match VERBOSITY.get().copied().unwrap_or(0) {
+        0 => Vec::new(),
+        v if v < 0 => vec!["-q".into()],
+        v => vec![format!("-{}", "v".repeat(v as usize)).into()],
+    }
 }
 
 #[derive(Subcommand)]
@@ -134,6 +162,14 @@ fn main() -> ExitCode {
     // SIGPIPE stays ignored (Rust's default) and every line goes out through outln!/errln!, so a
     // closed pipe (`asn run | head`) drops lines instead of panicking.
     let cli = Cli::parse();
+    let verbosity = if cli.quiet { -1 } else { cli.verbose.min(2) as i8 };
+    let _ = VERBOSITY.set(verbosity);
+    // A launched child's lines get their `[name]` from the launcher; the launcher's own, `[asn]`.
+    let child = matches!(
+        cli.command,
+        Command::Sim(_) | Command::Node(_) | Command::Monitor(_) | Command::BenchPeer(_)
+    );
+    asn_runtime::log::init(verbosity, (!child).then_some("asn"), &OWN_CRATES);
     let result = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Stress(a) => stress::run(a),

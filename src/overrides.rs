@@ -15,6 +15,10 @@ pub struct Overrides {
     pub duration_s: Option<f64>,
     pub realtime: bool,
     pub record: bool,
+    /// Serve the live view on this `host:port`.
+    pub live: Option<String>,
+    /// Simulated seconds per wall second of a lockstep run.
+    pub pace: Option<f64>,
     pub map: Option<PathBuf>,
     pub robots: Option<usize>,
     /// Least distance between placed robots' centres (default 1 m; a stress test packs them tighter).
@@ -93,6 +97,12 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     }
     if o.record {
         s.output.record = true;
+    }
+    if let Some(addr) = &o.live {
+        s.output.live = Some(addr.clone());
+    }
+    if let Some(pace) = o.pace {
+        s.pace = Some(pace);
     }
     if let Some(map) = &o.map {
         s.map = map.clone();
@@ -228,6 +238,44 @@ fn place_robots(
     Ok(out)
 }
 
+/// Free points of a square lattice of `spacing_m` where a robot of `radius_m` fits.
+fn lattice_points(map: &OccupancyMap, radius_m: f64, spacing_m: f64) -> Option<Vec<(f64, f64)>> {
+    let margin = radius_m + 0.3f64.min(spacing_m - 2.0 * radius_m).max(0.02);
+    let (nx, ny) = (
+        (map.width_m() / spacing_m) as usize,
+        (map.height_m() / spacing_m) as usize,
+    );
+    if nx.saturating_mul(ny) > 1 << 26 {
+        return None;
+    }
+    Some(
+        (0..nx * ny)
+            .map(|i| {
+                let x = map.origin_m[0] + (0.5 + (i % nx) as f64) * spacing_m;
+                let y = map.origin_m[1] + (0.5 + (i / nx) as f64) * spacing_m;
+                (x, y)
+            })
+            .filter(|&(x, y)| asn_sim::person::body_fits(map, x, y, margin))
+            .collect(),
+    )
+}
+
+/// The largest start spacing, from 1 m down to just over a body's width in 5 cm steps, at which
+/// `n` robots fit: with room for twice as many where it can (random placement jams at about half
+/// a lattice's density), else just enough for the lattice. None: they do not fit at all.
+pub fn spacing_that_fits(map: &OccupancyMap, radius_m: f64, n: usize) -> Option<f64> {
+    let least = 2.0 * radius_m + 0.02;
+    let steps = ((1.0 - least) / 0.05).floor().max(0.0) as usize;
+    let candidates: Vec<f64> = (0..=steps).map(|k| 1.0 - 0.05 * k as f64).chain([least]).collect();
+    let room = |d: f64| lattice_points(map, radius_m, d).map_or(0, |p| p.len());
+    let rooms: Vec<(f64, usize)> = candidates.iter().map(|&d| (d, room(d))).collect();
+    rooms
+        .iter()
+        .find(|&&(_, r)| r >= 2 * n)
+        .or_else(|| rooms.iter().find(|&&(_, r)| r >= n))
+        .map(|&(d, _)| d)
+}
+
 /// Start poses on a square lattice of `spacing_m` over the free space, in a seeded random order;
 /// None when even the lattice has too few free points.
 fn lattice_poses(
@@ -238,22 +286,7 @@ fn lattice_poses(
     rng: &mut StdRng,
 ) -> Option<Vec<RobotConfig>> {
     use rand::seq::SliceRandom;
-    let margin = radius_m + 0.3f64.min(spacing_m - 2.0 * radius_m).max(0.02);
-    let (nx, ny) = (
-        (map.width_m() / spacing_m) as usize,
-        (map.height_m() / spacing_m) as usize,
-    );
-    if nx.saturating_mul(ny) > 1 << 26 {
-        return None;
-    }
-    let mut points: Vec<(f64, f64)> = (0..nx * ny)
-        .map(|i| {
-            let x = map.origin_m[0] + (0.5 + (i % nx) as f64) * spacing_m;
-            let y = map.origin_m[1] + (0.5 + (i / nx) as f64) * spacing_m;
-            (x, y)
-        })
-        .filter(|&(x, y)| asn_sim::person::body_fits(map, x, y, margin))
-        .collect();
+    let mut points = lattice_points(map, radius_m, spacing_m)?;
     if points.len() < names.len() {
         return None;
     }
@@ -318,5 +351,23 @@ mod tests {
             .map(|e| e.0)
             .unwrap_or_default();
         assert!(err.contains("may not fit"), "{err}");
+    }
+
+    #[test]
+    fn the_default_spacing_is_the_widest_at_which_the_team_fits() {
+        let map = asn_world::acfr::draw();
+        let radius = 0.25;
+        // Three robots keep the 1 m of a normal run.
+        assert_eq!(spacing_that_fits(&map, radius, 3), Some(1.0));
+        // 300 do not fit at stress's old 0.6 m default, but at the spacing chosen for them.
+        let names: Vec<String> = (0..300).map(|i| format!("robot{i}")).collect();
+        assert!(place_robots(&map, &names, radius, 0.6, 1).is_err());
+        let d = spacing_that_fits(&map, radius, 300).unwrap_or(0.0);
+        assert!((2.0 * radius..0.6).contains(&d), "{d}");
+        let placed = place_robots(&map, &names, radius, d, 1).unwrap_or_else(|e| panic!("{}", e.0));
+        assert_apart_and_clear(&map, &placed, radius, d);
+        // Wider spacings give fewer lattice points; too many robots fit nowhere.
+        assert!(lattice_points(&map, radius, d + 0.05).map_or(0, |p| p.len()) < 600);
+        assert_eq!(spacing_that_fits(&map, radius, 5000), None);
     }
 }

@@ -167,7 +167,7 @@ pub fn node(a: NodeArgs) -> Result<u8, Failure> {
     match asn_node::run(o, &Domain::current()?) {
         // Not a failure of the run: the crash it follows was its failure.
         Err(e @ asn_node::NodeError::LostState) => {
-            asn_runtime::errln!("error: {e}");
+            tracing::error!("{e}");
             Ok(3)
         }
         r => {

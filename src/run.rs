@@ -40,6 +40,15 @@ pub struct RunArgs {
     /// Also write run.mcap: map, estimates, poses, scans and status, for Foxglove or Lichtblick.
     #[arg(long)]
     pub record: bool,
+    /// Serve the run live to Foxglove or Lichtblick (its WebSocket protocol) while it runs.
+    #[arg(long)]
+    pub live: bool,
+    /// Where the live view listens, host:port (port 0: any free one; implies --live).
+    #[arg(long, value_name = "ADDR")]
+    pub live_addr: Option<String>,
+    /// Slow a lockstep run to X simulated seconds per wall second, to watch it.
+    #[arg(long, value_name = "X")]
+    pub pace: Option<f64>,
     #[command(flatten)]
     pub links: overrides::LinkOverrides,
     #[command(flatten)]
@@ -70,6 +79,9 @@ pub fn timestamp() -> String {
         rem % 60
     )
 }
+
+/// Where the live view listens unless told: loopback only, Foxglove's usual port.
+pub const DEFAULT_LIVE_ADDR: &str = "127.0.0.1:8765";
 
 /// The scenario `asn run` and `asn stress` take when none is given.
 pub const DEFAULT_SCENARIO: &str = "configs/acfr.toml";
@@ -256,17 +268,17 @@ pub fn prepare(s: &Scenario, out: &Path, mut domain: Domain) -> Result<Prepared,
         .map_err(|e| crate::fail(format!("cannot keep the scenario for the run's processes: {e}")))?;
     let prepared = asn_runtime::transport::prepare_domain(&mut domain)?;
     if let Some(old) = &prepared.secured.replaced_prefix {
-        errln!(
-            "[asn] files of another user carried this user's shared-memory prefix `{old}`: using a new one, `{}`",
+        tracing::warn!(
+            "files of another user carried this user's shared-memory prefix `{old}`: using a new one, `{}`",
             domain.prefix()
         );
     }
     if prepared.management_segment_renewed {
-        errln!("[asn] iceoryx2's management segment of this user was damaged: made anew");
+        tracing::warn!("iceoryx2's management segment of this user was damaged: made anew");
     }
     if prepared.stale_nodes_removed > 0 {
-        errln!(
-            "[asn] removed the shared memory of {} dead iceoryx2 node(s) left by an earlier run",
+        tracing::info!(
+            "removed the shared memory of {} dead iceoryx2 node(s) left by an earlier run",
             prepared.stale_nodes_removed
         );
     }
@@ -290,6 +302,8 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         duration_s: a.duration,
         realtime: a.realtime,
         record: a.record,
+        live: a.live_addr.clone().or(a.live.then(|| DEFAULT_LIVE_ADDR.to_string())),
+        pace: a.pace,
         map: a.map.clone(),
         robots: a.robots,
         spacing_m: None,
@@ -332,8 +346,8 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
     let launch = launch(&s, &prepared, &out, &a.rt, true, false)?;
     let wall_s = t0.elapsed().as_secs_f64();
     if launch.stale_nodes_removed > 0 {
-        errln!(
-            "[asn] removed the shared memory of {} iceoryx2 node(s) that died in this run",
+        tracing::info!(
+            "removed the shared memory of {} iceoryx2 node(s) that died in this run",
             launch.stale_nodes_removed
         );
     }
@@ -341,7 +355,7 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
     if s.output.record && recording.exists() {
         // A recording that is not whole (its writer was killed) is kept as it is.
         if let Err(e) = asn_monitor::record::add_ground_truth(&recording, &out.join("ground_truth.csv")) {
-            errln!("[asn] ground truth not added to the recording: {e}");
+            tracing::warn!("ground truth not added to the recording: {e}");
         }
     }
     let summary = crate::report::assemble(&s, &out, wall_s, &launch)?;
@@ -431,8 +445,9 @@ pub fn launch(
     let host = |name: &str| crate::hosts::emulated(&resolved, name, &prepared.domain);
     // Arguments as the OS has them: a folder's name need not be UTF-8.
     let common = |role: &str| -> Vec<OsString> {
-        vec![
-            role.into(),
+        let mut args: Vec<OsString> = vec![role.into()];
+        args.extend(crate::verbosity_args());
+        args.extend([
             "--config".into(),
             asn_runtime::launcher::BLOB_PATH.into(),
             "--run".into(),
@@ -441,7 +456,8 @@ pub fn launch(
             out.as_os_str().to_owned(),
             "--participants".into(),
             participants.join(",").into(),
-        ]
+        ]);
+        args
     };
     let mut sim_args = common("sim");
     sim_args.extend(zenoh_args("sim"));
@@ -502,6 +518,7 @@ pub fn launch(
         grace: std::time::Duration::from_secs(5),
         domain: &prepared.domain,
         blob: Some(&prepared.blob),
+        log_dir: Some(&out.join("logs")),
     };
     asn_runtime::launcher::run(&specs, &opts, || {}).map_err(|e| {
         if stop_requested() {

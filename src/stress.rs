@@ -22,9 +22,10 @@ pub struct StressArgs {
     /// Number of node processes.
     #[arg(long)]
     pub nodes: usize,
-    /// chain, star or tree:K.
+    /// The tree: chain, star or tree:K (K children per node).
     #[arg(long, default_value = "tree:3")]
     pub topology: String,
+    /// Seconds to run, on the wall clock.
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
     /// Cycles per second.
@@ -36,18 +37,22 @@ pub struct StressArgs {
     /// Scenario the robots, models and map come from.
     #[arg(long, default_value = crate::run::DEFAULT_SCENARIO)]
     pub scenario: PathBuf,
-    #[arg(long)]
+    /// Another map (ROS map_server YAML) to place the robots on.
+    #[arg(long, value_name = "YAML")]
     pub map: Option<PathBuf>,
+    /// Seed of the robots' placement.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Least distance between robots' start positions, in metres.
-    #[arg(long, default_value_t = 0.6)]
-    pub spacing: f64,
-    #[arg(long)]
+    /// Least distance between robots' start positions, in metres (default: the largest up to 1 m
+    /// at which N fit on the map).
+    #[arg(long, value_name = "M")]
+    pub spacing: Option<f64>,
+    /// Output folder (default runs/stress-<date-time>/).
+    #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Spread the nodes' phases over the period instead of waking them all at the tick.
+    /// Wake every node at the tick instead of spreading their phases over the period.
     #[arg(long)]
-    pub stagger: bool,
+    pub no_stagger: bool,
     #[command(flatten)]
     pub rt: RtArgs,
 }
@@ -136,17 +141,21 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         ))
         .into());
     }
-    if !(a.spacing.is_finite() && (0.1..=100.0).contains(&a.spacing)) {
-        return Err(UserError(format!("--spacing must be in [0.1, 100] m, got {}", a.spacing)).into());
+    if let Some(sp) = a.spacing
+        && !(sp.is_finite() && (0.1..=100.0).contains(&sp))
+    {
+        return Err(UserError(format!("--spacing must be in [0.1, 100] m, got {sp}")).into());
     }
-    let o = Overrides {
+    let mut o = Overrides {
         seed: Some(a.seed),
         duration_s: Some(a.duration),
         realtime: true,
         record: false,
+        live: None,
+        pace: None,
         map: a.map.clone(),
         robots: Some(a.nodes),
-        spacing_m: Some(a.spacing),
+        spacing_m: a.spacing,
         links: Default::default(),
     };
     let mut s = Scenario::load(&crate::run::scenario_path(&a.scenario)?).map_err(crate::input)?;
@@ -167,6 +176,22 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         probe.map = m.clone();
     }
     crate::needs::check(&probe, a.nodes, false)?;
+    if o.spacing_m.is_none() {
+        let map = asn_world::OccupancyMap::load(&probe.map).map_err(crate::input)?;
+        let spacing = crate::overrides::spacing_that_fits(&map, s.platform.radius_m, a.nodes).ok_or_else(|| {
+            UserError(format!(
+                "{}: {} robots do not fit on this map at any spacing; try fewer --nodes or a larger --map",
+                probe.map.display(),
+                a.nodes
+            ))
+        })?;
+        tracing::info!(
+            "start spacing {spacing:.2} m: {} robots fit on {}",
+            a.nodes,
+            probe.map.display()
+        );
+        o.spacing_m = Some(spacing);
+    }
     let mut s = match crate::run::resolve_scenario(s, &o) {
         Err(_) if stop_requested() => return Err(crate::run::interrupted()),
         Err(UserError(e)) => return Err(UserError(flag_names(e)).into()),
@@ -192,7 +217,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
     );
     let t0_ns = monotonic_ns();
     let t0 = std::time::Instant::now();
-    let launch = crate::run::launch(&s, &prepared, &out, &a.rt, false, a.stagger)?;
+    let launch = crate::run::launch(&s, &prepared, &out, &a.rt, false, !a.no_stagger)?;
     let wall_s = t0.elapsed().as_secs_f64();
     let mut missing = Vec::new();
     let sim: Option<SimReport> = read(&out.join("sim.json"))?;
@@ -233,7 +258,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
     let report = StressReport {
         nodes: a.nodes,
         topology: a.topology.clone(),
-        stagger: a.stagger,
+        stagger: !a.no_stagger,
         rate_hz: a.rate,
         duration_s: a.duration,
         cycles,

@@ -461,21 +461,11 @@ fn a_small_stress_run_reports_every_field_and_leaves_nothing() {
 }
 
 #[test]
-fn a_staggered_stress_runs_every_cycle_and_leaves_nothing() {
+fn a_stress_staggers_by_default_runs_every_cycle_and_leaves_nothing() {
     // Staggered followers sleep to their own slot after the expected tick instead of waking on it.
     let dir = out_dir("stress-stagger");
     let out = asn()
-        .args([
-            "stress",
-            "--nodes",
-            "6",
-            "--duration",
-            "3",
-            "--rate",
-            "4",
-            "--stagger",
-            "--out",
-        ])
+        .args(["stress", "--nodes", "6", "--duration", "3", "--rate", "4", "--out"])
         .arg(&dir)
         .output()
         .unwrap_or_else(|e| panic!("{e}"));

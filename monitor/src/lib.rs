@@ -7,6 +7,7 @@
 mod monitor;
 pub mod pictures;
 pub mod record;
+pub mod view;
 
 pub use monitor::{MonitorOptions, MonitorReport, run};
 

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::MonitorError;
 use crate::pictures::{self, Snapshot};
-use crate::record::Recorder;
+use crate::view::{LinkState, RobotState, View, ViewSinks};
 
 /// `monitor.json`.
 #[derive(Debug, Serialize, Deserialize)]
@@ -53,7 +53,7 @@ pub struct MonitorReport {
 struct Watched {
     observations: CycleReader<ObservationMsg>,
     estimates: CycleReader<f32, GridHeader>,
-    /// The robot's scans, read only when the run is recorded.
+    /// The robot's scans, read only when the run is recorded or watched live.
     scans: Option<CycleReader<f32, ScanHeader>>,
     last: Option<ObservationMsg>,
     estimate: DensityGrid,
@@ -94,7 +94,10 @@ struct Monitor {
     scratch: Vec<f32>,
     watched: Vec<Watched>,
     names: Vec<String>,
-    recorder: Option<Recorder>,
+    view: Option<View>,
+    /// This cycle's robots and links for the view's scene.
+    scene_robots: Vec<RobotState>,
+    scene_links: Vec<((usize, usize), LinkState)>,
     out: PathBuf,
     affinity_min: f64,
     hub_over_central_max: f64,
@@ -181,20 +184,28 @@ impl Monitor {
                 }
             }
             w.silent = if got.is_some() { 0 } else { w.silent + 1 };
+            let seen = &mut self.scene_robots[i];
+            seen.alive = got.is_some();
+            seen.sent_grid = false;
             let Some(o) = got else { continue };
             let pose = Pose2::new(o.x_m, o.y_m, o.heading_rad);
-            if let (Some(rx), Some(rec)) = (&mut w.scans, &mut self.recorder) {
+            if let (Some(rx), Some(view)) = (&mut w.scans, &mut self.view) {
                 while let Some(sc) = rx.next_of(j)? {
                     let h = sc.header();
                     let (a0, da) = (h.angle_min_rad as f64, h.angle_increment_rad as f64);
-                    rec.scan(i, t_s, &pose, a0, da, sc.payload())?;
+                    view.scan(i, t_s, a0, da, h.range_max_m, sc.payload());
                 }
             }
+            let sent_grid = o.messages_sent > w.last.map_or(0, |l| l.messages_sent);
+            self.scene_robots[i] = RobotState {
+                pose,
+                alive: true,
+                sent_grid,
+            };
             w.last = Some(o);
             w.trajectory.push((o.x_m, o.y_m));
-            if let Some(rec) = &mut self.recorder {
-                rec.pose(i, t_s, &pose)?;
-                rec.status(i, t_s, &o)?;
+            if let Some(view) = &mut self.view {
+                view.robot(i, t_s, &pose, &o);
             }
             let fp = &mut self.footprint[i];
             fp.compute(&self.det[i], &self.map, &pose);
@@ -204,8 +215,8 @@ impl Monitor {
                 }
                 if self.detection.is_none() {
                     self.detection = Some((t_s, i));
-                    if let Some(rec) = &mut self.recorder {
-                        rec.log(t_s, &format!("{} detected the person at t = {t_s:.0} s", self.names[i]))?;
+                    if let Some(view) = &mut self.view {
+                        view.log(t_s, &format!("{} detected the person at t = {t_s:.0} s", self.names[i]));
                     }
                 }
             } else {
@@ -238,9 +249,23 @@ impl Monitor {
         }
         // Flushed every cycle: a monitor that is killed leaves every cycle it finished.
         self.csv.commit()?;
-        if let Some(rec) = &mut self.recorder {
-            rec.estimate(t_s, &self.watched[self.r.net.hub].estimate)?;
-            rec.end_cycle()?;
+        if let Some(view) = &mut self.view {
+            view.estimate(t_s, &self.watched[self.r.net.hub].estimate);
+            let net = &self.r.net;
+            let (robots, links) = (&self.scene_robots, &mut self.scene_links);
+            for ((a, b), state) in links.iter_mut() {
+                *state = if !robots[*a].alive || !robots[*b].alive {
+                    LinkState::Lost
+                } else if net.outages_between(*a, *b).down_at(j) {
+                    LinkState::Outage
+                } else if robots[*a].sent_grid || robots[*b].sent_grid {
+                    LinkState::Carrying
+                } else {
+                    LinkState::Idle
+                };
+            }
+            view.scene(t_s, robots, links);
+            view.end_cycle(t_s)?;
         }
         self.cycles = j + 1;
         let period = self.r.s.period_s;
@@ -273,7 +298,7 @@ impl Monitor {
                     None => ("hub", hub),
                 }
             };
-            asn_runtime::outln!(
+            tracing::info!(
                 "t = {:>5.0} s  P_k({who}) = {:.4}  lowest affinity(node, central) = {:.4}",
                 k as f64 * self.r.s.period_s,
                 w.last.map(|o| o.pk).unwrap_or(0.0),
@@ -400,8 +425,8 @@ impl Monitor {
                 drawn.push(d);
             }
         }
-        if let Some(rec) = self.recorder.take() {
-            rec.finish()?;
+        if let Some(view) = self.view.take() {
+            view.finish()?;
         }
         Ok(MonitorReport {
             cycles: self.cycles,
@@ -485,7 +510,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         watched.push(Watched {
             observations: t.cycle_reader(&topics::observation(&rb.name))?,
             estimates: t.cycle_reader(&topics::estimate(&rb.name, cells))?,
-            scans: if s.output.record {
+            scans: if s.output.record || s.output.live.is_some() {
                 Some(t.cycle_reader(&topics::scan(&rb.name, s.laser.beams))?)
             } else {
                 None
@@ -501,13 +526,28 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         });
     }
     let names: Vec<String> = s.robots.iter().map(|rb| rb.name.clone()).collect();
-    let recorder = if s.output.record {
-        let mut rec = Recorder::create(&o.out.join("run.mcap"), &names, &names[r.net.hub])?;
-        rec.map(&map)?;
-        Some(rec)
+    let recording = o.out.join("run.mcap");
+    let sinks = ViewSinks {
+        record: s.output.record.then_some(recording.as_path()),
+        live: s.output.live.as_deref(),
+    };
+    let view = if sinks.record.is_some() || sinks.live.is_some() {
+        let mut v = View::open(&sinks, &names, &names[r.net.hub], s.platform.radius_m)?;
+        v.map(&map);
+        Some(v)
     } else {
         None
     };
+    let scene_robots = s
+        .robots
+        .iter()
+        .map(|rb| RobotState {
+            pose: Pose2::new(rb.start[0], rb.start[1], rb.start[2]),
+            alive: true,
+            sent_grid: false,
+        })
+        .collect();
+    let scene_links = r.net.edges.iter().map(|&e| (e, LinkState::Idle)).collect();
     if s.output.pictures {
         let dir = o.out.join("snapshots");
         std::fs::create_dir_all(&dir).map_err(|e| asn_runtime::output::OutputError::new(&dir, e))?;
@@ -526,7 +566,9 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         motion,
         watched,
         names,
-        recorder,
+        view,
+        scene_robots,
+        scene_links,
         out: o.out.clone(),
         affinity_min: 0.0,
         hub_over_central_max: f64::NEG_INFINITY,

@@ -258,7 +258,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     let checkpoint_path = resume.as_ref().map(|r| r.checkpoint.path().to_path_buf());
     let (mut ex, mut ctx) = build(r, robot, &t, Some(&o.participants), o.monitor, Some(p.events()), resume)?;
     if let Some(c) = resumed_at {
-        asn_runtime::outln!("restarted from the checkpoint of cycle {c}");
+        tracing::info!("restarted from the checkpoint of cycle {c}");
     }
     p.lap("node");
     let realtime = r.s.clock == ClockMode::Realtime;
@@ -267,7 +267,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     p.lap("clock");
     let rt = asn_runtime::rt::apply(&o.rt)?;
     for w in &rt.warnings {
-        asn_runtime::errln!("warning: {w}; running with {}", rt.policy);
+        tracing::warn!("{w}; running with {}", rt.policy);
     }
     p.transport().wait_matched(MATCH_WAIT)?;
     p.lap("stages");
@@ -341,7 +341,7 @@ fn resume(o: &NodeOptions) -> Result<Option<Resume>, NodeError> {
             Err(e) => Some(e.to_string()),
         };
         if let Some(why) = why {
-            asn_runtime::errln!("warning: {why}");
+            tracing::warn!("{why}");
             lost_state = true;
         }
     }

@@ -149,6 +149,7 @@ fn launch() {
         grace: Duration::from_secs(3),
         domain: &domain,
         blob: None,
+        log_dir: None,
     };
     let report = asn_runtime::launcher::run(&specs, &opts, || {}).unwrap_or_else(|e| panic!("{e}"));
     std::process::exit(report.exit_code());

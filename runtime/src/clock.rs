@@ -463,6 +463,9 @@ pub struct LockstepDriver {
     pub restart: Option<RestartWait>,
     /// Deaths of each follower seen (or told by a new start) so far.
     deaths: Vec<u32>,
+    /// Lockstep slowed down to be watched: cycle k starts no earlier than k times this after cycle 0.
+    pub pace: Option<Duration>,
+    paced_from: Option<u64>,
     /// Since when, and from which cycle on, each follower has been down and waited for.
     down_since: Vec<Option<(Instant, u64)>>,
     /// Followers that reported ready and no cycle since: a repeated ready is not a new start.
@@ -543,6 +546,8 @@ impl LockstepDriver {
             finished: false,
             restart: None,
             deaths: vec![0; followers],
+            pace: None,
+            paced_from: None,
             down_since: vec![None; followers],
             fresh: vec![true; followers],
             rejoined: vec![false; followers],
@@ -666,7 +671,15 @@ impl LockstepDriver {
     fn wait_done(&mut self, cycle: u64) -> Result<Barrier, ClockError> {
         let mut quiet_since = Instant::now();
         let began = Instant::now();
+        let mut reported = Instant::now();
         loop {
+            if cycle == READY && reported.elapsed() >= Duration::from_secs(2) {
+                reported = Instant::now();
+                let (ready, n) = (self.done_flags.iter().filter(|d| **d).count(), self.done_flags.len());
+                let t = began.elapsed().as_secs_f64();
+                let left = (n - ready) as f64 * t / ready.max(1) as f64;
+                tracing::info!("start-up: {ready} of {n} ready after {t:.0} s, about {left:.0} s left");
+            }
             while let Some(s) = self.done.receive()? {
                 let Some(d) = s.value().copied() else { continue };
                 self.take_done(d, cycle);
@@ -774,6 +787,13 @@ impl CycleClock for LockstepDriver {
             }
             if let Some(w) = w {
                 self.next = w.info.cycle + 1;
+                // A long run on the wall clock says how far it is, ten times or every minute.
+                let every = (self.cycles / 10).max(60_000_000_000 / self.period_ns.max(1)).max(1);
+                let k = w.info.cycle;
+                if k > 0 && k % every == 0 {
+                    let left = (self.cycles - k.min(self.cycles)) as f64 * self.period_ns as f64 * 1e-9;
+                    tracing::info!("cycle {k} of {}, {left:.0} s left", self.cycles);
+                }
             }
             return Ok(w.map(|w| Wakeup {
                 info: CycleInfo {
@@ -790,6 +810,14 @@ impl CycleClock for LockstepDriver {
         if k >= self.cycles {
             self.finished = true;
             return Ok(None);
+        }
+        if let Some(pace) = self.pace {
+            let from = *self.paced_from.get_or_insert_with(monotonic_ns);
+            let due = from.saturating_add(k.saturating_mul(pace.as_nanos() as u64));
+            // In slices, so a stop is seen within a tenth of a second.
+            while monotonic_ns() < due && !self.stop.requested() {
+                sleep_until_ns(due.min(monotonic_ns() + 100_000_000));
+            }
         }
         if self.stop.requested() {
             self.stopped = true;

@@ -61,6 +61,20 @@ pub struct LaunchOptions<'a> {
     pub domain: &'a Domain,
     /// What every child finds at `BLOB_FD`, if anything.
     pub blob: Option<&'a SharedBlob>,
+    /// Where each child's lines are also kept, as `<name>.log` (appended to across restarts).
+    pub log_dir: Option<&'a std::path::Path>,
+}
+
+/// A child's log file, written by the threads that read its stdout and stderr.
+type LogFile = std::sync::Arc<std::sync::Mutex<std::fs::File>>;
+
+fn open_log(dir: &std::path::Path, name: &str) -> std::io::Result<LogFile> {
+    std::fs::create_dir_all(dir)?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(dir.join(format!("{name}.log")))?;
+    Ok(std::sync::Arc::new(std::sync::Mutex::new(file)))
 }
 
 /// One process of a run: what to start and what to call it.
@@ -179,9 +193,17 @@ fn forward(
     reader: impl std::io::Read + Send + 'static,
     to_stderr: bool,
     last_error: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    log: Option<LogFile>,
 ) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new().name(format!("log-{name}")).spawn(move || {
         for line in BufReader::new(reader).lines().map_while(Result::ok) {
+            if let Some(Ok(mut f)) = log.as_ref().map(|l| l.lock()) {
+                let t = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0.0, |d| d.as_secs_f64());
+                // A full disk loses log lines, never the run.
+                let _ = writeln!(f, "[{t:.6}] {line}");
+            }
             if let Some(e) = line.strip_prefix("error: ")
                 && let Ok(mut last) = last_error.lock()
             {
@@ -254,11 +276,23 @@ fn spawn(spec: &ChildSpec, opts: &LaunchOptions, restarts: u32) -> std::io::Resu
         }
     };
     let last_error = std::sync::Arc::new(std::sync::Mutex::new(None));
+    let log = match opts.log_dir {
+        Some(dir) => match open_log(dir, &spec.name) {
+            Ok(f) => Some(f),
+            Err(e) => {
+                tracing::warn!("{}: no log file in {}: {e}", spec.name, dir.display());
+                None
+            }
+        },
+        None => None,
+    };
     if let Some(out) = child.stdout.take() {
-        forward_or_kill(forward(spec.name.clone(), out, false, last_error.clone()), &mut child)?;
+        let pipe = forward(spec.name.clone(), out, false, last_error.clone(), log.clone());
+        forward_or_kill(pipe, &mut child)?;
     }
     if let Some(err) = child.stderr.take() {
-        forward_or_kill(forward(spec.name.clone(), err, true, last_error.clone()), &mut child)?;
+        let pipe = forward(spec.name.clone(), err, true, last_error.clone(), log);
+        forward_or_kill(pipe, &mut child)?;
     }
     Ok(Running {
         name: spec.name.clone(),
@@ -314,11 +348,11 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
             if let Ok(Some(status)) = r.child.try_wait() {
                 let end = end_of(status);
                 if end != ChildEnd::Exited(0) {
-                    crate::errln!("[asn] {} ended abnormally: {end:?}", r.name);
+                    tracing::warn!("{} ended abnormally: {end:?}", r.name);
                     match policy {
                         CrashPolicy::Restart { max, backoff } if r.restartable && r.restarts < max => {
                             let wait = restart_backoff(backoff, r.restarts + 1);
-                            crate::errln!("[asn] {} restarts in {:.1} s", r.name, wait.as_secs_f64());
+                            tracing::info!("{} restarts in {:.1} s", r.name, wait.as_secs_f64());
                             r.restart_at = Some((Instant::now() + wait, end));
                             continue;
                         }
@@ -401,12 +435,12 @@ fn restart_due(running: &mut [Running], specs: &[ChildSpec], opts: &LaunchOption
         let n = old.restarts + 1;
         match specs.iter().find(|s| s.name == old.name).map(|s| spawn(s, opts, n)) {
             Some(Ok(new)) => {
-                crate::errln!("[asn] {} restarted ({n} of the restarts allowed)", new.name);
+                tracing::info!("{} restarted ({n} of the restarts allowed)", new.name);
                 running[i] = new;
             }
             found => {
                 if let Some(Err(e)) = found {
-                    crate::errln!("[asn] {} could not be restarted: {e}", old.name);
+                    tracing::error!("{} could not be restarted: {e}", old.name);
                 }
                 old.end = old.restart_at.take().map(|(_, end)| end);
                 crashed.push(old.name.clone());
@@ -437,7 +471,7 @@ fn linger(running: &mut [Running], grace: Duration, crashed: &mut Vec<String>) {
             if let Ok(Some(status)) = r.child.try_wait() {
                 let end = end_of(status);
                 if end != ChildEnd::Exited(0) {
-                    crate::errln!("[asn] {} ended abnormally: {end:?}", r.name);
+                    tracing::warn!("{} ended abnormally: {end:?}", r.name);
                     crashed.push(r.name.clone());
                 }
                 r.end = Some(end);
@@ -472,7 +506,7 @@ fn stop_all(running: &mut [Running], grace: Duration) {
         }
         if t0.elapsed() > grace {
             for r in running.iter_mut().filter(|r| r.end.is_none()) {
-                crate::errln!("[asn] {} did not stop within {:?}: killed", r.name, grace);
+                tracing::warn!("{} did not stop within {:?}: killed", r.name, grace);
                 signal(r, Signal::SIGKILL);
                 if let Ok(status) = r.child.wait() {
                     r.end = Some(end_of(status));

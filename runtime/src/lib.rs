@@ -14,6 +14,7 @@ pub mod domain;
 pub mod host;
 pub mod latency;
 pub mod launcher;
+pub mod log;
 pub mod membership;
 pub mod metrics;
 pub mod output;

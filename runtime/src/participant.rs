@@ -166,6 +166,10 @@ impl Participant {
     /// Marks the end of a start-up step.
     pub fn lap(&mut self, step: &str) {
         let now = (Instant::now(), process_cpu_s() * 1e3);
+        tracing::debug!(
+            "start-up: {step} in {:.1} ms",
+            (now.0 - self.last_lap.0).as_secs_f64() * 1e3
+        );
         self.laps.push((
             step.to_string(),
             (now.0 - self.last_lap.0).as_secs_f64() * 1e3,

@@ -36,7 +36,7 @@ impl Watchdog {
             loop {
                 if let Some(q) = &events {
                     while let Some(e) = q.pop() {
-                        crate::errln!("{name}: {e}");
+                        tracing::warn!("{e}");
                     }
                 }
                 if flag.load(Ordering::SeqCst) {
@@ -45,8 +45,8 @@ impl Watchdog {
                 if stop_requested() {
                     let t0 = *stop_seen.get_or_insert_with(Instant::now);
                     if t0.elapsed() > grace {
-                        crate::errln!(
-                            "{name}: still busy {:.0} s after it was asked to stop: ending it",
+                        tracing::error!(
+                            "{name} still busy {:.0} s after it was asked to stop: ending it",
                             grace.as_secs_f64()
                         );
                         std::process::exit(stop_exit_code().unwrap_or(EXIT_STUCK));

@@ -343,6 +343,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         p.stop(),
     )?;
     driver.timeout = s.failures.lockstep_timeout_s.map(Duration::from_secs_f64);
+    driver.pace = s.pace.map(|x| Duration::from_secs_f64(s.period_s / x));
     if s.on_crash == asn_world::scenario::OnCrash::Restart {
         // The longest back-off, and as long again to start.
         let window = 2 * asn_runtime::launcher::MAX_BACKOFF;

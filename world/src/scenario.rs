@@ -22,6 +22,9 @@ pub struct Scenario {
     pub period_s: f64,
     #[serde(default)]
     pub clock: ClockMode,
+    /// Lockstep slowed to this many simulated seconds per wall second, to be watched live.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace: Option<f64>,
     /// Map YAML, relative to the scenario file.
     pub map: PathBuf,
     #[serde(default)]
@@ -400,6 +403,9 @@ pub struct OutputConfig {
     /// Write `run.mcap`, a recording Foxglove opens.
     #[serde(default)]
     pub record: bool,
+    /// Serve the live view (Foxglove's WebSocket protocol) on this `host:port`.
+    #[serde(default)]
+    pub live: Option<String>,
 }
 
 impl Default for OutputConfig {
@@ -408,6 +414,7 @@ impl Default for OutputConfig {
             snapshots_s: vec![12.0, 40.0, 148.0, 208.0],
             pictures: true,
             record: false,
+            live: None,
         }
     }
 }
@@ -444,6 +451,8 @@ pub mod limits {
     pub const MAX_DURATION_S: f64 = 1e6;
     pub const MIN_PERIOD_S: f64 = 1e-3;
     pub const MAX_PERIOD_S: f64 = 60.0;
+    /// Simulated seconds per wall second a paced lockstep run may be asked for.
+    pub const MAX_PACE: f64 = 1e6;
     pub const MAX_CYCLES: u64 = 10_000_000;
     pub const MIN_FILTER_RES_M: f64 = 0.01;
     pub const MAX_FILTER_RES_M: f64 = 5.0;
@@ -605,6 +614,15 @@ impl Scenario {
             Closed(self.period_s),
             Closed(MAX_DURATION_S),
         )?;
+        if let Some(pace) = self.pace {
+            r.range("pace", pace, Open(0.0), Closed(MAX_PACE))?;
+            if self.clock == ClockMode::Realtime {
+                return Err(invalid(
+                    "pace",
+                    "applies to lockstep runs only; the wall clock always runs at 1x",
+                ));
+            }
+        }
         let cycles = self.duration_s / self.period_s;
         if cycles > MAX_CYCLES as f64 {
             return Err(invalid(
@@ -743,6 +761,18 @@ impl Scenario {
             ("telemetry", b.telemetry),
         ] {
             r.range(&format!("budgets_ms.{name}"), v, Open(0.0), Closed(MAX_BUDGET_MS))?;
+        }
+        if let Some(addr) = &self.output.live {
+            let port = addr
+                .rsplit_once(':')
+                .filter(|(h, _)| !h.is_empty())
+                .map(|(_, p)| p.parse::<u16>());
+            if !matches!(port, Some(Ok(_))) {
+                return Err(invalid(
+                    "output.live",
+                    format!("expected host:port, e.g. 127.0.0.1:8765, got `{addr}`"),
+                ));
+            }
         }
         if self.output.snapshots_s.len() > MAX_SNAPSHOTS {
             return Err(invalid("output.snapshots_s", format!("at most {MAX_SNAPSHOTS} times")));

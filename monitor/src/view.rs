@@ -1,0 +1,530 @@
+//! What the monitor shows in Foxglove or Lichtblick, through the Foxglove SDK: one context whose
+//! channels feed the recording (`run.mcap`: protobuf, chunked and indexed, a chunk closed every
+//! cycle so a run that dies leaves every finished cycle readable) and the live view (the SDK's
+//! WebSocket server, `foxglove.websocket.v1`). Stamped with simulated time.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use asn_nodes::filter_map::FilterMap;
+use asn_nodes::grid::DensityGrid;
+use asn_world::msg::ObservationMsg;
+use asn_world::{GridGeometry, Pose2};
+use foxglove::bytes::Bytes;
+use foxglove::messages::{
+    Color, CylinderPrimitive, FrameTransform, FrameTransforms, Grid, LaserScan, LinePrimitive, Log, PackedElementField,
+    Point3, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, TextPrimitive, Timestamp, Vector2, Vector3,
+    line_primitive, log, packed_element_field::NumericType,
+};
+use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
+use foxglove::{Channel, Context, McapWriteOptions, McapWriterHandle, SinkId, WebSocketServerHandle};
+
+use crate::MonitorError;
+
+/// What a robot's panel plots: its estimate's P_k and how far it is from its channels.
+#[derive(Debug, Clone, foxglove::Encode)]
+pub struct NodeStatus {
+    pub pk: f64,
+    pub affinity_to_channel_min: f64,
+    pub detected: bool,
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+}
+
+/// Where a run's view goes.
+#[derive(Debug, Clone, Default)]
+pub struct ViewSinks<'a> {
+    pub record: Option<&'a Path>,
+    /// `host:port` to serve the live view on (port 0: any free one).
+    pub live: Option<&'a str>,
+}
+
+/// A robot as the scene draws it this cycle.
+#[derive(Debug, Clone, Copy)]
+pub struct RobotState {
+    pub pose: Pose2,
+    /// Heard from this cycle and not given up for dead.
+    pub alive: bool,
+    /// Offered a grid to a neighbour this cycle.
+    pub sent_grid: bool,
+}
+
+/// A tree link as the scene draws it this cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkState {
+    Idle,
+    /// A grid crossed it this cycle (one of its ends sent one).
+    Carrying,
+    /// The scenario's outage holds it down.
+    Outage,
+    /// One of its ends is dead or silent.
+    Lost,
+}
+
+struct RobotChannels {
+    name: String,
+    pose: Channel<PoseInFrame>,
+    scan: Channel<LaserScan>,
+    status: Channel<NodeStatus>,
+}
+
+/// Clients that subscribed to the map since the last cycle: the map is sent once, so a client that
+/// joins later gets its own copy.
+#[derive(Default)]
+struct MapWanted(Mutex<Vec<SinkId>>);
+
+impl ServerListener for MapWanted {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        if channel.topic() == "/map"
+            && let (Some(id), Ok(mut wanted)) = (client.sink_id(), self.0.lock())
+        {
+            wanted.push(id);
+        }
+    }
+}
+
+pub struct View {
+    _ctx: Arc<Context>,
+    mcap: Option<McapWriterHandle<BufWriter<File>>>,
+    server: Option<WebSocketServerHandle>,
+    map_wanted: Arc<MapWanted>,
+    map_msg: Option<Grid>,
+    map: Channel<Grid>,
+    estimate: Channel<Grid>,
+    estimate_scaled: Channel<Grid>,
+    tf: Channel<FrameTransforms>,
+    scene: Channel<SceneUpdate>,
+    log: Channel<Log>,
+    robots: Vec<RobotChannels>,
+    radius_m: f64,
+    /// Trails are the last `TRAIL_CYCLES` poses: bounded per message, and right after a seek.
+    trails: Vec<std::collections::VecDeque<(f64, f64)>>,
+}
+
+const TRAIL_CYCLES: usize = 60;
+/// The map lies just under the estimate so the two never z-fight.
+const MAP_Z_M: f64 = -0.02;
+const RAW_ESTIMATE_Z_M: f64 = -0.01;
+
+fn fail(what: &dyn std::fmt::Display) -> MonitorError {
+    MonitorError::Recording(what.to_string())
+}
+
+pub fn nanos(t_s: f64) -> u64 {
+    (t_s.max(0.0) * 1e9).round() as u64
+}
+
+pub fn stamp(t_s: f64) -> Timestamp {
+    let ns = nanos(t_s);
+    let sec = u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX);
+    Timestamp::new_checked(sec, (ns % 1_000_000_000) as u32).unwrap_or(Timestamp::MAX)
+}
+
+fn v3(x: f64, y: f64, z: f64) -> Vector3 {
+    Vector3 { x, y, z }
+}
+
+fn yaw(heading_rad: f64) -> Quaternion {
+    let h = 0.5 * heading_rad;
+    Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z: h.sin(),
+        w: h.cos(),
+    }
+}
+
+pub fn pose(x: f64, y: f64, z: f64, heading_rad: f64) -> Pose {
+    Pose {
+        position: Some(v3(x, y, z)),
+        orientation: Some(yaw(heading_rad)),
+    }
+}
+
+fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
+    Color { r, g, b, a }
+}
+
+/// A robot's body colour: distinct hues, grey once it is lost.
+fn body_colour(i: usize, alive: bool) -> Color {
+    if !alive {
+        return rgba(0.5, 0.5, 0.5, 0.8);
+    }
+    let palette = [
+        (0.12, 0.47, 0.71),
+        (1.0, 0.5, 0.05),
+        (0.17, 0.63, 0.17),
+        (0.84, 0.15, 0.16),
+        (0.58, 0.4, 0.74),
+        (0.55, 0.34, 0.29),
+        (0.89, 0.47, 0.76),
+        (0.09, 0.75, 0.81),
+    ];
+    let (r, g, b) = palette[i % palette.len()];
+    rgba(r, g, b, 1.0)
+}
+
+fn link_colour(state: LinkState) -> Color {
+    match state {
+        LinkState::Idle => rgba(0.3, 0.7, 0.3, 0.5),
+        LinkState::Carrying => rgba(0.1, 1.0, 0.1, 1.0),
+        LinkState::Outage => rgba(0.9, 0.1, 0.1, 0.9),
+        LinkState::Lost => rgba(0.5, 0.5, 0.5, 0.6),
+    }
+}
+
+fn grid_msg(geom: &GridGeometry, t_s: f64, z_m: f64, field: &str, kind: NumericType, data: Bytes) -> Grid {
+    let cell_bytes = if kind == NumericType::Float32 { 4 } else { 1 };
+    Grid {
+        timestamp: Some(stamp(t_s)),
+        frame_id: "map".into(),
+        pose: Some(pose(geom.origin_m[0], geom.origin_m[1], z_m, 0.0)),
+        column_count: geom.width as u32,
+        cell_size: Some(Vector2 {
+            x: geom.resolution_m,
+            y: geom.resolution_m,
+        }),
+        row_stride: (geom.width * cell_bytes) as u32,
+        cell_stride: cell_bytes as u32,
+        fields: vec![PackedElementField {
+            name: field.into(),
+            offset: 0,
+            r#type: kind as i32,
+        }],
+        data,
+    }
+}
+
+fn base_link(robot: &str) -> String {
+    format!("{robot}/base_link")
+}
+
+impl View {
+    /// Opens the sinks and declares every channel; prints where the live view is served.
+    pub fn open(sinks: &ViewSinks<'_>, names: &[String], hub: &str, radius_m: f64) -> Result<Self, MonitorError> {
+        let ctx = Context::new();
+        let mcap = match sinks.record {
+            Some(path) => {
+                let file = File::create(path).map_err(|e| fail(&format!("{}: {e}", path.display())))?;
+                // No compression: lz4 and zstd bring C code. Chunks carry the index Foxglove seeks by.
+                let options = McapWriteOptions::new().compression(None).library("asn");
+                let handle = ctx
+                    .mcap_writer_with_options(options)
+                    .create(BufWriter::new(file))
+                    .map_err(|e| fail(&format!("{}: {e}", path.display())))?;
+                Some(handle)
+            }
+            None => None,
+        };
+        let map_wanted = Arc::new(MapWanted::default());
+        let server = match sinks.live {
+            Some(addr) => {
+                let (host, port) = split_addr(addr)?;
+                let handle = ctx
+                    .websocket_server()
+                    .name("asn")
+                    .bind(host, port)
+                    .capabilities([Capability::Time])
+                    .listener(map_wanted.clone())
+                    .start_blocking()
+                    .map_err(|e| fail(&format!("live view on {addr}: {e}")))?;
+                tracing::info!("live view on ws://{host}:{}", handle.port());
+                Some(handle)
+            }
+            None => None,
+        };
+        let channel = |topic: &str| ctx.channel_builder(topic);
+        let robots = names
+            .iter()
+            .map(|n| RobotChannels {
+                name: n.clone(),
+                pose: channel(&format!("/{n}/pose")).build(),
+                scan: channel(&format!("/{n}/scan")).build(),
+                status: channel(&format!("/{n}/status")).build(),
+            })
+            .collect();
+        Ok(Self {
+            map: channel("/map").build(),
+            estimate: channel(&format!("/{hub}/estimate")).build(),
+            estimate_scaled: channel(&format!("/{hub}/estimate/scaled")).build(),
+            tf: channel("/tf").build(),
+            scene: channel("/scene").build(),
+            log: channel("/log").build(),
+            robots,
+            radius_m,
+            trails: vec![std::collections::VecDeque::with_capacity(TRAIL_CYCLES); names.len()],
+            _ctx: ctx,
+            mcap,
+            server,
+            map_wanted,
+            map_msg: None,
+        })
+    }
+
+    /// The filter's map: 100 where blocked, 0 where free.
+    pub fn map(&mut self, map: &FilterMap) {
+        let cells: Vec<u8> = map.blocked().iter().map(|&b| if b { 100 } else { 0 }).collect();
+        let msg = grid_msg(&map.geom, 0.0, MAP_Z_M, "occupied", NumericType::Uint8, cells.into());
+        self.map.log_with_time(&msg, 0u64);
+        self.map_msg = Some(msg);
+    }
+
+    /// The hub's density as f32, and beside it scaled to 0–255 of its peak, which Foxglove's default
+    /// colour range shows (the f32 cells are about 5e-4).
+    pub fn estimate(&mut self, t_s: f64, grid: &DensityGrid) {
+        let cells = grid.cells();
+        let t = nanos(t_s);
+        if self.estimate.has_sinks() {
+            let bytes: Vec<u8> = cells.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let msg = grid_msg(
+                &grid.geom,
+                t_s,
+                RAW_ESTIMATE_Z_M,
+                "density",
+                NumericType::Float32,
+                bytes.into(),
+            );
+            self.estimate.log_with_time(&msg, t);
+        }
+        if self.estimate_scaled.has_sinks() {
+            let peak = cells.iter().fold(0.0f32, |m, &v| m.max(v));
+            let scale = if peak > 0.0 { 255.0 / peak } else { 0.0 };
+            let bytes: Vec<u8> = cells
+                .iter()
+                .map(|&v| (v * scale).round().clamp(0.0, 255.0) as u8)
+                .collect();
+            let msg = grid_msg(&grid.geom, t_s, 0.0, "density_scaled", NumericType::Uint8, bytes.into());
+            self.estimate_scaled.log_with_time(&msg, t);
+        }
+    }
+
+    /// A robot's pose and what it reported this cycle.
+    pub fn robot(&mut self, i: usize, t_s: f64, p: &Pose2, o: &ObservationMsg) {
+        let t = nanos(t_s);
+        let ch = &self.robots[i];
+        ch.pose.log_with_time(
+            &PoseInFrame {
+                timestamp: Some(stamp(t_s)),
+                frame_id: "map".into(),
+                pose: Some(pose(p.x_m, p.y_m, 0.0, p.heading_rad)),
+            },
+            t,
+        );
+        ch.status.log_with_time(
+            &NodeStatus {
+                pk: o.pk,
+                affinity_to_channel_min: o.affinity_to_channel_min,
+                detected: o.detected != 0,
+                messages_sent: o.messages_sent,
+                bytes_sent: o.bytes_sent,
+            },
+            t,
+        );
+        let trail = &mut self.trails[i];
+        if trail.len() == TRAIL_CYCLES {
+            trail.pop_front();
+        }
+        trail.push_back((p.x_m, p.y_m));
+    }
+
+    /// A scan in the robot's own frame, as ROS gives it; beams without a return are +inf.
+    pub fn scan(
+        &mut self,
+        i: usize,
+        t_s: f64,
+        angle_min_rad: f64,
+        angle_increment_rad: f64,
+        range_max_m: f32,
+        ranges: &[f32],
+    ) {
+        let ch = &self.robots[i];
+        if !ch.scan.has_sinks() {
+            return;
+        }
+        let end = angle_min_rad + angle_increment_rad * ranges.len().saturating_sub(1) as f64;
+        let msg = LaserScan {
+            timestamp: Some(stamp(t_s)),
+            frame_id: base_link(&ch.name),
+            pose: Some(pose(0.0, 0.0, 0.0, 0.0)),
+            start_angle: angle_min_rad,
+            end_angle: end,
+            ranges: ranges
+                .iter()
+                .map(|&r| if r >= range_max_m { f64::INFINITY } else { r as f64 })
+                .collect(),
+            intensities: Vec::new(),
+        };
+        ch.scan.log_with_time(&msg, nanos(t_s));
+    }
+
+    /// The frames, bodies, trails and radio links of this cycle.
+    pub fn scene(&mut self, t_s: f64, robots: &[RobotState], links: &[((usize, usize), LinkState)]) {
+        let t = nanos(t_s);
+        let ts = Some(stamp(t_s));
+        let transforms = robots
+            .iter()
+            .zip(&self.robots)
+            .map(|(r, ch)| FrameTransform {
+                timestamp: ts,
+                parent_frame_id: "map".into(),
+                child_frame_id: base_link(&ch.name),
+                translation: Some(v3(r.pose.x_m, r.pose.y_m, 0.0)),
+                rotation: Some(yaw(r.pose.heading_rad)),
+            })
+            .collect();
+        self.tf.log_with_time(&FrameTransforms { transforms }, t);
+        if !self.scene.has_sinks() {
+            return;
+        }
+        let mut entities = Vec::with_capacity(2 * robots.len() + 1);
+        for (i, (r, ch)) in robots.iter().zip(&self.robots).enumerate() {
+            let colour = body_colour(i, r.alive);
+            let d = 2.0 * self.radius_m;
+            entities.push(SceneEntity {
+                timestamp: ts,
+                frame_id: base_link(&ch.name),
+                id: format!("body/{}", ch.name),
+                cylinders: vec![CylinderPrimitive {
+                    pose: Some(pose(0.0, 0.0, 0.15, 0.0)),
+                    size: Some(v3(d, d, 0.3)),
+                    bottom_scale: 1.0,
+                    top_scale: 1.0,
+                    color: Some(colour),
+                }],
+                lines: vec![LinePrimitive {
+                    r#type: line_primitive::Type::LineStrip as i32,
+                    pose: Some(pose(0.0, 0.0, 0.31, 0.0)),
+                    thickness: 0.05,
+                    points: vec![Point3 { x: 0.0, y: 0.0, z: 0.0 }, Point3 { x: d, y: 0.0, z: 0.0 }],
+                    color: Some(rgba(1.0, 1.0, 1.0, 1.0)),
+                    ..Default::default()
+                }],
+                texts: vec![TextPrimitive {
+                    pose: Some(pose(0.0, 0.0, 0.6, 0.0)),
+                    billboard: true,
+                    font_size: 14.0,
+                    scale_invariant: true,
+                    color: Some(colour),
+                    text: if r.sent_grid {
+                        format!("{} ⇄", ch.name)
+                    } else {
+                        ch.name.clone()
+                    },
+                }],
+                ..Default::default()
+            });
+            entities.push(SceneEntity {
+                timestamp: ts,
+                frame_id: "map".into(),
+                id: format!("trail/{}", ch.name),
+                lines: vec![LinePrimitive {
+                    r#type: line_primitive::Type::LineStrip as i32,
+                    pose: Some(pose(0.0, 0.0, 0.02, 0.0)),
+                    thickness: 0.05,
+                    points: self.trails[i].iter().map(|&(x, y)| Point3 { x, y, z: 0.0 }).collect(),
+                    color: Some(Color { a: 0.6, ..colour }),
+                    ..Default::default()
+                }],
+                ..Default::default()
+            });
+        }
+        let at = |i: usize| {
+            let p = robots[i].pose;
+            Point3 {
+                x: p.x_m,
+                y: p.y_m,
+                z: 0.4,
+            }
+        };
+        entities.push(SceneEntity {
+            timestamp: ts,
+            frame_id: "map".into(),
+            id: "radio".into(),
+            lines: links
+                .iter()
+                .filter(|((a, b), _)| *a < robots.len() && *b < robots.len())
+                .map(|&((a, b), state)| LinePrimitive {
+                    r#type: line_primitive::Type::LineStrip as i32,
+                    thickness: if state == LinkState::Carrying { 0.08 } else { 0.04 },
+                    points: vec![at(a), at(b)],
+                    color: Some(link_colour(state)),
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        });
+        self.scene.log_with_time(
+            &SceneUpdate {
+                deletions: Vec::new(),
+                entities,
+            },
+            t,
+        );
+    }
+
+    /// A line in Foxglove's log panel.
+    pub fn log(&mut self, t_s: f64, text: &str) {
+        self.log.log_with_time(
+            &Log {
+                timestamp: Some(stamp(t_s)),
+                level: log::Level::Info as i32,
+                message: text.into(),
+                name: "monitor".into(),
+                file: String::new(),
+                line: 0,
+            },
+            nanos(t_s),
+        );
+    }
+
+    /// Closes this cycle's chunk, so it is on disk before the next cycle starts; moves the live
+    /// clients' clock and hands the map to clients that joined.
+    pub fn end_cycle(&mut self, t_s: f64) -> Result<(), MonitorError> {
+        if let Some(server) = &self.server {
+            server.broadcast_time(nanos(t_s));
+            let joined: Vec<SinkId> = self
+                .map_wanted
+                .0
+                .lock()
+                .map(|mut w| w.drain(..).collect())
+                .unwrap_or_default();
+            if let Some(msg) = &self.map_msg {
+                for sink in joined {
+                    self.map.log_to_sink(msg, Some(sink));
+                }
+            }
+        }
+        if let Some(mcap) = &self.mcap {
+            mcap.flush().map_err(|e| fail(&format!("run.mcap: {e}")))?;
+        }
+        Ok(())
+    }
+
+    /// Writes the recording's summary and index, and stops the live view.
+    pub fn finish(mut self) -> Result<(), MonitorError> {
+        if let Some(server) = self.server.take() {
+            server.stop().wait_blocking();
+        }
+        if let Some(mcap) = self.mcap.take() {
+            mcap.close().map_err(|e| fail(&format!("run.mcap: {e}")))?;
+        }
+        Ok(())
+    }
+}
+
+/// `host:port`, port 0 meaning any free one.
+fn split_addr(addr: &str) -> Result<(&str, u16), MonitorError> {
+    let bad = || {
+        fail(&format!(
+            "live view address `{addr}`: expected host:port, e.g. 127.0.0.1:8765"
+        ))
+    };
+    let (host, port) = addr.rsplit_once(':').ok_or_else(bad)?;
+    let port = port.parse::<u16>().map_err(|_| bad())?;
+    if host.is_empty() {
+        return Err(bad());
+    }
+    Ok((host.trim_start_matches('[').trim_end_matches(']'), port))
+}
