@@ -127,7 +127,10 @@ pub fn resolve_scenario(mut s: Scenario, o: &Overrides) -> Result<Scenario, User
     if let Some(img) = s.prior.image.take() {
         s.prior.image = Some(std::fs::canonicalize(&img).map_err(|e| UserError(format!("{}: {e}", img.display())))?);
     }
-    let map = asn_world::OccupancyMap::load(&s.map).map_err(input)?;
+    let (map, warnings) = asn_world::OccupancyMap::load_with_warnings(&s.map).map_err(input)?;
+    for w in warnings {
+        eprintln!("warning: {w}");
+    }
     check_against_map(&s, &map)?;
     for robot in 0..s.robots.len() {
         asn_nodes::setup::detection_model(&s, robot).map_err(input)?;

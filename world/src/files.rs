@@ -2,7 +2,7 @@
 //! (a device such as /dev/zero, a pipe) or is larger than any real one is refused before it is read.
 
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Scenario files: ten thousand robots take about 1 MB.
 pub const MAX_SCENARIO_BYTES: u64 = 16 << 20;
@@ -35,4 +35,39 @@ pub fn read_bounded(path: &Path, max: u64) -> std::io::Result<Vec<u8>> {
 /// `read_bounded` as UTF-8 text.
 pub fn read_text(path: &Path, max: u64) -> std::io::Result<String> {
     String::from_utf8(read_bounded(path, max)?).map_err(|_| std::io::Error::other("not UTF-8 text"))
+}
+
+/// A config path with a leading `~/` put under `$HOME`, as Nav2 does for a map's YAML path; any other
+/// path (`~user/`, a `~` inside), or no HOME, leaves it as written.
+pub fn expand_home(path: &Path) -> PathBuf {
+    let home = std::env::var_os("HOME").map(PathBuf::from);
+    expand_home_with(path, home.as_deref())
+}
+
+/// `expand_home` with the home folder given.
+pub fn expand_home_with(path: &Path, home: Option<&Path>) -> PathBuf {
+    match (path.strip_prefix("~"), home) {
+        (Ok(rest), Some(home)) if !rest.as_os_str().is_empty() && !home.as_os_str().is_empty() => home.join(rest),
+        _ => path.to_path_buf(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_leading_tilde_slash_is_expanded() {
+        let home = Some(Path::new("/home/u"));
+        let expand = |p: &str| expand_home_with(Path::new(p), home);
+        assert_eq!(expand("~/maps/a.yaml"), Path::new("/home/u/maps/a.yaml"));
+        for same in ["~", "~user/a.yaml", "maps/~/a.yaml", "/abs/a.yaml", "a.yaml", ""] {
+            assert_eq!(expand(same), Path::new(same), "{same}");
+        }
+        assert_eq!(expand_home_with(Path::new("~/a"), None), Path::new("~/a"));
+        assert_eq!(
+            expand_home_with(Path::new("~/a"), Some(Path::new(""))),
+            Path::new("~/a")
+        );
+    }
 }

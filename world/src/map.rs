@@ -1,9 +1,19 @@
-//! ROS map_server occupancy maps, read with Nav2's `map_io` semantics.
+//! ROS map_server occupancy maps, read as Nav2 Jazzy's `nav2_map_server/src/map_io.cpp` reads them
+//! (Jazzy 1.3.7 and later, the same in Kilted and Rolling): inclusive thresholds on an occupancy
+//! probability computed in float, colour turned to grey by Rec. 601 luma, transparent pixels unknown,
+//! graded costs in scale mode, 0..=100 as read in raw mode, and a yawed origin. Two additions: a `~/`
+//! in `image:` is expanded too, and unknown YAML keys come back as warnings.
+
+mod pixels;
+mod rotate;
+mod values;
 
 use crate::raycast::GridGeometry;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+
+pub use values::BLOCKED_FROM;
 
 /// Pixel sizes a map may have, in metres.
 pub const MIN_RESOLUTION_M: f64 = 0.001;
@@ -12,8 +22,10 @@ pub const MAX_RESOLUTION_M: f64 = 100.0;
 pub const MAX_ORIGIN_M: f64 = 1e7;
 /// Pixels a map image may have (8192 x 8192).
 pub const MAX_PIXELS: usize = 1 << 26;
+/// Cells a yawed map may have once resampled: a square turned by 45 degrees doubles its box.
+pub const MAX_ROTATED_CELLS: usize = 2 * MAX_PIXELS;
 
-/// What one map cell is, after the thresholds.
+/// What one map cell is for the search.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Cell {
     Free,
@@ -21,8 +33,7 @@ pub enum Cell {
     Unknown,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MapMode {
     Trinary,
     Scale,
@@ -43,8 +54,9 @@ fn map_err(path: &Path, problem: impl Into<String>) -> MapError {
     }
 }
 
+/// Real map files carry keys of their own (saver settings, notes), so other keys are warned about,
+/// not refused.
 #[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
 struct MapYaml {
     image: String,
     resolution: f64,
@@ -53,9 +65,21 @@ struct MapYaml {
     negate: Negate,
     occupied_thresh: f64,
     free_thresh: f64,
+    /// Read as Nav2 reads it, in any case.
     #[serde(default)]
-    mode: Option<MapMode>,
+    mode: Option<String>,
 }
+
+/// The keys `MapYaml` reads.
+const KEYS: [&str; 7] = [
+    "image",
+    "resolution",
+    "origin",
+    "negate",
+    "occupied_thresh",
+    "free_thresh",
+    "mode",
+];
 
 /// ROS writes `negate` as 0/1 or as a bool.
 #[derive(Debug, Default, Deserialize)]
@@ -67,7 +91,7 @@ enum Negate {
     Bool(bool),
 }
 
-/// An occupancy grid: row 0 is the bottom of the map (ROS convention), x grows with the column.
+/// An occupancy grid in the ROS `map` frame: row 0 is the bottom of the map, x grows with the column.
 #[derive(Debug, Clone)]
 pub struct OccupancyMap {
     pub width: usize,
@@ -76,6 +100,8 @@ pub struct OccupancyMap {
     /// World position of the lower-left corner of cell (0, 0).
     pub origin_m: [f64; 2],
     cells: Vec<Cell>,
+    /// The OccupancyGrid values where `cells` does not imply them (scale and raw modes).
+    values: Option<Vec<i8>>,
     pub source: PathBuf,
     /// Chebyshev clearance of free space, built on the first `cast_free` (the simulator's rays).
     free_clearance: std::sync::OnceLock<Vec<u16>>,
@@ -90,17 +116,44 @@ impl OccupancyMap {
             resolution_m,
             origin_m,
             cells,
+            values: None,
             source: PathBuf::new(),
             free_clearance: std::sync::OnceLock::new(),
         }
     }
 
-    /// Loads a map_server YAML and the image it names.
+    /// Loads a map_server YAML and the image it names; warnings are dropped (see `load_with_warnings`).
     pub fn load(yaml_path: &Path) -> Result<Self, MapError> {
+        Self::load_with_warnings(yaml_path).map(|(map, _)| map)
+    }
+
+    /// Loads a map_server YAML and the image it names, with a line per unknown key
+    /// (`<file>: unknown key `foo` ignored`) for the caller to show: the loader prints nothing.
+    pub fn load_with_warnings(yaml_path: &Path) -> Result<(Self, Vec<String>), MapError> {
+        let home = std::env::var_os("HOME").map(PathBuf::from);
+        Self::load_from(yaml_path, home.as_deref())
+    }
+
+    /// `load_with_warnings` with the home folder given, so that `~/` can be tested without touching HOME.
+    fn load_from(yaml_path: &Path, home: Option<&Path>) -> Result<(Self, Vec<String>), MapError> {
+        let yaml_path = &crate::files::expand_home_with(yaml_path, home);
         let text = crate::files::read_text(yaml_path, crate::files::MAX_YAML_BYTES)
             .map_err(|e| map_err(yaml_path, format!("cannot read: {e}")))?;
         let yaml: MapYaml =
             serde_norway::from_str(&text).map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
+        let keys: serde_norway::Mapping =
+            serde_norway::from_str(&text).map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
+        let warnings = keys
+            .keys()
+            .filter(|k| !k.as_str().is_some_and(|k| KEYS.contains(&k)))
+            .map(|k| {
+                let name = match k.as_str() {
+                    Some(s) => s.to_string(),
+                    None => serde_norway::to_string(k).unwrap_or_default().trim().to_string(),
+                };
+                format!("{}: unknown key `{name}` ignored", yaml_path.display())
+            })
+            .collect();
         let resolution = yaml.resolution;
         if !(MIN_RESOLUTION_M..=MAX_RESOLUTION_M).contains(&resolution) {
             return Err(map_err(
@@ -114,12 +167,6 @@ impl OccupancyMap {
             return Err(map_err(
                 yaml_path,
                 format!("field `origin` must be [x, y, yaw] with three numbers of at most {MAX_ORIGIN_M} in size"),
-            ));
-        }
-        if yaml.origin[2] != 0.0 {
-            return Err(map_err(
-                yaml_path,
-                "field `origin`: a non-zero yaw (rotated map) is not supported",
             ));
         }
         let (occ_t, free_t) = (yaml.occupied_thresh, yaml.free_thresh);
@@ -145,43 +192,91 @@ impl OccupancyMap {
                 return Err(map_err(yaml_path, format!("field `negate` must be 0 or 1, got {v}")));
             }
         };
+        let mode = match yaml.mode.as_deref().map(str::to_lowercase).as_deref() {
+            None | Some("trinary") => MapMode::Trinary,
+            Some("scale") => MapMode::Scale,
+            Some("raw") => MapMode::Raw,
+            Some(_) => {
+                let got = yaml.mode.unwrap_or_default();
+                return Err(map_err(
+                    yaml_path,
+                    format!("field `mode` must be trinary, scale or raw, got `{got}`"),
+                ));
+            }
+        };
+        if yaml.image.is_empty() {
+            return Err(map_err(yaml_path, "field `image` is empty"));
+        }
         let image_path = {
-            let p = PathBuf::from(&yaml.image);
+            let p = crate::files::expand_home_with(Path::new(&yaml.image), home);
             if p.is_absolute() {
                 p
             } else {
                 yaml_path.parent().unwrap_or(Path::new(".")).join(p)
             }
         };
-        let pixels = read_image(&image_path)?;
-        let thresholds = Thresholds {
+        let pixels = pixels::read_image(&image_path)?;
+        let rules = values::Rules {
             negate,
             occupied: occ_t,
             free: free_t,
-            mode: yaml.mode.unwrap_or(MapMode::Trinary),
+            mode,
         };
-        let (w, h) = (pixels.width, pixels.height);
-        let mut cells = vec![Cell::Unknown; w * h];
+        let (mut w, mut h) = (pixels.width, pixels.height);
+        let mut grid = vec![values::UNKNOWN; w * h];
         for img_row in 0..h {
-            let grid_row = h - 1 - img_row;
+            let row = h - 1 - img_row;
             for col in 0..w {
-                let px = pixels.at(col, img_row);
-                cells[grid_row * w + col] = thresholds.classify(px);
+                grid[row * w + col] = rules.value(pixels.at(col, img_row));
             }
         }
-        Ok(Self {
+        drop(pixels);
+        let mut origin_m = [yaml.origin[0], yaml.origin[1]];
+        let yaw = yaml.origin[2];
+        if yaw != 0.0 {
+            let src = rotate::Source {
+                cells: &grid,
+                width: w,
+                height: h,
+                resolution_m: resolution,
+            };
+            let turned =
+                rotate::resample(&src, origin_m, yaw, values::UNKNOWN, MAX_ROTATED_CELLS).ok_or_else(|| {
+                    map_err(
+                        yaml_path,
+                        format!("field `origin`: turned by its yaw the map needs more than {MAX_ROTATED_CELLS} cells"),
+                    )
+                })?;
+            (w, h, origin_m, grid) = (turned.width, turned.height, turned.origin_m, turned.cells);
+        }
+        let cells = grid.iter().map(|&v| values::cell_of(v)).collect();
+        // Trinary values are implied by the cells.
+        let values = (mode != MapMode::Trinary).then_some(grid);
+        let map = Self {
             width: w,
             height: h,
             resolution_m: resolution,
-            origin_m: [yaml.origin[0], yaml.origin[1]],
+            origin_m,
             cells,
+            values,
             source: yaml_path.to_path_buf(),
             free_clearance: std::sync::OnceLock::new(),
-        })
+        };
+        Ok((map, warnings))
     }
 
     pub fn cell(&self, col: usize, row: usize) -> Cell {
         self.cells[row * self.width + col]
+    }
+
+    /// The ROS OccupancyGrid value of a cell: -1 unknown, 0 free .. 100 occupied. In scale mode the
+    /// graded costs between; `cell` calls one `BLOCKED_FROM` or more Occupied, less Free.
+    pub fn occupancy(&self, col: usize, row: usize) -> i8 {
+        let i = row * self.width + col;
+        match &self.values {
+            Some(v) => v[i],
+            None => values::value_of(self.cells[i]),
+        }
     }
 
     pub fn geometry(&self) -> GridGeometry {
@@ -280,188 +375,6 @@ impl OccupancyMap {
     }
 }
 
-struct Thresholds {
-    negate: bool,
-    occupied: f64,
-    free: f64,
-    mode: MapMode,
-}
-
-impl Thresholds {
-    fn classify(&self, px: Pixel) -> Cell {
-        if self.mode == MapMode::Raw {
-            let v = px.value as f64;
-            return match px.value {
-                0..=100 if v / 100.0 > self.occupied => Cell::Occupied,
-                0..=100 if v / 100.0 < self.free => Cell::Free,
-                _ => Cell::Unknown,
-            };
-        }
-        if self.mode == MapMode::Scale && px.alpha < 1.0 {
-            return Cell::Unknown;
-        }
-        let shade = match self.mode {
-            MapMode::Trinary => px.shade_with_alpha,
-            _ => px.shade,
-        };
-        let occ = if self.negate { shade } else { 1.0 - shade };
-        if occ > self.occupied {
-            Cell::Occupied
-        } else if occ < self.free {
-            Cell::Free
-        } else {
-            Cell::Unknown
-        }
-    }
-}
-
-#[derive(Clone, Copy)]
-struct Pixel {
-    /// Mean of the colour channels in [0, 1].
-    shade: f64,
-    /// Mean of the colour channels and alpha, as Nav2's trinary mode takes it.
-    shade_with_alpha: f64,
-    alpha: f64,
-    /// The first channel's raw value (raw mode).
-    value: u16,
-}
-
-/// The decoded image; pixels are interpreted one at a time, so a large map is held only once (a
-/// greyscale map, the usual kind, in its own 8 bits).
-struct Pixels {
-    width: usize,
-    height: usize,
-    data: PixelData,
-}
-
-enum PixelData {
-    Grey8(image::GrayImage),
-    Rgba16 {
-        rgba: image::ImageBuffer<image::Rgba<u16>, Vec<u16>>,
-        has_alpha: bool,
-    },
-}
-
-impl Pixels {
-    fn at(&self, col: usize, row: usize) -> Pixel {
-        let (c, r) = (col as u32, row as u32);
-        // 8 bits widen to 16 as the image crate does (x 257), so both paths agree exactly.
-        let (raw, has_alpha) = match &self.data {
-            PixelData::Grey8(g) => {
-                let v = g.get_pixel(c, r).0[0] as u16 * 257;
-                ([v, v, v, u16::MAX], false)
-            }
-            PixelData::Rgba16 { rgba, has_alpha } => (rgba.get_pixel(c, r).0, *has_alpha),
-        };
-        let [r, g, b, a] = raw.map(|v| v as f64 / 65535.0);
-        let shade = (r + g + b) / 3.0;
-        Pixel {
-            shade,
-            shade_with_alpha: if has_alpha { (r + g + b + a) / 4.0 } else { shade },
-            alpha: a,
-            value: (raw[0] as u32 * 255 / 65535) as u16,
-        }
-    }
-}
-
-fn read_image(path: &Path) -> Result<Pixels, MapError> {
-    let bytes = crate::files::read_bounded(path, crate::files::MAX_IMAGE_BYTES)
-        .map_err(|e| map_err(path, format!("cannot read map image: {e}")))?;
-    if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
-        check_pgm_size(path, &bytes)?;
-    } else if !bytes.starts_with(b"\x89PNG") {
-        return Err(map_err(path, "not a PGM (P5/P2) or PNG image: wrong magic number"));
-    }
-    let img = image::load_from_memory(&bytes).map_err(|e| map_err(path, format!("cannot decode map image: {e}")))?;
-    let (width, height) = (img.width() as usize, img.height() as usize);
-    if width == 0 || height == 0 {
-        return Err(map_err(path, "map image is empty"));
-    }
-    if width * height > MAX_PIXELS {
-        return Err(map_err(
-            path,
-            format!("map image has {width} x {height} pixels; at most {MAX_PIXELS} are allowed"),
-        ));
-    }
-    let data = match img {
-        image::DynamicImage::ImageLuma8(g) => PixelData::Grey8(g),
-        other => PixelData::Rgba16 {
-            has_alpha: other.color().has_alpha(),
-            rgba: other.to_rgba16(),
-        },
-    };
-    Ok(Pixels { width, height, data })
-}
-
-/// The decoder tolerates trailing bytes; ROS maps should not have them, so a size that disagrees with
-/// the header is reported rather than silently cropped.
-fn check_pgm_size(path: &Path, bytes: &[u8]) -> Result<(), MapError> {
-    let mut fields = Vec::new();
-    let mut i = 0;
-    while fields.len() < 4 && i < bytes.len() {
-        match bytes[i] {
-            b'#' => {
-                while i < bytes.len() && bytes[i] != b'\n' {
-                    i += 1;
-                }
-            }
-            c if c.is_ascii_whitespace() => i += 1,
-            _ => {
-                let start = i;
-                while i < bytes.len() && !bytes[i].is_ascii_whitespace() && bytes[i] != b'#' {
-                    i += 1;
-                }
-                fields.push(&bytes[start..i]);
-            }
-        }
-    }
-    if fields.len() < 4 {
-        return Err(map_err(path, "PGM header is truncated"));
-    }
-    let num = |f: &[u8], what: &str| -> Result<usize, MapError> {
-        std::str::from_utf8(f)
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .ok_or_else(|| map_err(path, format!("PGM header: bad {what}")))
-    };
-    let (w, h, maxval) = (
-        num(fields[1], "width")?,
-        num(fields[2], "height")?,
-        num(fields[3], "maxval")?,
-    );
-    if fields[0] == b"P5" {
-        let data_len = bytes.len().saturating_sub(i + 1);
-        let expected = w * h * if maxval > 255 { 2 } else { 1 };
-        if data_len < expected {
-            return Err(map_err(
-                path,
-                format!("truncated pixel data: header says {w}x{h} ({expected} bytes), file has {data_len}"),
-            ));
-        }
-        if data_len > expected {
-            return Err(map_err(
-                path,
-                format!("image size disagrees with its header: {w}x{h} needs {expected} bytes, file has {data_len}"),
-            ));
-        }
-    } else {
-        let values = bytes[i..]
-            .split(|c| c.is_ascii_whitespace())
-            .filter(|t| !t.is_empty())
-            .count();
-        if values != w * h {
-            return Err(map_err(
-                path,
-                format!(
-                    "image size disagrees with its header: {w}x{h} needs {} values, file has {values}",
-                    w * h
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
-
 /// Writes a trinary map as a P5 PGM plus its YAML (free 254, occupied 0, unknown 205, as ROS savers do).
 pub fn save_pgm_map(map: &OccupancyMap, yaml_path: &Path) -> std::io::Result<()> {
     let pgm_path = yaml_path.with_extension("pgm");
@@ -490,6 +403,41 @@ pub fn save_pgm_map(map: &OccupancyMap, yaml_path: &Path) -> std::io::Result<()>
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    #[test]
+    fn tilde_in_the_yaml_path_and_in_image_is_the_home_folder() {
+        let home = std::env::temp_dir().join(format!("asn-map-home-{}", std::process::id()));
+        let maps = home.join("maps");
+        std::fs::create_dir_all(&maps).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(maps.join("m.pgm"), b"P5\n2 1\n255\n\x00\xfe").unwrap_or_else(|e| panic!("{e}"));
+        let yaml = |image: &str| {
+            let text = format!(
+                "image: {image}\nresolution: 0.1\norigin: [0, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.25\n"
+            );
+            std::fs::write(maps.join("m.yaml"), text).unwrap_or_else(|e| panic!("{e}"));
+        };
+        let given = Path::new("~/maps/m.yaml");
+        // Relative to the expanded YAML's folder, and `~/` in `image:` itself.
+        let mut loaded = Vec::new();
+        for image in ["m.pgm", "~/maps/m.pgm"] {
+            yaml(image);
+            loaded.push(OccupancyMap::load_from(given, Some(&home)).map(|(m, _)| (m.cells().to_vec(), m.source)));
+        }
+        // Without a home the path stays as written, and the error names it.
+        let unexpanded = OccupancyMap::load_from(given, None)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        let _ = std::fs::remove_dir_all(&home);
+        for got in loaded {
+            let (cells, source) = got.unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(cells, [Cell::Occupied, Cell::Free]);
+            assert_eq!(source, maps.join("m.yaml"));
+        }
+        assert!(unexpanded.starts_with("~/maps/m.yaml: cannot read"), "{unexpanded}");
+    }
+
     #[test]
     fn disc_check_answers_as_the_cell_by_cell_check_does() {
         let map = crate::acfr::draw();

@@ -581,7 +581,8 @@ pub struct ScenarioError {
 }
 
 impl Scenario {
-    /// Reads a scenario; `map` and `prior.image` become paths relative to the current directory.
+    /// Reads a scenario; `map` and `prior.image` become paths relative to the current directory (a map
+    /// path's leading `~/` the home folder, as for map YAMLs).
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let e = |problem: Problem| ScenarioError {
             path: path.to_path_buf(),
@@ -591,6 +592,7 @@ impl Scenario {
         let mut s: Scenario =
             toml::from_str(&text).map_err(|err| e(Problem::Parse(err.to_string().trim().replace('\n', " "))))?;
         let dir = path.parent().unwrap_or(Path::new("."));
+        s.map = crate::files::expand_home(&s.map);
         if s.map.is_relative() {
             s.map = dir.join(&s.map);
         }
@@ -862,6 +864,24 @@ mod tests {
             break_it(&mut s);
             let err = s.validate().err().map(|e| e.to_string()).unwrap_or_default();
             assert!(err.contains(field), "{field}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_map_path_under_home_is_expanded() {
+        let dir = std::env::temp_dir().join(format!("asn-scenario-home-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/acfr.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let text = text.replace("map = \"maps/acfr.yaml\"", "map = \"~/maps/acfr.yaml\"");
+        std::fs::write(dir.join("s.toml"), text).unwrap_or_else(|e| panic!("{e}"));
+        let s = Scenario::load(&dir.join("s.toml"));
+        let _ = std::fs::remove_dir_all(&dir);
+        let s = s.unwrap_or_else(|e| panic!("{e}"));
+        // The map is not read here, so nothing needs to exist under the real home.
+        match std::env::var_os("HOME").filter(|h| !h.is_empty()) {
+            Some(home) => assert_eq!(s.map, Path::new(&home).join("maps/acfr.yaml")),
+            None => assert_eq!(s.map, dir.join("~/maps/acfr.yaml")),
         }
     }
 

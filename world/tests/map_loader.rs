@@ -60,13 +60,13 @@ fn depot_map_loads_with_ros_meaning() {
         return;
     }
     let m = OccupancyMap::load(&yaml).unwrap_or_else(|e| panic!("{e}"));
-    // Count from the raw bytes with ROS's rule, independently of the loader.
+    // Count from the raw bytes with Nav2's rule (inclusive, in float), independently of the loader.
     let bytes = std::fs::read(yaml.with_file_name("depot.pgm")).unwrap_or_else(|e| panic!("{e}"));
     let (w, h) = (604usize, 307usize);
     let data = &bytes[bytes.len() - w * h..];
-    let occ = |v: u8| 1.0 - v as f64 / 255.0;
-    let free = data.iter().filter(|&&v| occ(v) < 0.25).count();
-    let occupied = data.iter().filter(|&&v| occ(v) > 0.65).count();
+    let occ = |v: u8| 1.0 - f32::from(v) / 255.0;
+    let free = data.iter().filter(|&&v| occ(v) <= 0.25).count();
+    let occupied = data.iter().filter(|&&v| occ(v) >= 0.65).count();
     assert_eq!((m.width, m.height), (w, h));
     assert_eq!(m.count(Cell::Free), free);
     assert_eq!(m.count(Cell::Occupied), occupied);
