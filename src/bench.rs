@@ -40,7 +40,8 @@ pub enum BenchCommand {
 
 #[derive(Args)]
 pub struct TransportArgs {
-    #[arg(long)]
+    /// Also write the figures as JSON to this file (they always go to stdout).
+    #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Grids per measurement (1 to 1,000,000).
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
@@ -69,9 +70,13 @@ fn seconds(v: &str) -> Result<f64, String> {
 /// The receiving side, run as `asn bench-peer KIND MODE ARG`.
 #[derive(Args)]
 pub struct PeerArgs {
+    /// The transport measured: asn, iceoryx2, tcp or zenoh.
     pub kind: String,
+    /// polled or woken.
     pub mode: String,
+    /// Where to meet the sender: a service name or an address.
     pub arg: String,
+    /// Grids to receive.
     pub messages: usize,
 }
 

@@ -31,9 +31,10 @@ pub struct AllArgs {
     /// Seconds of each scaling run.
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
-    /// Least distance between robots' start positions in the scaling runs, in metres.
-    #[arg(long, default_value_t = 0.6)]
-    pub spacing: f64,
+    /// Least distance between robots' start positions in the scaling runs, in metres (default:
+    /// what `asn stress` picks for each N).
+    #[arg(long, value_name = "M")]
+    pub spacing: Option<f64>,
     /// Rates tried with 3 nodes (each 10 s).
     #[arg(long, value_delimiter = ',', default_value = "10,50,100,200,400")]
     pub rates: Vec<f64>,
@@ -42,10 +43,32 @@ pub struct AllArgs {
     pub lateness_s: f64,
 }
 
+/// Where `bench all` is: steps done of all, and since when.
+struct Progress {
+    done: usize,
+    total: usize,
+    began: Instant,
+}
+
+impl Progress {
+    /// Says which step starts and, from the steps so far, about how long the rest takes.
+    fn step(&mut self, what: &str) {
+        self.done += 1;
+        let left = match self.done {
+            1 => String::new(),
+            k => {
+                let per_step = self.began.elapsed().as_secs_f64() / (k - 1) as f64;
+                format!(", about {:.0} min left", per_step * (self.total + 1 - k) as f64 / 60.0)
+            }
+        };
+        tracing::info!("bench all: step {} of {}{left}: asn {what}", self.done, self.total);
+    }
+}
+
 /// Runs this program with `args`; Ok(wall seconds) when it exited 0, else its last error line.
-fn child(args: &[String]) -> Result<f64, String> {
+fn child(progress: &mut Progress, args: &[String]) -> Result<f64, String> {
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    asn_runtime::errln!("asn bench all: asn {}", args.join(" "));
+    progress.step(&args.join(" "));
     let t0 = Instant::now();
     let out = Command::new(exe).args(args).output().map_err(|e| e.to_string())?;
     let wall = t0.elapsed().as_secs_f64();
@@ -153,8 +176,16 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
     // Transport: asn vs raw iceoryx2 vs TCP loopback.
     let tr = p("transport.json");
     let lat = a.lateness_s.to_string();
-    let t = child(&["bench", "transport", "--out", &tr, "--lateness-s", &lat].map(String::from))
-        .and_then(|_| read::<TransportReport>(Path::new(&tr)));
+    let mut progress = Progress {
+        done: 0,
+        total: 2 + a.nodes.len() + a.rates.len(),
+        began: Instant::now(),
+    };
+    let t = child(
+        &mut progress,
+        &["bench", "transport", "--out", &tr, "--lateness-s", &lat].map(String::from),
+    )
+    .and_then(|_| read::<TransportReport>(Path::new(&tr)));
     md.push(
         "| transport, 89.6 KB grid | polled p50 / p99 / max (µs) | woken p50 / p99 / max (µs) | CPU per grid |".into(),
     );
@@ -183,8 +214,11 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
 
     // The paper's scenario in lockstep: speed and stage costs.
     let run_dir = p("run");
-    let r = child(&["run", "configs/acfr.toml", "--out", &run_dir].map(String::from))
-        .and_then(|wall| Ok((wall, read::<Summary>(&Path::new(&run_dir).join("summary.json"))?)));
+    let r = child(
+        &mut progress,
+        &["run", "configs/acfr.toml", "--out", &run_dir].map(String::from),
+    )
+    .and_then(|wall| Ok((wall, read::<Summary>(&Path::new(&run_dir).join("summary.json"))?)));
     md.push(String::new());
     match r {
         Ok((wall, s)) => {
@@ -224,20 +258,15 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
         ]
         .map(String::from)
         .to_vec();
-        args.extend(
-            [
-                "--grid-res",
-                &a.grid_res.to_string(),
-                "--spacing",
-                &a.spacing.to_string(),
-            ]
-            .map(String::from),
-        );
+        args.extend(["--grid-res".to_string(), a.grid_res.to_string()]);
+        if let Some(sp) = a.spacing {
+            args.extend(["--spacing".to_string(), sp.to_string()]);
+        }
         args.extend(["--out".to_string(), dir.clone()]);
         if let Some(m) = &a.map {
             args.extend(["--map".to_string(), m.display().to_string()]);
         }
-        match child(&args).and_then(|_| read::<StressReport>(&Path::new(&dir).join("stress.json"))) {
+        match child(&mut progress, &args).and_then(|_| read::<StressReport>(&Path::new(&dir).join("stress.json"))) {
             Ok(s) => {
                 let c = &s.cycle_ms;
                 md.push(format!(
@@ -294,7 +323,7 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
             &dir,
         ]
         .map(String::from);
-        let s = child(&args)
+        let s = child(&mut progress, &args)
             .and_then(|_| read::<StressReport>(&Path::new(&dir).join("stress.json")))
             .ok();
         let misses = s.as_ref().map(|s| s.deadline_misses);

@@ -22,7 +22,8 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "asn",
     version,
-    about = "Decentralized coordinated search over iceoryx2 shared memory"
+    about = "Decentralized coordinated search over iceoryx2 shared memory",
+    after_help = "Plumbing, started by `asn run` and usable by hand: `asn sim`, `asn node`, `asn monitor` (each has --help)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -48,13 +49,18 @@ const OWN_CRATES: [&str; 7] = [
 
 static VERBOSITY: std::sync::OnceLock<asn_runtime::log::Verbosity> = std::sync::OnceLock::new();
 
-/// The flags that give a child process this process's verbosity.
+/// The flags that give a launched child this process's verbosity. A quiet launcher's children
+/// still log normally: their log files keep every line, and the launcher keeps them off the terminal.
 pub fn verbosity_args() -> Vec<std::ffi::OsString> {
     match VERBOSITY.get().copied().unwrap_or(0) {
-        0 => Vec::new(),
-        v if v < 0 => vec!["-q".into()],
+        v if v <= 0 => Vec::new(),
         v => vec![format!("-{}", "v".repeat(v as usize)).into()],
     }
+}
+
+/// `-q`: only warnings and errors on the terminal.
+pub fn quiet() -> bool {
+    VERBOSITY.get().is_some_and(|v| *v < 0)
 }
 
 #[derive(Subcommand)]
@@ -63,12 +69,16 @@ enum Command {
     Run(run::RunArgs),
     /// Stress test: N node processes at a fixed rate on the wall clock; writes stress.json.
     Stress(stress::StressArgs),
+    /// Compare planners: scenarios x seeds in parallel, resumable; writes eval.md, eval.csv, pictures.
     Eval(eval::EvalArgs),
     /// The simulator alone, for nodes started by hand (`asn node`) on another terminal.
+    #[command(hide = true)]
     Sim(roles::RoleArgs),
     /// One search node (a robot's onboard process).
+    #[command(hide = true)]
     Node(roles::NodeArgs),
     /// The monitor: a centralized reference filter over every node's observations; writes the outputs.
+    #[command(hide = true)]
     Monitor(roles::RoleArgs),
     /// Benchmarks: `asn bench transport [--out FILE]`, `asn bench all [--out DIR]`.
     Bench {
@@ -83,7 +93,8 @@ enum Command {
     Map {
         /// Which map: `acfr` or `office`.
         name: String,
-        #[arg(long, default_value = "configs/maps/acfr.yaml")]
+        /// The map's YAML; its PGM is written beside it.
+        #[arg(long, default_value = "configs/maps/acfr.yaml", value_name = "FILE.yaml")]
         out: PathBuf,
         #[command(flatten)]
         office: OfficeArgs,
@@ -209,4 +220,51 @@ fn write_map(name: &str, out: &std::path::Path, o: &OfficeArgs) -> Result<u8, Fa
     asn_world::map::save_pgm_map(&map, out).map_err(|e| UserError(format!("{}: {e}", out.display())))?;
     asn_runtime::outln!("wrote {} and its .pgm", out.display());
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    /// Every option and argument of every command, hidden plumbing included, says what it is.
+    fn undocumented(cmd: &clap::Command, path: &str, out: &mut Vec<String>) {
+        let path = format!("{path} {}", cmd.get_name());
+        if cmd.get_about().is_none() && path != " asn" {
+            out.push(format!("{path}: the command"));
+        }
+        for arg in cmd.get_arguments() {
+            let id = arg.get_id().as_str();
+            if id == "help" || id == "version" {
+                continue;
+            }
+            if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                out.push(format!("{path}: {id}"));
+            }
+        }
+        for sub in cmd.get_subcommands() {
+            if sub.get_name() != "help" {
+                undocumented(sub, &path, out);
+            }
+        }
+    }
+
+    #[test]
+    fn every_option_of_every_command_has_help_text() {
+        let mut missing = Vec::new();
+        undocumented(&Cli::command(), "", &mut missing);
+        assert!(missing.is_empty(), "no help text: {missing:#?}");
+    }
+
+    #[test]
+    fn the_child_processes_are_kept_out_of_the_top_level_help() {
+        let help = Cli::command().render_help().to_string();
+        for child in ["sim", "node", "monitor", "bench-peer"] {
+            assert!(
+                !help.lines().any(|l| l.trim_start().starts_with(&format!("{child} "))),
+                "{help}"
+            );
+        }
+        assert!(help.contains("Plumbing"), "{help}");
+    }
 }

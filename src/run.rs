@@ -129,7 +129,7 @@ pub fn resolve_scenario(mut s: Scenario, o: &Overrides) -> Result<Scenario, User
     }
     let (map, warnings) = asn_world::OccupancyMap::load_with_warnings(&s.map).map_err(input)?;
     for w in warnings {
-        eprintln!("warning: {w}");
+        tracing::warn!("{w}");
     }
     check_against_map(&s, &map)?;
     for robot in 0..s.robots.len() {
@@ -522,6 +522,7 @@ pub fn launch(
         domain: &prepared.domain,
         blob: Some(&prepared.blob),
         log_dir: Some(&out.join("logs")),
+        quiet: crate::quiet(),
     };
     asn_runtime::launcher::run(&specs, &opts, || {}).map_err(|e| {
         if stop_requested() {

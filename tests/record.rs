@@ -151,6 +151,34 @@ fn a_recorded_run_is_an_indexed_protobuf_mcap_with_every_cycle_of_every_robot() 
     assert!((status.pk - pk).abs() < 1e-9, "{} against {pk}", status.pk);
     assert!(status.affinity_to_channel_min <= 0.0);
     assert!(!status.detected);
+    // The layout in docs/ shows only channels the recording has.
+    let layout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/foxglove-layout.json");
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&layout).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
+    let panels = &layout["configById"];
+    let mut named: Vec<String> = panels["3D!asn"]["topics"]
+        .as_object()
+        .map(|t| t.keys().cloned().collect())
+        .unwrap_or_default();
+    for path in panels["Plot!pk"]["paths"].as_array().into_iter().flatten() {
+        named.push(
+            path["value"]
+                .as_str()
+                .unwrap_or_default()
+                .split('.')
+                .next()
+                .unwrap_or_default()
+                .into(),
+        );
+    }
+    named.push(panels["Table!status"]["topicPath"].as_str().unwrap_or_default().into());
+    assert!(named.len() > 8, "{named:?}");
+    for topic in &named {
+        assert!(
+            count.contains_key(topic),
+            "the layout names {topic}, which the recording lacks"
+        );
+    }
     assert_no_children_left(&dir);
 }
 

@@ -150,6 +150,7 @@ fn launch() {
         domain: &domain,
         blob: None,
         log_dir: None,
+        quiet: false,
     };
     let report = asn_runtime::launcher::run(&specs, &opts, || {}).unwrap_or_else(|e| panic!("{e}"));
     std::process::exit(report.exit_code());

@@ -63,6 +63,9 @@ pub struct LaunchOptions<'a> {
     pub blob: Option<&'a SharedBlob>,
     /// Where each child's lines are also kept, as `<name>.log` (appended to across restarts).
     pub log_dir: Option<&'a std::path::Path>,
+    /// Only the children's stderr (warnings and errors) reaches the terminal; their log files
+    /// still get every line.
+    pub quiet: bool,
 }
 
 /// A child's log file, written by the threads that read its stdout and stderr.
@@ -194,6 +197,7 @@ fn forward(
     to_stderr: bool,
     last_error: std::sync::Arc<std::sync::Mutex<Option<String>>>,
     log: Option<LogFile>,
+    quiet: bool,
 ) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new().name(format!("log-{name}")).spawn(move || {
         for line in BufReader::new(reader).lines().map_while(Result::ok) {
@@ -210,6 +214,9 @@ fn forward(
                 *last = Some(e.to_string());
             }
             // A closed terminal or pipe (`asn run | head`) must not end the run: lines are dropped.
+            if quiet && !to_stderr {
+                continue;
+            }
             if to_stderr {
                 let _ = writeln!(std::io::stderr().lock(), "[{name}] {line}");
             } else {
@@ -287,11 +294,18 @@ fn spawn(spec: &ChildSpec, opts: &LaunchOptions, restarts: u32) -> std::io::Resu
         None => None,
     };
     if let Some(out) = child.stdout.take() {
-        let pipe = forward(spec.name.clone(), out, false, last_error.clone(), log.clone());
+        let pipe = forward(
+            spec.name.clone(),
+            out,
+            false,
+            last_error.clone(),
+            log.clone(),
+            opts.quiet,
+        );
         forward_or_kill(pipe, &mut child)?;
     }
     if let Some(err) = child.stderr.take() {
-        let pipe = forward(spec.name.clone(), err, true, last_error.clone(), log);
+        let pipe = forward(spec.name.clone(), err, true, last_error.clone(), log, opts.quiet);
         forward_or_kill(pipe, &mut child)?;
     }
     Ok(Running {
