@@ -51,10 +51,10 @@ pub fn of(s: &Scenario, robots: usize, monitor: bool) -> Result<Needs, UserError
         + 50e6;
     Ok(Needs {
         processes: children as u64 + 1,
-        // The launcher: its own thread and two log readers per child; each child: its cycle thread
-        // and its watchdog.
+        // The launcher: its own thread and two log readers per child (and two pipes and a log file
+        // open per child); each child: its cycle thread and its watchdog.
         threads: (1.0 + 2.0 * children + 2.0 * children) as u64 + 16,
-        launcher_fds: (2.0 * children) as u64 + 64,
+        launcher_fds: (3.0 * children) as u64 + 64,
         memory_bytes: memory as u64,
         shm_bytes: shm as u64,
     })

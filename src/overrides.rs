@@ -265,8 +265,10 @@ fn lattice_points(map: &OccupancyMap, radius_m: f64, spacing_m: f64) -> Option<V
 /// a lattice's density), else just enough for the lattice. None: they do not fit at all.
 pub fn spacing_that_fits(map: &OccupancyMap, radius_m: f64, n: usize) -> Option<f64> {
     let least = 2.0 * radius_m + 0.02;
-    let steps = ((1.0 - least) / 0.05).floor().max(0.0) as usize;
-    let candidates: Vec<f64> = (0..=steps).map(|k| 1.0 - 0.05 * k as f64).chain([least]).collect();
+    // A body wider than 1 m starts from its own width.
+    let widest = least.max(1.0);
+    let steps = ((widest - least) / 0.05).floor() as usize;
+    let candidates: Vec<f64> = (0..=steps).map(|k| widest - 0.05 * k as f64).chain([least]).collect();
     let room = |d: f64| lattice_points(map, radius_m, d).map_or(0, |p| p.len());
     let rooms: Vec<(f64, usize)> = candidates.iter().map(|&d| (d, room(d))).collect();
     rooms

@@ -63,11 +63,17 @@ pub enum LinkState {
     Lost,
 }
 
+/// A robot's channels and the messages they carry, kept from cycle to cycle: after the first
+/// cycle, filling them in allocates nothing.
 struct RobotChannels {
     name: String,
     pose: Channel<PoseInFrame>,
     scan: Channel<LaserScan>,
     status: Channel<NodeStatus>,
+    pose_msg: PoseInFrame,
+    scan_msg: LaserScan,
+    /// Where it was over the last cycles, drawn as its trail.
+    trail_points: std::collections::VecDeque<(f64, f64)>,
 }
 
 /// Clients that subscribed to the map since the last cycle: the map is sent once, so a client that
@@ -98,11 +104,15 @@ pub struct View {
     scene: Channel<SceneUpdate>,
     log: Channel<Log>,
     robots: Vec<RobotChannels>,
-    radius_m: f64,
-    /// Trails are the last `TRAIL_CYCLES` poses: bounded per message, and right after a seek.
-    trails: Vec<std::collections::VecDeque<(f64, f64)>>,
+    tf_msg: FrameTransforms,
+    scene_msg: SceneUpdate,
+    /// The estimate's bytes, reused once the last message's copy is gone.
+    bytes: foxglove::bytes::BytesMut,
+    estimate_msg: Option<Grid>,
+    scaled_msg: Option<Grid>,
 }
 
+/// Trails are the last this many poses: bounded per message, and right after a seek.
 const TRAIL_CYCLES: usize = 60;
 /// The map lies just under the estimate so the two never z-fight.
 const MAP_Z_M: f64 = -0.02;
@@ -201,6 +211,55 @@ fn base_link(robot: &str) -> String {
     format!("{robot}/base_link")
 }
 
+/// A robot's trail in the map frame, its points filled in every cycle.
+fn trail_entity(name: &str) -> SceneEntity {
+    SceneEntity {
+        frame_id: "map".into(),
+        id: format!("trail/{name}"),
+        lines: vec![LinePrimitive {
+            r#type: line_primitive::Type::LineStrip as i32,
+            pose: Some(pose(0.0, 0.0, 0.02, 0.0)),
+            thickness: 0.05,
+            points: Vec::with_capacity(TRAIL_CYCLES),
+            ..Default::default()
+        }],
+        ..Default::default()
+    }
+}
+
+/// A robot's body in its own frame: a cylinder, a heading line and its name above it.
+fn body_entity(name: &str, i: usize, d: f64) -> SceneEntity {
+    let colour = body_colour(i, true);
+    SceneEntity {
+        frame_id: base_link(name),
+        id: format!("body/{name}"),
+        cylinders: vec![CylinderPrimitive {
+            pose: Some(pose(0.0, 0.0, 0.15, 0.0)),
+            size: Some(v3(d, d, 0.3)),
+            bottom_scale: 1.0,
+            top_scale: 1.0,
+            color: Some(colour),
+        }],
+        lines: vec![LinePrimitive {
+            r#type: line_primitive::Type::LineStrip as i32,
+            pose: Some(pose(0.0, 0.0, 0.31, 0.0)),
+            thickness: 0.05,
+            points: vec![Point3 { x: 0.0, y: 0.0, z: 0.0 }, Point3 { x: d, y: 0.0, z: 0.0 }],
+            color: Some(rgba(1.0, 1.0, 1.0, 1.0)),
+            ..Default::default()
+        }],
+        texts: vec![TextPrimitive {
+            pose: Some(pose(0.0, 0.0, 0.6, 0.0)),
+            billboard: true,
+            font_size: 14.0,
+            scale_invariant: true,
+            color: Some(colour),
+            text: String::with_capacity(name.len() + 4),
+        }],
+        ..Default::default()
+    }
+}
+
 impl View {
     /// Opens the sinks and declares every channel; prints where the live view is served.
     pub fn open(sinks: &ViewSinks<'_>, names: &[String], hub: &str, radius_m: f64) -> Result<Self, MonitorError> {
@@ -230,21 +289,59 @@ impl View {
                     .listener(map_wanted.clone())
                     .start_blocking()
                     .map_err(|e| fail(&format!("live view on {addr}: {e}")))?;
-                tracing::info!("live view on ws://{host}:{}", handle.port());
+                let shown = if host.contains(':') {
+                    format!("[{host}]")
+                } else {
+                    host.to_string()
+                };
+                tracing::info!("live view on ws://{shown}:{}", handle.port());
                 Some(handle)
             }
             None => None,
         };
         let channel = |topic: &str| ctx.channel_builder(topic);
-        let robots = names
+        let d = 2.0 * radius_m;
+        let robots: Vec<RobotChannels> = names
             .iter()
             .map(|n| RobotChannels {
                 name: n.clone(),
                 pose: channel(&format!("/{n}/pose")).build(),
                 scan: channel(&format!("/{n}/scan")).build(),
                 status: channel(&format!("/{n}/status")).build(),
+                pose_msg: PoseInFrame {
+                    frame_id: "map".into(),
+                    ..Default::default()
+                },
+                scan_msg: LaserScan {
+                    frame_id: base_link(n),
+                    pose: Some(pose(0.0, 0.0, 0.0, 0.0)),
+                    ..Default::default()
+                },
+                trail_points: std::collections::VecDeque::with_capacity(TRAIL_CYCLES),
             })
             .collect();
+        let tf_msg = FrameTransforms {
+            transforms: names
+                .iter()
+                .map(|n| FrameTransform {
+                    parent_frame_id: "map".into(),
+                    child_frame_id: base_link(n),
+                    ..Default::default()
+                })
+                .collect(),
+        };
+        let radio = SceneEntity {
+            frame_id: "map".into(),
+            id: "radio".into(),
+            ..Default::default()
+        };
+        // Per robot its body then its trail, the radio links last: `scene` fills them in place.
+        let mut entities: Vec<SceneEntity> = names
+            .iter()
+            .enumerate()
+            .flat_map(|(i, n)| [body_entity(n, i, d), trail_entity(n)])
+            .collect();
+        entities.push(radio);
         Ok(Self {
             map: channel("/map").build(),
             estimate: channel(&format!("/{hub}/estimate")).build(),
@@ -253,8 +350,14 @@ impl View {
             scene: channel("/scene").build(),
             log: channel("/log").build(),
             robots,
-            radius_m,
-            trails: vec![std::collections::VecDeque::with_capacity(TRAIL_CYCLES); names.len()],
+            tf_msg,
+            scene_msg: SceneUpdate {
+                deletions: Vec::new(),
+                entities,
+            },
+            bytes: foxglove::bytes::BytesMut::new(),
+            estimate_msg: None,
+            scaled_msg: None,
             _ctx: ctx,
             mcap,
             server,
@@ -277,41 +380,49 @@ impl View {
         let cells = grid.cells();
         let t = nanos(t_s);
         if self.estimate.has_sinks() {
-            let bytes: Vec<u8> = cells.iter().flat_map(|v| v.to_le_bytes()).collect();
-            let msg = grid_msg(
-                &grid.geom,
-                t_s,
-                RAW_ESTIMATE_Z_M,
-                "density",
-                NumericType::Float32,
-                bytes.into(),
-            );
-            self.estimate.log_with_time(&msg, t);
+            let msg = self.estimate_msg.get_or_insert_with(|| {
+                grid_msg(
+                    &grid.geom,
+                    t_s,
+                    RAW_ESTIMATE_Z_M,
+                    "density",
+                    NumericType::Float32,
+                    Bytes::new(),
+                )
+            });
+            // The last cycle's bytes are let go first, so the buffer takes its memory back.
+            msg.data = Bytes::new();
+            self.bytes.reserve(4 * cells.len());
+            cells
+                .iter()
+                .for_each(|v| self.bytes.extend_from_slice(&v.to_le_bytes()));
+            msg.data = self.bytes.split().freeze();
+            msg.timestamp = Some(stamp(t_s));
+            self.estimate.log_with_time(msg, t);
         }
         if self.estimate_scaled.has_sinks() {
             let peak = cells.iter().fold(0.0f32, |m, &v| m.max(v));
             let scale = if peak > 0.0 { 255.0 / peak } else { 0.0 };
-            let bytes: Vec<u8> = cells
-                .iter()
-                .map(|&v| (v * scale).round().clamp(0.0, 255.0) as u8)
-                .collect();
-            let msg = grid_msg(&grid.geom, t_s, 0.0, "density_scaled", NumericType::Uint8, bytes.into());
-            self.estimate_scaled.log_with_time(&msg, t);
+            let msg = self.scaled_msg.get_or_insert_with(|| {
+                grid_msg(&grid.geom, t_s, 0.0, "density_scaled", NumericType::Uint8, Bytes::new())
+            });
+            msg.data = Bytes::new();
+            self.bytes.reserve(cells.len());
+            self.bytes
+                .extend(cells.iter().map(|&v| (v * scale).round().clamp(0.0, 255.0) as u8));
+            msg.data = self.bytes.split().freeze();
+            msg.timestamp = Some(stamp(t_s));
+            self.estimate_scaled.log_with_time(msg, t);
         }
     }
 
     /// A robot's pose and what it reported this cycle.
     pub fn robot(&mut self, i: usize, t_s: f64, p: &Pose2, o: &ObservationMsg) {
         let t = nanos(t_s);
-        let ch = &self.robots[i];
-        ch.pose.log_with_time(
-            &PoseInFrame {
-                timestamp: Some(stamp(t_s)),
-                frame_id: "map".into(),
-                pose: Some(pose(p.x_m, p.y_m, 0.0, p.heading_rad)),
-            },
-            t,
-        );
+        let ch = &mut self.robots[i];
+        ch.pose_msg.timestamp = Some(stamp(t_s));
+        ch.pose_msg.pose = Some(pose(p.x_m, p.y_m, 0.0, p.heading_rad));
+        ch.pose.log_with_time(&ch.pose_msg, t);
         ch.status.log_with_time(
             &NodeStatus {
                 pk: o.pk,
@@ -322,11 +433,10 @@ impl View {
             },
             t,
         );
-        let trail = &mut self.trails[i];
-        if trail.len() == TRAIL_CYCLES {
-            trail.pop_front();
+        if ch.trail_points.len() == TRAIL_CYCLES {
+            ch.trail_points.pop_front();
         }
-        trail.push_back((p.x_m, p.y_m));
+        ch.trail_points.push_back((p.x_m, p.y_m));
     }
 
     /// A scan in the robot's own frame, as ROS gives it; beams without a return are +inf.
@@ -339,96 +449,60 @@ impl View {
         range_max_m: f32,
         ranges: &[f32],
     ) {
-        let ch = &self.robots[i];
+        let ch = &mut self.robots[i];
         if !ch.scan.has_sinks() {
             return;
         }
-        let end = angle_min_rad + angle_increment_rad * ranges.len().saturating_sub(1) as f64;
-        let msg = LaserScan {
-            timestamp: Some(stamp(t_s)),
-            frame_id: base_link(&ch.name),
-            pose: Some(pose(0.0, 0.0, 0.0, 0.0)),
-            start_angle: angle_min_rad,
-            end_angle: end,
-            ranges: ranges
+        let msg = &mut ch.scan_msg;
+        msg.timestamp = Some(stamp(t_s));
+        msg.start_angle = angle_min_rad;
+        msg.end_angle = angle_min_rad + angle_increment_rad * ranges.len().saturating_sub(1) as f64;
+        msg.ranges.clear();
+        msg.ranges.extend(
+            ranges
                 .iter()
-                .map(|&r| if r >= range_max_m { f64::INFINITY } else { r as f64 })
-                .collect(),
-            intensities: Vec::new(),
-        };
-        ch.scan.log_with_time(&msg, nanos(t_s));
+                .map(|&r| if r >= range_max_m { f64::INFINITY } else { r as f64 }),
+        );
+        ch.scan.log_with_time(msg, nanos(t_s));
     }
 
     /// The frames, bodies, trails and radio links of this cycle.
     pub fn scene(&mut self, t_s: f64, robots: &[RobotState], links: &[((usize, usize), LinkState)]) {
         let t = nanos(t_s);
         let ts = Some(stamp(t_s));
-        let transforms = robots
-            .iter()
-            .zip(&self.robots)
-            .map(|(r, ch)| FrameTransform {
-                timestamp: ts,
-                parent_frame_id: "map".into(),
-                child_frame_id: base_link(&ch.name),
-                translation: Some(v3(r.pose.x_m, r.pose.y_m, 0.0)),
-                rotation: Some(yaw(r.pose.heading_rad)),
-            })
-            .collect();
-        self.tf.log_with_time(&FrameTransforms { transforms }, t);
+        for (tf, r) in self.tf_msg.transforms.iter_mut().zip(robots) {
+            tf.timestamp = ts;
+            tf.translation = Some(v3(r.pose.x_m, r.pose.y_m, 0.0));
+            tf.rotation = Some(yaw(r.pose.heading_rad));
+        }
+        self.tf.log_with_time(&self.tf_msg, t);
         if !self.scene.has_sinks() {
             return;
         }
-        let mut entities = Vec::with_capacity(2 * robots.len() + 1);
+        let entities = &mut self.scene_msg.entities;
         for (i, (r, ch)) in robots.iter().zip(&self.robots).enumerate() {
             let colour = body_colour(i, r.alive);
-            let d = 2.0 * self.radius_m;
-            entities.push(SceneEntity {
-                timestamp: ts,
-                frame_id: base_link(&ch.name),
-                id: format!("body/{}", ch.name),
-                cylinders: vec![CylinderPrimitive {
-                    pose: Some(pose(0.0, 0.0, 0.15, 0.0)),
-                    size: Some(v3(d, d, 0.3)),
-                    bottom_scale: 1.0,
-                    top_scale: 1.0,
-                    color: Some(colour),
-                }],
-                lines: vec![LinePrimitive {
-                    r#type: line_primitive::Type::LineStrip as i32,
-                    pose: Some(pose(0.0, 0.0, 0.31, 0.0)),
-                    thickness: 0.05,
-                    points: vec![Point3 { x: 0.0, y: 0.0, z: 0.0 }, Point3 { x: d, y: 0.0, z: 0.0 }],
-                    color: Some(rgba(1.0, 1.0, 1.0, 1.0)),
-                    ..Default::default()
-                }],
-                texts: vec![TextPrimitive {
-                    pose: Some(pose(0.0, 0.0, 0.6, 0.0)),
-                    billboard: true,
-                    font_size: 14.0,
-                    scale_invariant: true,
-                    color: Some(colour),
-                    text: if r.sent_grid {
-                        format!("{} ⇄", ch.name)
-                    } else {
-                        ch.name.clone()
-                    },
-                }],
-                ..Default::default()
-            });
-            entities.push(SceneEntity {
-                timestamp: ts,
-                frame_id: "map".into(),
-                id: format!("trail/{}", ch.name),
-                lines: vec![LinePrimitive {
-                    r#type: line_primitive::Type::LineStrip as i32,
-                    pose: Some(pose(0.0, 0.0, 0.02, 0.0)),
-                    thickness: 0.05,
-                    points: self.trails[i].iter().map(|&(x, y)| Point3 { x, y, z: 0.0 }).collect(),
-                    color: Some(Color { a: 0.6, ..colour }),
-                    ..Default::default()
-                }],
-                ..Default::default()
-            });
+            let body = &mut entities[2 * i];
+            body.timestamp = ts;
+            if let Some(c) = body.cylinders.first_mut() {
+                c.color = Some(colour);
+            }
+            if let Some(text) = body.texts.first_mut() {
+                text.color = Some(colour);
+                text.text.clear();
+                text.text.push_str(&ch.name);
+                if r.sent_grid {
+                    text.text.push_str(" ⇄");
+                }
+            }
+            let trail = &mut entities[2 * i + 1];
+            trail.timestamp = ts;
+            if let Some(line) = trail.lines.first_mut() {
+                line.color = Some(Color { a: 0.6, ..colour });
+                line.points.clear();
+                line.points
+                    .extend(ch.trail_points.iter().map(|&(x, y)| Point3 { x, y, z: 0.0 }));
+            }
         }
         let at = |i: usize| {
             let p = robots[i].pose;
@@ -438,30 +512,24 @@ impl View {
                 z: 0.4,
             }
         };
-        entities.push(SceneEntity {
-            timestamp: ts,
-            frame_id: "map".into(),
-            id: "radio".into(),
-            lines: links
+        if let Some(radio) = entities.last_mut() {
+            radio.timestamp = ts;
+            let shown = links
                 .iter()
-                .filter(|((a, b), _)| *a < robots.len() && *b < robots.len())
-                .map(|&((a, b), state)| LinePrimitive {
-                    r#type: line_primitive::Type::LineStrip as i32,
-                    thickness: if state == LinkState::Carrying { 0.08 } else { 0.04 },
-                    points: vec![at(a), at(b)],
-                    color: Some(link_colour(state)),
-                    ..Default::default()
-                })
-                .collect(),
-            ..Default::default()
-        });
-        self.scene.log_with_time(
-            &SceneUpdate {
-                deletions: Vec::new(),
-                entities,
-            },
-            t,
-        );
+                .filter(|((a, b), _)| *a < robots.len() && *b < robots.len());
+            radio.lines.resize_with(shown.clone().count(), || LinePrimitive {
+                r#type: line_primitive::Type::LineStrip as i32,
+                points: Vec::with_capacity(2),
+                ..Default::default()
+            });
+            for (line, &((a, b), state)) in radio.lines.iter_mut().zip(shown) {
+                line.thickness = if state == LinkState::Carrying { 0.08 } else { 0.04 };
+                line.points.clear();
+                line.points.extend([at(a), at(b)]);
+                line.color = Some(link_colour(state));
+            }
+        }
+        self.scene.log_with_time(&self.scene_msg, t);
     }
 
     /// A line in Foxglove's log panel.
@@ -491,8 +559,10 @@ impl View {
                 .map(|mut w| w.drain(..).collect())
                 .unwrap_or_default();
             if let Some(msg) = &self.map_msg {
+                // Stamped with this cycle's simulated time, as everything else.
                 for sink in joined {
-                    self.map.log_to_sink(msg, Some(sink));
+                    let meta = foxglove::PartialMetadata::with_log_time(nanos(t_s));
+                    self.map.log_with_meta_to_sink(msg, meta, Some(sink));
                 }
             }
         }

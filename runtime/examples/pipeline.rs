@@ -118,6 +118,9 @@ fn subscriber(run: &str) {
 }
 
 fn main() {
+    // The launcher's and the watchdog's messages (a child that crashed, one killed) come as tracing
+    // events: a program of its own installs a subscriber to see them.
+    asn_runtime::log::init(0, None, &["asn_runtime", "pipeline"]);
     let mut args = std::env::args().skip(1);
     match (args.next().as_deref(), args.next()) {
         (Some("publisher"), Some(run)) => publisher(&run),

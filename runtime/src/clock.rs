@@ -289,7 +289,7 @@ pub struct LockstepFollower {
     /// Sent with ready (`LOST_STATE`).
     flags: u32,
     /// Real time only: run each cycle this long after its tick, so that many followers do not all
-    /// wake at once (`--stagger`).
+    /// wake at once (staggered, `asn stress`'s default).
     pub phase_ns: u64,
 }
 
@@ -463,8 +463,9 @@ pub struct LockstepDriver {
     pub restart: Option<RestartWait>,
     /// Deaths of each follower seen (or told by a new start) so far.
     deaths: Vec<u32>,
-    /// Lockstep slowed down to be watched: cycle k starts no earlier than k times this after cycle 0.
+    /// Lockstep slowed down to be watched: a cycle starts no earlier than this after the last one.
     pub pace: Option<Duration>,
+    /// When the last paced cycle started.
     paced_from: Option<u64>,
     /// Since when, and from which cycle on, each follower has been down and waited for.
     down_since: Vec<Option<(Instant, u64)>>,
@@ -812,12 +813,15 @@ impl CycleClock for LockstepDriver {
             return Ok(None);
         }
         if let Some(pace) = self.pace {
-            let from = *self.paced_from.get_or_insert_with(monotonic_ns);
-            let due = from.saturating_add(k.saturating_mul(pace.as_nanos() as u64));
+            // Each cycle one pace after the last one started: after a stall the run keeps its pace
+            // instead of sprinting to catch up.
+            let step = u64::try_from(pace.as_nanos()).unwrap_or(u64::MAX);
+            let due = self.paced_from.map_or(0, |last| last.saturating_add(step));
             // In slices, so a stop is seen within a tenth of a second.
             while monotonic_ns() < due && !self.stop.requested() {
                 sleep_until_ns(due.min(monotonic_ns() + 100_000_000));
             }
+            self.paced_from = Some(monotonic_ns());
         }
         if self.stop.requested() {
             self.stopped = true;

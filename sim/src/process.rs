@@ -343,7 +343,8 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         p.stop(),
     )?;
     driver.timeout = s.failures.lockstep_timeout_s.map(Duration::from_secs_f64);
-    driver.pace = s.pace.map(|x| Duration::from_secs_f64(s.period_s / x));
+    // The scenario holds pace in [1e-3, 1e6] and the period in its range: the quotient fits.
+    driver.pace = s.pace.and_then(|x| Duration::try_from_secs_f64(s.period_s / x).ok());
     if s.on_crash == asn_world::scenario::OnCrash::Restart {
         // The longest back-off, and as long again to start.
         let window = 2 * asn_runtime::launcher::MAX_BACKOFF;

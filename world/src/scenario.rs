@@ -452,6 +452,7 @@ pub mod limits {
     pub const MIN_PERIOD_S: f64 = 1e-3;
     pub const MAX_PERIOD_S: f64 = 60.0;
     /// Simulated seconds per wall second a paced lockstep run may be asked for.
+    pub const MIN_PACE: f64 = 1e-3;
     pub const MAX_PACE: f64 = 1e6;
     pub const MAX_CYCLES: u64 = 10_000_000;
     pub const MIN_FILTER_RES_M: f64 = 0.01;
@@ -617,7 +618,7 @@ impl Scenario {
             Closed(MAX_DURATION_S),
         )?;
         if let Some(pace) = self.pace {
-            r.range("pace", pace, Open(0.0), Closed(MAX_PACE))?;
+            r.range("pace", pace, Closed(MIN_PACE), Closed(MAX_PACE))?;
             if self.clock == ClockMode::Realtime {
                 return Err(invalid(
                     "pace",
@@ -765,14 +766,18 @@ impl Scenario {
             r.range(&format!("budgets_ms.{name}"), v, Open(0.0), Closed(MAX_BUDGET_MS))?;
         }
         if let Some(addr) = &self.output.live {
-            let port = addr
-                .rsplit_once(':')
-                .filter(|(h, _)| !h.is_empty())
-                .map(|(_, p)| p.parse::<u16>());
-            if !matches!(port, Some(Ok(_))) {
+            // Resolved now, so a bad host is bad input before anything starts, not a failed monitor.
+            let host_port = addr.rsplit_once(':').filter(|(h, _)| !h.is_empty());
+            let resolves = host_port.is_some_and(|(h, p)| {
+                let h = h.trim_start_matches('[').trim_end_matches(']');
+                p.parse::<u16>().is_ok_and(|p| {
+                    std::net::ToSocketAddrs::to_socket_addrs(&(h, p)).is_ok_and(|mut a| a.next().is_some())
+                })
+            });
+            if !resolves {
                 return Err(invalid(
                     "output.live",
-                    format!("expected host:port, e.g. 127.0.0.1:8765, got `{addr}`"),
+                    format!("expected host:port with a host of this machine, e.g. 127.0.0.1:8765, got `{addr}`"),
                 ));
             }
         }
@@ -844,9 +849,18 @@ mod tests {
     #[test]
     fn every_number_is_checked_against_its_range() {
         assert_eq!(paper().validate(), Ok(()));
+        let mut live = paper();
+        (live.pace, live.output.live) = (Some(5.0), Some("127.0.0.1:0".into()));
+        assert_eq!(live.validate(), Ok(()));
         type Break = fn(&mut Scenario);
-        let cases: [(&str, Break); 12] = [
+        let cases: [(&str, Break); 16] = [
             ("duration_s", |s| s.duration_s = f64::INFINITY),
+            ("pace", |s| s.pace = Some(1e-9)),
+            ("pace", |s| (s.pace, s.clock) = (Some(10.0), ClockMode::Realtime)),
+            ("output.live", |s| s.output.live = Some(":8765".into())),
+            ("output.live", |s| {
+                s.output.live = Some("no-such-host.invalid:8765".into())
+            }),
             ("period_s", |s| s.period_s = 0.0),
             ("cycles", |s| (s.duration_s, s.period_s) = (1e6, 1e-3)),
             ("filter.resolution_m", |s| s.filter.resolution_m = f64::NAN),
