@@ -546,6 +546,9 @@ pub struct Needs {
     pub threads: u64,
     /// File descriptors the launcher holds at once.
     pub launcher_fds: u64,
+    /// File descriptors the busiest child holds (the simulator: shared memory of three ports per
+    /// robot). Children inherit the launcher's limit.
+    pub child_fds: u64,
     /// Memory of all the processes together, checked against MemAvailable.
     pub memory_bytes: u64,
     /// Shared memory of the run's topics, checked against the free space of /dev/shm.
@@ -578,7 +581,7 @@ fn mem_available_bytes() -> Option<u64> {
 
 /// Checks `needs` against the process, thread, file and memory limits and the free shared memory.
 pub fn check_needs(needs: &Needs) -> Result<(), ShortOf> {
-    use nix::sys::resource::{RLIM_INFINITY, Resource, getrlimit};
+    use nix::sys::resource::{RLIM_INFINITY, Resource, getrlimit, setrlimit};
     let short = |what, limit, need: u64, have: u64, hint| ShortOf {
         what,
         limit,
@@ -617,17 +620,27 @@ pub fn check_needs(needs: &Needs) -> Result<(), ShortOf> {
             ));
         }
     }
-    if let Ok((soft, _)) = getrlimit(Resource::RLIMIT_NOFILE)
+    let fds = needs.launcher_fds.max(needs.child_fds);
+    if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE)
         && soft != RLIM_INFINITY
-        && soft < needs.launcher_fds
+        && soft < fds
     {
-        return Err(short(
-            "file descriptors in the launcher",
-            "RLIMIT_NOFILE",
-            needs.launcher_fds,
-            soft,
-            "raise it with `ulimit -n`",
-        ));
+        // Raised for this process and so for every child: up to the hard limit, or past it where
+        // the privilege allows (root).
+        let raised = if hard == RLIM_INFINITY || hard >= fds {
+            setrlimit(Resource::RLIMIT_NOFILE, fds, hard).is_ok()
+        } else {
+            setrlimit(Resource::RLIMIT_NOFILE, fds, fds).is_ok()
+        };
+        if !raised {
+            return Err(short(
+                "file descriptors per process",
+                "RLIMIT_NOFILE",
+                fds,
+                soft,
+                "raise it with `ulimit -n` (its hard limit too, as root)",
+            ));
+        }
     }
     let mb = |b: u64| format!("{:.0} MB", b as f64 / 1e6);
     if let Some(avail) = mem_available_bytes()

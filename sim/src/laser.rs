@@ -47,9 +47,12 @@ pub fn scan(
 pub struct Scanner {
     /// Per beam: unit direction and the distance to the nearest body along it.
     beams: Vec<([f64; 2], f64)>,
+    /// The ranges before noise.
+    exact: Vec<f64>,
 }
 
 impl Scanner {
+    /// The ranges without noise (`cast`), then the noise drawn beam by beam (`add_noise`).
     pub fn scan(
         &mut self,
         map: &OccupancyMap,
@@ -59,7 +62,24 @@ impl Scanner {
         rng: &mut impl Rng,
         out: &mut [f32],
     ) {
-        let n = spec.beams.min(out.len());
+        let mut exact = std::mem::take(&mut self.exact);
+        self.cast(map, spec, pose, circles, out.len(), &mut exact);
+        add_noise(spec, &exact, rng, out);
+        self.exact = exact;
+    }
+
+    /// The exact range of each of the first `beams` beams (at most `spec.beams`) into `exact`: no
+    /// randomness, so robots can be cast in any order or side by side.
+    pub fn cast(
+        &mut self,
+        map: &OccupancyMap,
+        spec: &LaserSpec,
+        pose: &Pose2,
+        circles: &[Circle],
+        beams: usize,
+        exact: &mut Vec<f64>,
+    ) {
+        let n = spec.beams.min(beams);
         let (a0, inc) = (pose.heading_rad + spec.angle_min_rad(), spec.angle_increment_rad());
         self.beams.clear();
         self.beams.extend((0..n).map(|i| {
@@ -100,18 +120,28 @@ impl Scanner {
             }
             hit(lo, hi);
         }
-        let noise = Normal::new(0.0, spec.noise_sigma_m.max(1e-12)).ok();
-        for (r, &(dir, nearest_body)) in out.iter_mut().zip(&self.beams) {
-            // The nearest body caps how far the ray has to be traced through the map.
-            let mut range = map.cast_free_dir(pose.x_m, pose.y_m, dir, nearest_body);
-            if range < spec.range_max_m
-                && let Some(n) = &noise
-                && spec.noise_sigma_m > 0.0
-            {
-                range = (range + n.sample(rng)).clamp(0.0, spec.range_max_m - 1e-3);
-            }
-            *r = range as f32;
+        // The nearest body caps how far the ray has to be traced through the map.
+        exact.clear();
+        exact.extend(
+            self.beams
+                .iter()
+                .map(|&(dir, nearest_body)| map.cast_free_dir(pose.x_m, pose.y_m, dir, nearest_body)),
+        );
+    }
+}
+
+/// The measured ranges: `exact` with noise on every beam that hit something, drawn in beam order.
+pub fn add_noise(spec: &LaserSpec, exact: &[f64], rng: &mut impl Rng, out: &mut [f32]) {
+    let noise = Normal::new(0.0, spec.noise_sigma_m.max(1e-12)).ok();
+    for (r, &exact) in out.iter_mut().zip(exact) {
+        let mut range = exact;
+        if range < spec.range_max_m
+            && let Some(n) = &noise
+            && spec.noise_sigma_m > 0.0
+        {
+            range = (range + n.sample(rng)).clamp(0.0, spec.range_max_m - 1e-3);
         }
+        *r = range as f32;
     }
 }
 

@@ -172,6 +172,7 @@ struct SimCtx {
 impl SimCtx {
     fn publish(&mut self, c: &CycleInfo) -> Result<(), StageError> {
         let laser = self.world.laser;
+        self.world.cast_all();
         for (i, p) in self.ports.iter().enumerate() {
             let header = ScanHeader {
                 robot: i as u32,
@@ -183,10 +184,10 @@ impl SimCtx {
                 range_max_m: laser.range_max_m as f32,
                 _pad: 0,
             };
-            // The scan is cast straight into the shared-memory sample.
+            // The scan, noise drawn in robot order, is written straight into the shared-memory sample.
             let world = &mut self.world;
             p.scan
-                .publish_with(laser.beams, header, |ranges| world.scan(i, ranges))?;
+                .publish_with(laser.beams, header, |ranges| world.measured_scan(i, ranges))?;
             let pose = self.world.localised_pose(i);
             p.pose.send(PoseMsg {
                 robot: i as u32,

@@ -34,6 +34,46 @@ pub struct SimWorld {
     rng: StdRng,
     circles: Vec<Circle>,
     scanner: crate::laser::Scanner,
+    /// Per robot, what `cast_all` leaves for `measured_scan`.
+    scans: Vec<ScanWork>,
+    /// Threads that cast a large team's scans side by side (None: one thread does).
+    pool: Option<rayon::ThreadPool>,
+}
+
+/// One robot's scan between `cast_all` and `measured_scan`, with its buffers kept.
+#[derive(Debug, Default)]
+struct ScanWork {
+    circles: Vec<Circle>,
+    scanner: crate::laser::Scanner,
+    exact: Vec<f64>,
+}
+
+/// Teams from this size on cast their scans on every core; smaller ones are not worth the hand-off.
+const PARALLEL_FROM_ROBOTS: usize = 32;
+
+/// Bodies other than robot `skip` (its own body does not block its beams) that come within `reach_m`
+/// of its centre, into `circles`, the robots first; returns how many robots. Farther bodies cannot
+/// touch its rays, and skipping them keeps a thousand-robot world linear per robot.
+fn bodies_near(
+    robots: &[SimRobot],
+    person: Option<&Person>,
+    skip: usize,
+    reach_m: f64,
+    circles: &mut Vec<Circle>,
+) -> usize {
+    circles.clear();
+    let c = robots[skip].pose;
+    let near = |b: &Circle| (b.center[0] - c.x_m).hypot(b.center[1] - c.y_m) <= reach_m + b.radius_m;
+    for (i, r) in robots.iter().enumerate() {
+        if i != skip && near(&r.body()) {
+            circles.push(r.body());
+        }
+    }
+    let n = circles.len();
+    if let Some(p) = person {
+        circles.extend(p.legs().into_iter().filter(|b| near(b)));
+    }
+    n
 }
 
 /// One row of ground truth per body per tick.
@@ -124,27 +164,23 @@ impl SimWorld {
             rng,
             circles: Vec::new(),
             scanner: Default::default(),
+            scans: (0..scenario.robots.len()).map(|_| ScanWork::default()).collect(),
+            pool: (scenario.robots.len() >= PARALLEL_FROM_ROBOTS)
+                .then(|| {
+                    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(cores)
+                        .thread_name(|k| format!("scan-{k}"))
+                        .build()
+                        .ok()
+                })
+                .flatten(),
         })
     }
 
-    /// Bodies other than robot `skip` (its own body does not block its beams) that come within
-    /// `reach_m` of its centre: farther ones cannot touch its rays, and skipping them keeps a
-    /// thousand-robot world linear per robot.
-    /// The bodies within reach of robot `skip` into `circles`, the robots first; how many robots.
+    /// The bodies within reach of robot `skip` into `self.circles`; how many are robots.
     fn bodies_near(&mut self, skip: usize, reach_m: f64) -> usize {
-        self.circles.clear();
-        let c = self.robots[skip].pose;
-        let near = |b: &Circle| (b.center[0] - c.x_m).hypot(b.center[1] - c.y_m) <= reach_m + b.radius_m;
-        for (i, r) in self.robots.iter().enumerate() {
-            if i != skip && near(&r.body()) {
-                self.circles.push(r.body());
-            }
-        }
-        let robots = self.circles.len();
-        if let Some(p) = &self.person {
-            self.circles.extend(p.legs().into_iter().filter(|b| near(b)));
-        }
-        robots
+        bodies_near(&self.robots, self.person.as_ref(), skip, reach_m, &mut self.circles)
     }
 
     /// Robot `i`'s scan into `out`.
@@ -153,6 +189,32 @@ impl SimWorld {
         let pose = self.robots[i].pose;
         self.scanner
             .scan(&self.map, &self.laser, &pose, &self.circles, &mut self.rng, out);
+    }
+
+    /// Every robot's rays cast without noise, side by side on every core for a large team. Then
+    /// `measured_scan(i, …)` for each robot in order draws the noise as `scan` does: the same
+    /// scans for the same seed.
+    pub fn cast_all(&mut self) {
+        let (robots, person, map, laser) = (&self.robots, self.person.as_ref(), &self.map, &self.laser);
+        let cast = |(i, w): (usize, &mut ScanWork)| {
+            bodies_near(robots, person, i, laser.range_max_m, &mut w.circles);
+            w.scanner
+                .cast(map, laser, &robots[i].pose, &w.circles, laser.beams, &mut w.exact);
+        };
+        match &self.pool {
+            Some(pool) => {
+                use rayon::prelude::*;
+                pool.install(|| self.scans.par_iter_mut().enumerate().for_each(cast));
+            }
+            None => self.scans.iter_mut().enumerate().for_each(cast),
+        }
+    }
+
+    /// Robot `i`'s scan from its rays of the last `cast_all`, with the noise drawn now.
+    pub fn measured_scan(&mut self, i: usize, out: &mut [f32]) {
+        if let Some(w) = self.scans.get(i) {
+            crate::laser::add_noise(&self.laser, &w.exact, &mut self.rng, out);
+        }
     }
 
     /// Robot `i`'s pose as its localisation reports it.

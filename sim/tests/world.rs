@@ -192,3 +192,53 @@ fn a_person_keeps_clear_of_a_robot_standing_in_the_way() {
         "the walk never came near the robot ({closest} m): no test"
     );
 }
+
+#[test]
+fn scans_cast_side_by_side_are_the_scans_cast_one_by_one() {
+    use asn_sim::world::SimWorld;
+    use asn_world::scenario::{PersonModel, RobotConfig, Scenario};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/acfr.toml");
+    let mut s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let map = asn_world::acfr::draw();
+    // 200 robots on a 0.6 m lattice: a team large enough for the parallel path, bodies in many beams.
+    let mut robots = Vec::new();
+    for k in 0..10_000 {
+        let (x, y) = (0.4 + 0.6 * (k % 26) as f64, 0.4 + 0.6 * (k / 26) as f64);
+        if robots.len() < 200 && body_fits(&map, x, y, 0.3) {
+            robots.push(RobotConfig {
+                name: format!("robot{k}"),
+                start: [x, y, (k * 37 % 360) as f64 - 180.0],
+                speed_m_s: None,
+                max_rate_deg_s: None,
+                detection: None,
+            });
+        }
+    }
+    assert_eq!(robots.len(), 200);
+    s.robots = robots;
+    s.person.model = PersonModel::RandomWalk;
+    s.person.start = Some([9.2, 7.0]);
+    s.laser.noise_sigma_m = 0.02;
+    s.laser.pose_noise_m = 0.05;
+    s.seed = 11;
+    let world = || SimWorld::new(&s, map.clone(), |_, _| None).unwrap_or_else(|e| panic!("{e}"));
+    let (mut serial, mut parallel) = (world(), world());
+    let beams = s.laser.beams;
+    let (mut a, mut b) = (vec![0.0f32; beams], vec![0.0f32; beams]);
+    for cycle in 0..5 {
+        parallel.cast_all();
+        for i in 0..200 {
+            serial.scan(i, &mut a);
+            parallel.measured_scan(i, &mut b);
+            let same = a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits());
+            assert!(same, "cycle {cycle}, robot {i}: the scans differ");
+            assert_eq!(serial.localised_pose(i), parallel.localised_pose(i));
+        }
+        for w in [&mut serial, &mut parallel] {
+            for (i, r) in w.robots.iter_mut().enumerate() {
+                r.command(Some(((i % 7) as f64 * 0.05 - 0.15, f64::INFINITY)));
+            }
+            w.step(1.0);
+        }
+    }
+}
