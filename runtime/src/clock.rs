@@ -86,11 +86,6 @@ pub struct WallClock {
 }
 
 impl WallClock {
-    /// The monotonic time at which cycle `k` is due.
-    pub fn deadline_ns(&self, k: u64) -> u64 {
-        self.start_ns.saturating_add(k.saturating_mul(self.period_ns))
-    }
-
     /// Cycle k's deadline is `start_ns + k · period` (monotonic ns, as `monotonic_ns` gives); the run
     /// ends after `cycles` cycles, or with None at a stop only.
     pub fn new(start_ns: u64, period: Duration, cycles: Option<u64>, stop: Stop) -> Self {
@@ -200,27 +195,15 @@ pub struct TickMsg {
     pub cycle: u64,
     /// Simulated time of the cycle, in ns (`cycle · period`).
     pub stamp_ns: u64,
-    /// Monotonic time of publication.
+    /// Monotonic time of publication, for the followers' wake-up lateness. Staggered followers
+    /// count their slots from it: counted from the cycle's deadline instead, every node whose slot
+    /// fell within the driver's own work woke at once when the tick came (cycle p99 35–45 ms at
+    /// 880 nodes, against 3.2–3.7 ms).
     pub sent_ns: u64,
-    /// On the wall clock, the cycle's deadline (monotonic ns): staggered followers take their slots
-    /// from it, not from when the tick was sent after the driver's own work. Zero in lockstep.
-    pub nominal_ns: u64,
     /// Nonzero: stop after the cycle in progress; `cycle` and `stamp_ns` are then unused.
     pub stop: u32,
     /// Explicit padding, so that every byte of the message is defined; always 0.
     pub _pad: u32,
-}
-
-impl TickMsg {
-    /// Where a follower's phase counts from: the cycle's deadline on the wall clock, else when the
-    /// tick was sent.
-    pub fn slot_base_ns(&self) -> u64 {
-        if self.nominal_ns > 0 {
-            self.nominal_ns
-        } else {
-            self.sent_ns
-        }
-    }
 }
 
 /// A follower's report to the driver: it finished cycle `cycle` (or, with `READY`, its ports exist).
@@ -352,7 +335,7 @@ impl LockstepFollower {
             // A stop sent meanwhile would be seen only after the sleep: too late for the launcher.
             return;
         }
-        let due = t.slot_base_ns() + period_ns + self.phase_ns;
+        let due = t.sent_ns + period_ns + self.phase_ns;
         if due > monotonic_ns() {
             let _ = sleep_until_ns(due);
         }
@@ -403,7 +386,7 @@ impl CycleClock for LockstepFollower {
                 }
             }
             if let Some(t) = newest {
-                let due = t.slot_base_ns() + self.phase_ns;
+                let due = t.sent_ns + self.phase_ns;
                 if self.phase_ns > 0 {
                     let _ = sleep_until_ns(due);
                 }
@@ -864,7 +847,6 @@ impl CycleClock for LockstepDriver {
             cycle: info.cycle,
             stamp_ns: info.stamp_ns,
             sent_ns: monotonic_ns(),
-            nominal_ns: self.wall.as_ref().map_or(0, |w| w.deadline_ns(info.cycle)),
             stop: 0,
             _pad: 0,
         })
