@@ -36,6 +36,8 @@ pub enum BenchCommand {
     Transport(TransportArgs),
     /// The README's performance table in one run: transport, lockstep speed, scaling, highest rate.
     All(crate::bench_all::AllArgs),
+    /// Deadlines next to a CPU hog on every core: SCHED_OTHER and SCHED_FIFO, quiet and loaded.
+    Load(crate::bench_load::LoadArgs),
 }
 
 #[derive(Args)]
@@ -163,6 +165,7 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
     let a = match cmd {
         BenchCommand::Transport(a) => a,
         BenchCommand::All(a) => return crate::bench_all::run(a),
+        BenchCommand::Load(a) => return crate::bench_load::run(a),
     };
     if let Some(out) = &a.out
         && (out.is_dir() || out.parent().is_some_and(|p| !p.as_os_str().is_empty() && !p.is_dir()))

@@ -3,6 +3,7 @@
 
 mod bench;
 mod bench_all;
+mod bench_load;
 mod eval;
 mod hosts;
 mod needs;
@@ -73,7 +74,7 @@ enum Command {
     Eval(eval::EvalArgs),
     /// The simulator alone, for nodes started by hand (`asn node`) on another terminal.
     #[command(hide = true)]
-    Sim(roles::RoleArgs),
+    Sim(roles::SimArgs),
     /// One search node (a robot's onboard process).
     #[command(hide = true)]
     Node(roles::NodeArgs),
@@ -88,6 +89,9 @@ enum Command {
     /// The receiving process of `asn bench transport`.
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
+    /// One CPU-bound worker of `asn bench load`'s hog, where stress-ng is not to be had.
+    #[command(hide = true)]
+    BenchHog,
     /// Write a generated map as a ROS map_server YAML + PGM: `acfr` (our drawing of the paper's
     /// office) or `office` (a floor of any size from a seed: corridors, rooms with doors, furniture).
     Map {
@@ -178,7 +182,7 @@ fn main() -> ExitCode {
     // A launched child's lines get their `[name]` from the launcher; the launcher's own, `[asn]`.
     let child = matches!(
         cli.command,
-        Command::Sim(_) | Command::Node(_) | Command::Monitor(_) | Command::BenchPeer(_)
+        Command::Sim(_) | Command::Node(_) | Command::Monitor(_) | Command::BenchPeer(_) | Command::BenchHog
     );
     asn_runtime::log::init(verbosity, (!child).then_some("asn"), &OWN_CRATES);
     let result = match cli.command {
@@ -191,6 +195,7 @@ fn main() -> ExitCode {
         Command::Map { name, out, office } => write_map(&name, &out, &office),
         Command::Bench { what } => bench::run(what),
         Command::BenchPeer(a) => bench::peer(a),
+        Command::BenchHog => bench_load::hog(),
     };
     match result {
         Ok(code) => ExitCode::from(code),

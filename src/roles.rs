@@ -135,7 +135,18 @@ fn finished() -> Result<u8, Failure> {
     Ok(asn_runtime::signals::stop_exit_code().unwrap_or(0) as u8)
 }
 
-pub fn sim(a: RoleArgs) -> Result<u8, Failure> {
+/// `asn sim`: the role's flags and the real-time settings of its cycle (the clock of the run).
+#[derive(Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    #[command(flatten)]
+    pub rt: RtArgs,
+}
+
+pub fn sim(s: SimArgs) -> Result<u8, Failure> {
+    let rt = s.rt.settings();
+    let a = s.role;
     let scenario = scenario(&a)?;
     let participants = participants(&scenario.s, &a.participants);
     let remote = a.remote();
@@ -145,6 +156,7 @@ pub fn sim(a: RoleArgs) -> Result<u8, Failure> {
         participants,
         remote,
         out: a.out,
+        rt,
     };
     asn_sim::process::run(o, &Domain::current()?)?;
     finished()

@@ -464,6 +464,14 @@ pub fn launch(
     };
     let mut sim_args = common("sim");
     sim_args.extend(zenoh_args("sim"));
+    // The simulator's ticks are the run's clock: it runs under the nodes' policy, unpinned (its
+    // scans use every core).
+    let sim_rt = crate::roles::RtArgs {
+        pin: false,
+        cpu: None,
+        ..rt.clone()
+    };
+    sim_args.extend(sim_rt.to_args(0).into_iter().map(OsString::from));
     let mut specs = vec![ChildSpec {
         name: "sim".into(),
         program: exe.clone(),

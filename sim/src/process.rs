@@ -39,6 +39,8 @@ pub enum SimError {
     Run(#[from] RunError),
     #[error(transparent)]
     Output(#[from] OutputError),
+    #[error(transparent)]
+    Rt(#[from] asn_runtime::rt::RtError),
     #[error("interrupted before the run started")]
     Interrupted,
     #[error("the report: {0}")]
@@ -290,6 +292,8 @@ pub struct SimOptions {
     pub out: PathBuf,
     /// Zenoh endpoints, for the topics that leave this host (the placement is the scenario's).
     pub remote: RemoteConfig,
+    /// The scheduling of its cycle: its ticks are every node's clock.
+    pub rt: asn_runtime::rt::RtSettings,
 }
 
 /// How long the simulator waits for readers over Zenoh, and for a command of the last cycle.
@@ -304,6 +308,11 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
     let mut p = Participant::start_with(domain, &o.run_prefix, asn_world::hosts::SIM, &remote)?;
     if asn_world::hosts::spans_hosts(&o.scenario) {
         p.survey_host();
+    }
+    // Before the world is made, so the threads that cast its scans inherit the policy.
+    let rt = asn_runtime::rt::apply(&o.rt)?;
+    for w in &rt.warnings {
+        tracing::warn!("{w}; running with {}", rt.policy);
     }
     let s = &o.scenario.s;
     let map = asn_world::OccupancyMap::load(&s.map)?;
