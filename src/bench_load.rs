@@ -60,31 +60,38 @@ fn hog_kind() -> &'static str {
     }
 }
 
+/// A hog worker that the kernel ends (SIGTERM) if this process dies, however it dies.
+fn worker(mut cmd: Command) -> std::io::Result<Child> {
+    use std::os::unix::process::CommandExt;
+    cmd.stdout(Stdio::null()).stderr(Stdio::null());
+    // SAFETY: prctl is async-signal-safe.
+    unsafe {
+        cmd.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM).map_err(std::io::Error::from)
+        });
+    }
+    cmd.spawn()
+}
+
 impl Hog {
     fn start(kind: &str, cores: usize) -> Result<Self, Failure> {
-        let workers = if kind == "stress-ng" {
-            vec![
-                Command::new("stress-ng")
-                    .args(["--cpu", &cores.to_string(), "--cpu-method", "matrixprod", "--quiet"])
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::null())
-                    .spawn()?,
-            ]
+        // Built up one by one: if a later worker fails to start, dropping the hog ends the earlier.
+        let mut hog = Self { workers: Vec::new() };
+        if kind == "stress-ng" {
+            let mut cmd = Command::new("stress-ng");
+            cmd.args(["--cpu", &cores.to_string(), "--cpu-method", "matrixprod", "--quiet"]);
+            hog.workers.push(worker(cmd)?);
         } else {
             let exe = std::env::current_exe()?;
-            (0..cores)
-                .map(|_| {
-                    Command::new(&exe)
-                        .arg("bench-hog")
-                        .stdout(Stdio::null())
-                        .stderr(Stdio::null())
-                        .spawn()
-                })
-                .collect::<Result<_, _>>()?
-        };
+            for _ in 0..cores {
+                let mut cmd = Command::new(&exe);
+                cmd.arg("bench-hog");
+                hog.workers.push(worker(cmd)?);
+            }
+        }
         // A moment for every worker to be spinning before the run starts.
         std::thread::sleep(std::time::Duration::from_millis(500));
-        Ok(Self { workers })
+        Ok(hog)
     }
 }
 
@@ -175,6 +182,9 @@ pub fn run(a: LoadArgs) -> Result<u8, Failure> {
         return Err(crate::UserError(format!("{}: already holds files; choose another --out", out.display())).into());
     }
     std::fs::create_dir_all(&out).map_err(|e| crate::fail(format!("{}: {e}", out.display())))?;
+    // A stop (Ctrl-C, SIGTERM) ends the bench between runs, hog stopped and the table of the runs
+    // done written; the `asn stress` child in progress gets the same stop from the terminal.
+    asn_runtime::signals::install_stop_handler();
     let exe = std::env::current_exe()?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let kind = hog_kind();
@@ -182,9 +192,13 @@ pub fn run(a: LoadArgs) -> Result<u8, Failure> {
     let total = shapes.len() * POLICIES.len() * 2;
     let began = Instant::now();
     let mut cases = Vec::new();
-    for (nodes, rate) in shapes {
+    'runs: for (nodes, rate) in shapes {
         for (policy, flags) in POLICIES {
             for loaded in [false, true] {
+                if asn_runtime::signals::stop_requested() {
+                    tracing::warn!("bench load: stopped; the table holds the runs done");
+                    break 'runs;
+                }
                 let k = cases.len();
                 let left = if k == 0 {
                     String::new()
@@ -246,7 +260,7 @@ pub fn run(a: LoadArgs) -> Result<u8, Failure> {
     }
     let mut md = vec![
         format!(
-            "{} s a run, star, a hog of {cores} CPU-bound workers ({kind}) at nice 0 in the loaded runs; FIFO at priority {}.\n",
+            "{} s a run, star, a hog of {cores} CPU-bound workers ({kind}, this process's nice value) in the loaded runs; FIFO at priority {}.\n",
             a.duration, a.priority
         ),
         "| nodes @ rate | policy | quiet: misses | cycle p50 / p99 / p99.9 / max (ms) | lateness p99 (ms) | loaded: misses | cycle p50 / p99 / p99.9 / max (ms) | lateness p99 (ms) |".into(),
@@ -270,5 +284,5 @@ pub fn run(a: LoadArgs) -> Result<u8, Failure> {
     asn_runtime::output::write_atomic(&out.join("load.json"), json.as_bytes())?;
     asn_runtime::outln!("{table}");
     asn_runtime::outln!("outputs in {}", out.display());
-    Ok(0)
+    Ok(asn_runtime::signals::stop_exit_code().map_or(0, |c| c as u8))
 }

@@ -633,12 +633,13 @@ pub fn check_needs(needs: &Needs) -> Result<(), ShortOf> {
             setrlimit(Resource::RLIMIT_NOFILE, fds, fds).is_ok()
         };
         if !raised {
+            // The hard limit is what stood in the way: the soft one was raised up to it if it could be.
             return Err(short(
                 "file descriptors per process",
-                "RLIMIT_NOFILE",
+                "the hard RLIMIT_NOFILE",
                 fds,
-                soft,
-                "raise it with `ulimit -n` (its hard limit too, as root)",
+                hard,
+                "raise it with `ulimit -Hn` (needs CAP_SYS_RESOURCE)",
             ));
         }
     }
