@@ -43,16 +43,24 @@ pub struct AllArgs {
     pub lateness_s: f64,
 }
 
-/// Where `bench all` is: steps done of all, and since when.
-struct Progress {
-    done: usize,
-    total: usize,
-    began: Instant,
+/// Where a benchmark of many runs is: steps done of all, and since when.
+pub struct Progress {
+    pub done: usize,
+    pub total: usize,
+    pub began: Instant,
 }
 
 impl Progress {
+    pub fn new(total: usize) -> Self {
+        Self {
+            done: 0,
+            total,
+            began: Instant::now(),
+        }
+    }
+
     /// Says which step starts and, from the steps so far, about how long the rest takes.
-    fn step(&mut self, what: &str) {
+    pub fn step(&mut self, bench: &str, what: &str) {
         self.done += 1;
         let left = match self.done {
             1 => String::new(),
@@ -61,14 +69,13 @@ impl Progress {
                 format!(", about {:.0} min left", per_step * (self.total + 1 - k) as f64 / 60.0)
             }
         };
-        tracing::info!("bench all: step {} of {}{left}: asn {what}", self.done, self.total);
+        tracing::info!("{bench}: step {} of {}{left}: {what}", self.done, self.total);
     }
 }
 
 /// Runs this program with `args`; Ok(wall seconds) when it exited 0, else its last error line.
-fn child(progress: &mut Progress, args: &[String]) -> Result<f64, String> {
+pub fn run_child(args: &[String]) -> Result<f64, String> {
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    progress.step(&args.join(" "));
     let t0 = Instant::now();
     let out = Command::new(exe).args(args).output().map_err(|e| e.to_string())?;
     let wall = t0.elapsed().as_secs_f64();
@@ -82,6 +89,11 @@ fn child(progress: &mut Progress, args: &[String]) -> Result<f64, String> {
         .find(|l| l.starts_with("error"))
         .unwrap_or("failed without an error line")
         .to_string())
+}
+
+fn child(progress: &mut Progress, args: &[String]) -> Result<f64, String> {
+    progress.step("bench all", &format!("asn {}", args.join(" ")));
+    run_child(args)
 }
 
 /// A child's report, typed; an error names the file and what is wrong with it.
@@ -176,11 +188,7 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
     // Transport: asn vs raw iceoryx2 vs TCP loopback.
     let tr = p("transport.json");
     let lat = a.lateness_s.to_string();
-    let mut progress = Progress {
-        done: 0,
-        total: 2 + a.nodes.len() + a.rates.len(),
-        began: Instant::now(),
-    };
+    let mut progress = Progress::new(2 + a.nodes.len() + a.rates.len());
     let t = child(
         &mut progress,
         &["bench", "transport", "--out", &tr, "--lateness-s", &lat].map(String::from),

@@ -3,9 +3,8 @@
 //! with `--pin`, with `--pin --lock-memory`), quiet and loaded side by side. Every run is `asn stress`
 //! as a child; the simulator gets the nodes' policy (not their pinning), since its ticks are the clock.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
-use std::time::Instant;
 
 use clap::Args;
 use serde::Serialize;
@@ -133,20 +132,6 @@ const POLICIES: [(&str, &[&str]); 4] = [
     ("FIFO + pin + lock", &["--fifo-priority", "--pin", "--lock-memory"]),
 ];
 
-fn stress(exe: &Path, args: &[String]) -> Result<(), String> {
-    let out = Command::new(exe).args(args).output().map_err(|e| e.to_string())?;
-    if out.status.success() {
-        return Ok(());
-    }
-    let err = String::from_utf8_lossy(&out.stderr).to_string();
-    Err(err
-        .lines()
-        .rev()
-        .find(|l| l.starts_with("error"))
-        .unwrap_or("failed without an error line")
-        .to_string())
-}
-
 fn ms(x: f64) -> String {
     if x >= 100.0 {
         format!("{x:.0}")
@@ -185,12 +170,10 @@ pub fn run(a: LoadArgs) -> Result<u8, Failure> {
     // A stop (Ctrl-C, SIGTERM) ends the bench between runs, hog stopped and the table of the runs
     // done written; the `asn stress` child in progress gets the same stop from the terminal.
     asn_runtime::signals::install_stop_handler();
-    let exe = std::env::current_exe()?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let kind = hog_kind();
     let shapes = [(3usize, 1.0f64), (100, 1.0), (3, 100.0)];
-    let total = shapes.len() * POLICIES.len() * 2;
-    let began = Instant::now();
+    let mut progress = crate::bench_all::Progress::new(shapes.len() * POLICIES.len() * 2);
     let mut cases = Vec::new();
     'runs: for (nodes, rate) in shapes {
         for (policy, flags) in POLICIES {
@@ -199,18 +182,8 @@ pub fn run(a: LoadArgs) -> Result<u8, Failure> {
                     tracing::warn!("bench load: stopped; the table holds the runs done");
                     break 'runs;
                 }
-                let k = cases.len();
-                let left = if k == 0 {
-                    String::new()
-                } else {
-                    let per = began.elapsed().as_secs_f64() / k as f64;
-                    format!(", about {:.0} min left", per * (total - k) as f64 / 60.0)
-                };
-                tracing::info!(
-                    "bench load: run {} of {total}{left}: {nodes} nodes at {rate} Hz, {policy}, {}",
-                    k + 1,
-                    if loaded { "loaded" } else { "quiet" }
-                );
+                let quiet = if loaded { "loaded" } else { "quiet" };
+                progress.step("bench load", &format!("{nodes} nodes at {rate} Hz, {policy}, {quiet}"));
                 let dir = out.join(format!(
                     "{nodes}n-{rate}hz-{}-{}",
                     policy.replace([' ', '+'], "").to_lowercase(),
@@ -237,7 +210,7 @@ pub fn run(a: LoadArgs) -> Result<u8, Failure> {
                 }
                 args.extend(["--out".into(), dir.display().to_string()]);
                 let hog = if loaded { Some(Hog::start(kind, cores)?) } else { None };
-                let result = stress(&exe, &args);
+                let result = crate::bench_all::run_child(&args).map(|_| ());
                 drop(hog);
                 let (report, error) = match result.and_then(|()| {
                     crate::report::read::<StressReport>(&dir.join("stress.json"))
