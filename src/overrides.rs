@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use asn_world::OccupancyMap;
-use asn_world::scenario::{PriorConfig, PriorKind, RobotConfig, Scenario, Topology};
+use asn_world::scenario::{PersonModel, PriorConfig, PriorKind, RobotConfig, Scenario, Topology};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -24,7 +24,12 @@ pub struct Overrides {
     /// Least distance between placed robots' centres (default 1 m; a stress test packs them tighter).
     pub spacing_m: Option<f64>,
     pub links: LinkOverrides,
+    /// The person's model, in place of the scenario's (`--person`).
+    pub person: Option<String>,
 }
+
+/// `--person`'s choices, as `[person] model` spells them.
+pub const PERSON_MODELS: [&str; 3] = ["none", "random_walk", "wanderer"];
 
 /// How the robots' links are carried, from the command line (`[network]` in the scenario).
 #[derive(clap::Args, Clone, Debug, Default)]
@@ -104,8 +109,16 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     if let Some(pace) = o.pace {
         s.pace = Some(pace);
     }
+    match o.person.as_deref() {
+        Some("random_walk") => s.person.model = PersonModel::RandomWalk,
+        Some("wanderer") => s.person.model = PersonModel::Wanderer,
+        Some(_) => s.person.model = PersonModel::None,
+        None => {}
+    }
     if let Some(map) = &o.map {
         s.map = map.clone();
+        // A person's start belongs to the scenario's map: on another, it is drawn from the prior.
+        s.person.start = None;
         // The scenario's prior was drawn for its own map.
         s.prior = PriorConfig {
             kind: PriorKind::Uniform,

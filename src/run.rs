@@ -49,6 +49,10 @@ pub struct RunArgs {
     /// Slow a lockstep run to X simulated seconds per wall second, to watch it.
     #[arg(long, value_name = "X")]
     pub pace: Option<f64>,
+    /// The person's model in place of the scenario's; with no start given, it starts where the
+    /// seed draws it from the prior.
+    #[arg(long, value_parser = overrides::PERSON_MODELS)]
+    pub person: Option<String>,
     #[command(flatten)]
     pub links: overrides::LinkOverrides,
     #[command(flatten)]
@@ -311,6 +315,7 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         robots: a.robots,
         spacing_m: None,
         links: a.links.clone(),
+        person: a.person.clone(),
     };
     let scenario = scenario_path(&a.scenario)?;
     // A team too large for the machine is refused before its robots are placed.

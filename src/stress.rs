@@ -157,6 +157,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         robots: Some(a.nodes),
         spacing_m: a.spacing,
         links: Default::default(),
+        person: None,
     };
     let mut s = Scenario::load(&crate::run::scenario_path(&a.scenario)?).map_err(crate::input)?;
     s.network.topology = a.topology.parse().map_err(|e| UserError(format!("--topology: {e}")))?;

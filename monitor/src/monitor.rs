@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use asn_nodes::detection::{DetectionModel, Footprint};
 use asn_nodes::filter_map::FilterMap;
 use asn_nodes::grid::{DensityGrid, check_cells, hellinger};
-use asn_nodes::motion::TabulatedMotion;
+use asn_nodes::motion::{MotionModel, MotionScratch, RandomWalk, TabulatedMotion};
 use asn_nodes::setup;
 use asn_runtime::clock::Membership;
 use asn_runtime::output::RowFile;
@@ -82,16 +82,50 @@ fn observation_ok(o: &ObservationMsg, i: usize) -> bool {
         && o.affinity_to_channel_min <= 0.0
 }
 
+/// Above this many nonzeros (8 bytes each) the tabulated matrices cost more memory than the check
+/// is worth: 4 M is about 60,000 free cells at 0.1 m and the paper's σ, 3 times the paper's office.
+const TABULATED_MAX_NONZEROS: usize = 4_000_000;
+
+/// The centralized filter's prediction: the tabulated operator, built by code independent of the
+/// nodes', where it fits; past `TABULATED_MAX_NONZEROS` the nodes' own separable operator, which
+/// needs a few grids of memory instead of 270 MB at 600 x 1000 cells.
+enum Reference {
+    Tabulated(TabulatedMotion, Vec<f32>),
+    Separable(MotionModel, MotionScratch),
+}
+
+impl Reference {
+    fn new(map: &FilterMap, walk: RandomWalk) -> Result<Self, MonitorError> {
+        let nonzeros = TabulatedMotion::nonzeros_at_most(map, walk)?;
+        Ok(if nonzeros <= TABULATED_MAX_NONZEROS {
+            Self::Tabulated(TabulatedMotion::new(map, walk)?, vec![0.0; map.geom.len()])
+        } else {
+            tracing::info!(
+                "centralized filter: the nodes' separable prediction (the tabulated one would hold {nonzeros} nonzeros)"
+            );
+            let motion = MotionModel::new(map, walk)?;
+            let scratch = motion.scratch();
+            Self::Separable(motion, scratch)
+        })
+    }
+
+    fn predict(&mut self, grid: &mut DensityGrid) {
+        match self {
+            Self::Tabulated(m, scratch) => m.predict(grid, scratch),
+            Self::Separable(m, scratch) => m.predict(grid, scratch),
+        }
+    }
+}
+
 struct Monitor {
     r: Resolved,
     map: FilterMap,
     /// Each robot's detection model and footprint: the centralized filter applies every look with
     /// the sensor that made it.
     det: Vec<DetectionModel>,
-    motion: TabulatedMotion,
+    motion: Reference,
     footprint: Vec<Footprint>,
     central: DensityGrid,
-    scratch: Vec<f32>,
     watched: Vec<Watched>,
     names: Vec<String>,
     view: Option<View>,
@@ -128,7 +162,7 @@ impl Monitor {
     /// Everything the nodes published for cycle `j`; the centralized filter takes one step.
     fn process(&mut self, j: u64) -> Result<(), MonitorError> {
         let t_s = j as f64 * self.r.s.period_s;
-        self.motion.predict(&mut self.central, &mut self.scratch);
+        self.motion.predict(&mut self.central);
         // After the last tick (the final flush) no membership comes: nothing to wait for.
         let wait = if j + 1 < self.total {
             REMOTE_WAIT
@@ -334,6 +368,7 @@ impl Monitor {
                     let k = (t / self.r.s.period_s).round() as usize;
                     self.watched[i].trajectory.get(k).copied()
                 }),
+                person: crate::record::person_at(&self.out.join("ground_truth.csv"), t_s),
             },
         )?;
         self.snapshots.push(path.display().to_string());
@@ -360,6 +395,7 @@ impl Monitor {
                 hub: self.r.net.hub,
                 title: Some("The prior, and the robots at their starts".into()),
                 detection: None,
+                person: None,
             },
         )
     }
@@ -496,7 +532,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
     let det = (0..s.robots.len())
         .map(|i| setup::detection_model(s, i))
         .collect::<Result<Vec<_>, _>>()?;
-    let motion = TabulatedMotion::new(&map, setup::random_walk(s))?;
+    let motion = Reference::new(&map, setup::random_walk(s))?;
     let me = o
         .participants
         .iter()
@@ -557,7 +593,6 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
     let mut m = Monitor {
         footprint: det.iter().map(|d| Footprint::new(d, &map)).collect(),
         central: prior.clone(),
-        scratch: vec![0.0; cells],
         incoming: prior,
         pending_snapshots: s.output.snapshots_s.clone(),
         csv: RowFile::create(&o.out.join("pk.csv"), "t_s,node,pk,affinity_to_channel_min,pk_central")?,

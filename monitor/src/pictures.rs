@@ -56,6 +56,8 @@ pub struct Snapshot<'a> {
     pub title: Option<String>,
     /// Where the person was detected, if they were by now.
     pub detection: Option<(f64, f64)>,
+    /// Where the person really was at `t_s` (ground truth), when there is one.
+    pub person: Option<(f64, f64)>,
 }
 
 /// Width of a snapshot's colour bar.
@@ -142,6 +144,17 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
                     .draw_series([Circle::new(p, 6, c.filled()), Circle::new(p, 6, WHITE.stroke_width(1))])
                     .map_err(plot_err)?;
             }
+        }
+        if let Some(p) = s.person {
+            let magenta = RGBColor(255, 40, 200);
+            chart
+                .draw_series([
+                    Circle::new(p, 7, WHITE.stroke_width(4)),
+                    Circle::new(p, 7, magenta.stroke_width(2)),
+                ])
+                .map_err(plot_err)?
+                .label("person (ground truth)")
+                .legend(move |(x, y)| Circle::new((x + 7, y), 4, magenta.stroke_width(2)));
         }
         if let Some(p) = s.detection {
             let red = RGBColor(230, 30, 30);

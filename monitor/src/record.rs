@@ -22,6 +22,21 @@ fn writer(path: &Path) -> Result<mcap::Writer<std::io::BufWriter<std::fs::File>>
         .map_err(|e| fail(&e))
 }
 
+/// Where the person really was at `t_s`, from the simulator's ground truth, for the pictures (the
+/// simulator writes a tick's rows before it sends the tick, so the monitor finds them there). None
+/// when there is no person, or no such row yet. Times are written to 0.1 s.
+pub fn person_at(truth_csv: &Path, t_s: f64) -> Option<(f64, f64)> {
+    let text = std::fs::read_to_string(truth_csv).ok()?;
+    text.lines().rev().find_map(|line| {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
+        match (num(0), f.get(1), num(2), num(3)) {
+            (Some(t), Some(&"person"), Some(x), Some(y)) if (t - t_s).abs() < 0.05 => Some((x, y)),
+            _ => None,
+        }
+    })
+}
+
 /// Adds the simulator's ground truth (`/truth/<body>`: where each robot and the person really were)
 /// to a finished recording. The nodes never see ground truth, so it joins the recording only after
 /// the run: all messages are rewritten in time order into a temporary file, which replaces the
@@ -104,4 +119,25 @@ pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, Mon
         let _ = std::fs::remove_file(&tmp);
     }
     written.map(|()| added)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_person_is_found_at_its_time_and_only_there() {
+        let dir = std::env::temp_dir().join(format!("asn-truth-{}", std::process::id()));
+        let _ = std::fs::create_dir_all(&dir);
+        let csv = dir.join("ground_truth.csv");
+        let rows = "t_s,body,x_m,y_m,heading_rad,detectable\n\
+                    0.0,hornet,1.0,1.0,0.0,0\n0.0,person,4.0,5.0,0.0,0\n\
+                    1.0,hornet,1.1,1.0,0.0,0\n1.0,person,4.2,5.1,0.0,1\n";
+        std::fs::write(&csv, rows).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(person_at(&csv, 1.0), Some((4.2, 5.1)));
+        assert_eq!(person_at(&csv, 0.0), Some((4.0, 5.0)));
+        assert_eq!(person_at(&csv, 2.0), None, "a time not written yet");
+        assert_eq!(person_at(&dir.join("none.csv"), 0.0), None);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -472,6 +472,8 @@ mod tests {
         let map = FilterMap::from_mask(geom(w, h), blocked);
         let fast = MotionModel::new(&map, WALK).unwrap_or_else(|e| panic!("{e}"));
         let reference = TabulatedMotion::new(&map, WALK).unwrap_or_else(|e| panic!("{e}"));
+        let bound = TabulatedMotion::nonzeros_at_most(&map, WALK).unwrap_or(0);
+        assert!(reference.nonzeros() <= bound, "{} > {bound}", reference.nonzeros());
         let cells: Vec<f32> = (0..w * h).map(|_| next() as f32).collect();
         let (mut a, mut b) = (cells.clone(), cells);
         let mut scratch = fast.scratch();

@@ -41,6 +41,9 @@ pub struct EvalArgs {
     /// Times at which the table gives P_k, in seconds (default: a quarter, half and all of the run).
     #[arg(long, value_delimiter = ',')]
     pub times: Vec<f64>,
+    /// The person's model in every run, in place of the scenarios' (none, random_walk, wanderer).
+    #[arg(long, value_parser = crate::overrides::PERSON_MODELS)]
+    pub person: Option<String>,
 }
 
 /// The most runs one evaluation may ask for.
@@ -108,6 +111,7 @@ pub fn run(a: EvalArgs) -> Result<u8, Failure> {
     let overrides = crate::overrides::Overrides {
         robots: a.robots,
         duration_s: a.duration,
+        person: a.person.clone(),
         ..Default::default()
     };
     let mut durations = Vec::new();
@@ -235,6 +239,9 @@ fn run_one(exe: &Path, job: &Job, a: &EvalArgs) -> bool {
     }
     if let Some(d) = a.duration {
         cmd.args(["--duration", &d.to_string()]);
+    }
+    if let Some(p) = &a.person {
+        cmd.args(["--person", p]);
     }
     cmd.status().is_ok_and(|s| s.success()) && job.dir.join("summary.json").exists()
 }

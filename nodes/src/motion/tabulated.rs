@@ -62,6 +62,14 @@ impl TabulatedMotion {
         );
     }
 
+    /// An upper bound on `nonzeros` for this map and walk, without building the matrices: every free
+    /// cell spreads over at most the kernel's width in each pass.
+    pub fn nonzeros_at_most(map: &FilterMap, walk: RandomWalk) -> Result<usize, MotionError> {
+        let (kernel, _) = kernel(map, walk)?;
+        let free = map.blocked().iter().filter(|b| !**b).count();
+        Ok(2 * free * (2 * kernel.len() - 1))
+    }
+
     pub fn nonzeros(&self) -> usize {
         self.along_rows.compute_nnz() + self.along_cols.compute_nnz()
     }
