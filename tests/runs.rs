@@ -131,6 +131,31 @@ fn a_person_near_a_robot_is_found_within_a_few_cycles() {
     assert!(s["detection_time_s"].as_f64().unwrap_or(99.0) <= 4.0, "{s}");
 }
 
+#[test]
+fn the_person_flag_puts_a_person_in_a_scenario_without_one() {
+    let out = out_dir("person-flag");
+    run(&["configs/acfr.toml", "--person", "wanderer", "--duration", "5"], &out);
+    let truth = std::fs::read_to_string(out.join("ground_truth.csv")).unwrap_or_default();
+    let rows: Vec<&str> = truth
+        .lines()
+        .filter(|l| l.split(',').nth(1) == Some("person"))
+        .collect();
+    assert_eq!(rows.len(), 5, "a person row per tick:\n{truth}");
+    // Drawn from the prior by the seed: the same start again, inside the map.
+    let again = out_dir("person-flag-again");
+    run(
+        &["configs/acfr.toml", "--person", "wanderer", "--duration", "5"],
+        &again,
+    );
+    let truth_again = std::fs::read_to_string(again.join("ground_truth.csv")).unwrap_or_default();
+    assert_eq!(truth, truth_again);
+    let bad = asn()
+        .args(["run", "configs/acfr.toml", "--person", "ghost"])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(bad.status.code(), Some(2));
+}
+
 fn run_and_interrupt(name: &str, kill_node: bool) -> (i32, PathBuf) {
     let dir = out_dir(name);
     let mut child = asn()

@@ -7,6 +7,7 @@
 use asn_world::{GridGeometry, Pose2};
 
 use crate::grid::DensityGrid;
+use crate::regions::{Regions, TourModel};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LookaheadConfig {
@@ -42,6 +43,8 @@ pub struct Lookahead {
     pub target_mass: f64,
     /// Where the nearest teammates were last heard of; empty without a team table.
     pub others: Vec<[f64; 2]>,
+    /// Targets from a tour over the map's regions (`regions.rs`) instead of the best box.
+    pub regions: Option<(Regions, TourModel)>,
 }
 
 const FAR: u32 = u32::MAX;
@@ -60,11 +63,23 @@ impl Lookahead {
             target: None,
             target_mass: 0.0,
             others: Vec::with_capacity(crate::team::NEAREST),
+            regions: None,
         }
+    }
+
+    /// Targets chosen by a tour over `regions` (see `regions.rs`).
+    pub fn with_regions(mut self, regions: Regions, tour: TourModel) -> Self {
+        self.regions = Some((regions, tour));
+        self
     }
 
     /// Picks the target region for a robot at `pose` and rebuilds the distance field to it.
     pub fn update(&mut self, grid: &DensityGrid, pose: &Pose2) {
+        // With regions, targets lie in the region the tour chose (already this robot's share).
+        let region = match &mut self.regions {
+            Some((regions, tour)) => regions.choose(grid, [pose.x_m, pose.y_m], &self.others, tour),
+            None => None,
+        };
         let g = self.geom;
         let (w, h) = (g.width, g.height);
         let iw = w + 1;
@@ -103,8 +118,17 @@ impl Lookahead {
                 }
                 let [x, y] = g.cell_center(c, r);
                 let d2 = (x - pose.x_m).powi(2) + (y - pose.y_m).powi(2);
-                if self.others.iter().any(|o| (x - o[0]).powi(2) + (y - o[1]).powi(2) < d2) {
-                    continue;
+                match (region, &self.regions) {
+                    (Some(chosen), Some((regions, _))) => {
+                        if regions.label(r * w + c) != Some(chosen) {
+                            continue;
+                        }
+                    }
+                    _ => {
+                        if self.others.iter().any(|o| (x - o[0]).powi(2) + (y - o[1]).powi(2) < d2) {
+                            continue;
+                        }
+                    }
                 }
                 let d = d2.sqrt();
                 let score = mass * (-ln2 * d / self.config.half_distance_m).exp();
@@ -114,6 +138,7 @@ impl Lookahead {
             }
         }
         self.target_mass = best.1.map(|t| box_mass(t % w, t / w)).unwrap_or(0.0) * grid.volume();
+
         if best.1 != self.target {
             self.target = best.1;
             if let Some(t) = self.target {

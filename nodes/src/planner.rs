@@ -7,6 +7,7 @@ use crate::detection::{DetectionModel, Footprint};
 use crate::filter_map::FilterMap;
 use crate::grid::DensityGrid;
 use crate::lookahead::{Lookahead, LookaheadConfig};
+use crate::regions::{Regions, TourModel};
 use crate::sweep::HeadingSweep;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -139,6 +140,15 @@ impl HeadingPlanner {
         let passable = self.inflated.iter().map(|b| !b).collect();
         self.lookahead = Some(Lookahead::new(config, self.geom, passable));
         self
+    }
+
+    /// The lookahead, with its targets from a tour over the map's regions (see `regions.rs`).
+    pub fn with_regions(self, config: LookaheadConfig, map: &FilterMap, size_m: f64, tour: TourModel) -> Self {
+        let mut p = self.with_lookahead(config);
+        let passable: Vec<bool> = p.inflated.iter().map(|b| !b).collect();
+        let regions = Regions::new(map, &passable, size_m);
+        p.lookahead = p.lookahead.map(|la| la.with_regions(regions, tour));
+        p
     }
 
     fn clear_at(&self, x: f64, y: f64) -> bool {

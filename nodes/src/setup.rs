@@ -63,13 +63,25 @@ pub fn platform(s: &Scenario, robot: usize) -> PlatformModel {
 
 pub fn planner(s: &Scenario, robot: usize, model: &DetectionModel, map: &FilterMap) -> crate::planner::HeadingPlanner {
     let p = crate::planner::HeadingPlanner::new(platform(s, robot), model, map).with_horizon(s.planner.horizon_steps);
+    let lookahead = crate::lookahead::LookaheadConfig {
+        weight: s.planner.lookahead_weight,
+        half_distance_m: s.planner.half_distance_m,
+        window_m: s.detection_of(robot).range_max_m,
+    };
     match s.planner.mode {
         asn_world::scenario::PlannerMode::OneStep => p,
-        asn_world::scenario::PlannerMode::Lookahead => p.with_lookahead(crate::lookahead::LookaheadConfig {
-            weight: s.planner.lookahead_weight,
-            half_distance_m: s.planner.half_distance_m,
-            window_m: s.detection_of(robot).range_max_m,
-        }),
+        asn_world::scenario::PlannerMode::Lookahead => p.with_lookahead(lookahead),
+        asn_world::scenario::PlannerMode::Regions => {
+            let tour = crate::regions::TourModel {
+                speed_m_s: p.platform.speed_m_s,
+                half_distance_m: s.planner.half_distance_m,
+                // Both sides of the robot, at best.
+                sweep_width_m: 2.0 * s.detection_of(robot).range_max_m,
+                period_s: s.period_s,
+                tour_regions: s.planner.tour_regions,
+            };
+            p.with_regions(lookahead, map, s.planner.region_size_m, tour)
+        }
     }
 }
 

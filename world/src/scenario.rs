@@ -180,6 +180,9 @@ pub enum PlannerMode {
     /// Eq. 11 plus progress toward the most valuable reachable region.
     #[default]
     Lookahead,
+    /// Eq. 11 plus progress toward the first region of the best short tour over the map's regions
+    /// (squares of `region_size_m` cut by walls) that this robot is nearest to.
+    Regions,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -204,10 +207,23 @@ pub struct PlannerConfig {
     pub horizon_steps: usize,
     #[serde(default)]
     pub coordination: Coordination,
+    /// Side of the squares the map is cut into for `mode = "regions"`, in metres.
+    #[serde(default = "region_size")]
+    pub region_size_m: f64,
+    /// Regions in the tour `mode = "regions"` plans over (1 heads for the best one alone).
+    #[serde(default = "one_step")]
+    pub tour_regions: usize,
 }
 
 fn one_step() -> usize {
     1
+}
+
+/// The longest tour `mode = "regions"` plans (`asn_nodes::regions::MAX_TOUR`).
+pub const MAX_TOUR_REGIONS: usize = 3;
+
+fn region_size() -> f64 {
+    4.0
 }
 
 impl Default for PlannerConfig {
@@ -218,6 +234,8 @@ impl Default for PlannerConfig {
             half_distance_m: 10.0,
             horizon_steps: 1,
             coordination: Coordination::Voronoi,
+            region_size_m: region_size(),
+            tour_regions: 1,
         }
     }
 }
@@ -689,6 +707,8 @@ impl Scenario {
         )?;
         r.range("planner.half_distance_m", pl.half_distance_m, Open(0.0), Closed(1e4))?;
         r.count("planner.horizon_steps", pl.horizon_steps, 1, MAX_HORIZON_STEPS)?;
+        r.range("planner.region_size_m", pl.region_size_m, Closed(0.5), Closed(100.0))?;
+        r.count("planner.tour_regions", pl.tour_regions, 1, MAX_TOUR_REGIONS)?;
         r.count("robots", self.robots.len(), 1, MAX_ROBOTS)?;
         let mut names = std::collections::HashMap::with_capacity(self.robots.len());
         for (i, rb) in self.robots.iter().enumerate() {
@@ -833,7 +853,7 @@ impl Scenario {
 
     /// Whether nodes pass the team table (robot positions) along the tree.
     pub fn shares_positions(&self) -> bool {
-        self.planner.mode == PlannerMode::Lookahead && self.planner.coordination == Coordination::Voronoi
+        self.planner.mode != PlannerMode::OneStep && self.planner.coordination == Coordination::Voronoi
     }
 }
 
@@ -853,7 +873,7 @@ mod tests {
         (live.pace, live.output.live) = (Some(5.0), Some("127.0.0.1:0".into()));
         assert_eq!(live.validate(), Ok(()));
         type Break = fn(&mut Scenario);
-        let cases: [(&str, Break); 16] = [
+        let cases: [(&str, Break); 18] = [
             ("duration_s", |s| s.duration_s = f64::INFINITY),
             ("pace", |s| s.pace = Some(1e-9)),
             ("pace", |s| (s.pace, s.clock) = (Some(10.0), ClockMode::Realtime)),
@@ -869,6 +889,8 @@ mod tests {
             ("detection.range_full_m", |s| s.detection.range_full_m = 3.0),
             ("platform.speed_m_s", |s| s.platform.speed_m_s = -1.0),
             ("planner.horizon_steps", |s| s.planner.horizon_steps = 0),
+            ("planner.region_size_m", |s| s.planner.region_size_m = 0.1),
+            ("planner.tour_regions", |s| s.planner.tour_regions = 4),
             ("laser.pose_noise_m", |s| s.laser.pose_noise_m = f64::INFINITY),
             ("budgets_ms.sensing", |s| s.budgets_ms.sensing = f64::NEG_INFINITY),
             ("robots[1].start", |s| s.robots[1].start[0] = f64::NAN),
