@@ -407,7 +407,7 @@ mod tests {
             half_distance_m: 10.0,
             sweep_width_m: 4.0,
             period_s: 1.0,
-            tour_regions: MAX_TOUR,
+            tour_regions: 1,
         }
     }
 
@@ -467,6 +467,14 @@ mod tests {
         let chosen = regions.choose(&g, me, &[], &model());
         let light = light.max(density(&regions, regions.region_at(me[0], me[1])));
         assert!(density(&regions, chosen) > 5.0 * light, "chose {chosen:?}");
+        // A tour of three sweeps the light square it stands in first: with little mass left in it
+        // its sweep is short, and delays the heavy squares little.
+        let mut regions = Regions::new(&map, &vec![true; map.geom.len()], 4.0);
+        let tour = TourModel {
+            tour_regions: 3,
+            ..model()
+        };
+        assert_eq!(regions.choose(&g, me, &[], &tour), regions.region_at(me[0], me[1]));
         // A teammate in the east has the east to itself: this robot keeps to its own side.
         let mut regions = Regions::new(&map, &vec![true; map.geom.len()], 4.0);
         let other = [10.0, 4.0];
