@@ -3,10 +3,11 @@
 //! Each cycle a robot weighs the regions it is nearer to than any teammate heard of (its Voronoi
 //! share, in travel distance over the regions' adjacency graph) and takes the first region of the
 //! best short tour over them. A tour's value is Σ mᵢ · 2^(−tᵢ / t_half): mᵢ a region's mass, tᵢ the
-//! time the robot reaches it after travelling to and sweeping the regions before it. A sweep takes a
-//! region's area over the sensor's width and the speed, however much mass is left in it: a region
-//! nearly emptied is not worth the time its sweep costs the others. The lookahead steers for the
-//! best box of mass inside the chosen region, and eq. 11 searches on the way.
+//! time the robot reaches it after travelling to and sweeping the regions before it. A sweep takes the
+//! area that would hold the region's mass at the uniform density (at most its whole area) over the
+//! sensor's width and the speed. The region the robot stands in is done once it has stayed that long,
+//! until it leaves. The lookahead steers for the best box of mass inside the chosen region, and
+//! eq. 11 searches on the way.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
