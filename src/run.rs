@@ -25,7 +25,8 @@ pub struct RunArgs {
     /// Seed of every random draw (laser noise, person, robot placement).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Another map (ROS map_server YAML): the prior becomes uniform, robots are placed from the seed.
+    /// Another map (ROS map_server YAML): the prior becomes uniform, robots are placed from the seed,
+    /// and a person starts where the seed draws it from that prior.
     #[arg(long)]
     pub map: Option<PathBuf>,
     /// Number of robots, placed at free poses chosen from the seed; the tree is rebuilt.

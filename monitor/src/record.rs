@@ -27,14 +27,19 @@ fn writer(path: &Path) -> Result<mcap::Writer<std::io::BufWriter<std::fs::File>>
 /// when there is no person, or no such row yet. Times are written to 0.1 s.
 pub fn person_at(truth_csv: &Path, t_s: f64) -> Option<(f64, f64)> {
     let text = std::fs::read_to_string(truth_csv).ok()?;
-    text.lines().rev().find_map(|line| {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
-        match (num(0), f.get(1), num(2), num(3)) {
-            (Some(t), Some(&"person"), Some(x), Some(y)) if (t - t_s).abs() < 0.05 => Some((x, y)),
-            _ => None,
-        }
+    text.lines().rev().find_map(|line| match truth_row(line) {
+        Some((t, "person", x, y, _)) if (t - t_s).abs() < 0.05 => Some((x, y)),
+        _ => None,
     })
+}
+
+/// A row of `ground_truth.csv`: t_s, body, x_m, y_m, heading_rad (the header and bad rows: None).
+fn truth_row(line: &str) -> Option<(f64, &str, f64, f64, f64)> {
+    let mut f = line.split(',');
+    let num = |f: &mut std::str::Split<'_, char>| f.next().and_then(|v| v.parse::<f64>().ok());
+    let t = num(&mut f)?;
+    let body = f.next()?;
+    Some((t, body, num(&mut f)?, num(&mut f)?, num(&mut f)?))
 }
 
 /// Adds the simulator's ground truth (`/truth/<body>`: where each robot and the person really were)
@@ -61,9 +66,7 @@ pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, Mon
     let mut channels: BTreeMap<String, std::sync::Arc<mcap::Channel>> = BTreeMap::new();
     let mut added = 0;
     for (n, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
-        let (Some(t_s), Some(body), Some(x), Some(y), Some(h)) = (num(0), f.get(1), num(2), num(3), num(4)) else {
+        let Some((t_s, body, x, y, h)) = truth_row(line) else {
             return Err(MonitorError::Recording(format!(
                 "{}: line {}: expected t_s,body,x_m,y_m,heading_rad,detectable",
                 truth_csv.display(),

@@ -49,6 +49,9 @@ pub struct Lookahead {
 
 const FAR: u32 = u32::MAX;
 
+/// A little loyalty to the current target, so that robots do not dither between two.
+pub(crate) const LOYALTY: f64 = 1.2;
+
 impl Lookahead {
     /// `passable`: cells a robot centre may cross (obstacles grown by the robot radius).
     pub fn new(config: LookaheadConfig, geom: GridGeometry, passable: Vec<bool>) -> Self {
@@ -109,8 +112,7 @@ impl Lookahead {
                 if !self.passable[r * w + c] {
                     continue;
                 }
-                // A little loyalty to the current target, so robots do not dither between two.
-                let loyalty = if self.target == Some(r * w + c) { 1.2 } else { 1.0 };
+                let loyalty = if self.target == Some(r * w + c) { LOYALTY } else { 1.0 };
                 let mass = box_mass(c, r) * loyalty;
                 // The distance discount is at most 1: a box lighter than the best score cannot win.
                 if mass <= best.0 {

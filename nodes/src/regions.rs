@@ -16,6 +16,7 @@ use asn_world::GridGeometry;
 
 use crate::filter_map::FilterMap;
 use crate::grid::DensityGrid;
+use crate::lookahead::LOYALTY;
 
 const NONE: u32 = u32::MAX;
 /// Regions weighed for a tour (the best by discounted mass), and the longest tour.
@@ -55,7 +56,7 @@ pub struct Regions {
     heap: BinaryHeap<Reverse<(u64, u32)>>,
     candidates: Vec<(f64, u32)>,
     /// The region chosen last cycle, kept unless another tour is clearly better.
-    pub chosen: Option<u32>,
+    chosen: Option<u32>,
     /// The region the robot is in and how long it has been there: once it has stayed a sweep's
     /// time, the region is done until the robot leaves it (without this, a receding-horizon choice
     /// would start the same sweep afresh every cycle and never leave).
@@ -314,8 +315,11 @@ impl Regions {
             order[depth] = pick;
             let first = self.candidates[order[0]].1;
             let value = self.tour_value(&order[..=depth], m, discount, search_s);
-            // A little loyalty, so that a robot does not dither between two tours.
-            let value = if Some(first) == self.chosen { value * 1.2 } else { value };
+            let value = if Some(first) == self.chosen {
+                value * LOYALTY
+            } else {
+                value
+            };
             if value > best.0 {
                 *best = (value, Some(first));
             }

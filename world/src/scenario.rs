@@ -211,7 +211,7 @@ pub struct PlannerConfig {
     #[serde(default = "region_size")]
     pub region_size_m: f64,
     /// Regions in the tour `mode = "regions"` plans over (1 heads for the best one alone).
-    #[serde(default = "one_step")]
+    #[serde(default = "one_region")]
     pub tour_regions: usize,
 }
 
@@ -221,6 +221,10 @@ fn one_step() -> usize {
 
 /// The longest tour `mode = "regions"` plans (`asn_nodes::regions::MAX_TOUR`).
 pub const MAX_TOUR_REGIONS: usize = 3;
+
+fn one_region() -> usize {
+    1
+}
 
 fn region_size() -> f64 {
     4.0
@@ -235,7 +239,7 @@ impl Default for PlannerConfig {
             horizon_steps: 1,
             coordination: Coordination::Voronoi,
             region_size_m: region_size(),
-            tour_regions: 1,
+            tour_regions: one_region(),
         }
     }
 }
