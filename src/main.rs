@@ -38,8 +38,9 @@ struct Cli {
 }
 
 /// The crates whose messages -v and -q govern; others show warnings unless RUST_LOG asks for more.
-const OWN_CRATES: [&str; 7] = [
+const OWN_CRATES: [&str; 8] = [
     "asn",
+    "asn_ros2",
     "asn_runtime",
     "asn_world",
     "asn_nodes",
@@ -47,6 +48,11 @@ const OWN_CRATES: [&str; 7] = [
     "asn_sim",
     "asn_monitor",
 ];
+
+/// RustDDS warns of every UDP datagram over 1500 bytes (loopback and IP fragments carry them), and
+/// ros2-client 0.12 drops its DDS participant before its discovery writer, so a clean exit logs
+/// "Cannot remove Writer" from `rustdds::dds::pubsub`. Neither is news to a user.
+const QUIETER: [&str; 2] = ["rustdds=error", "rustdds::dds::pubsub=off"];
 
 static VERBOSITY: std::sync::OnceLock<asn_runtime::log::Verbosity> = std::sync::OnceLock::new();
 
@@ -81,6 +87,12 @@ enum Command {
     /// The monitor: a centralized reference filter over every node's observations; writes the outputs.
     #[command(hide = true)]
     Monitor(roles::RoleArgs),
+    /// A real robot's driver: `asn driver ros2` serves a node the robot's scan, pose and command over
+    /// ROS 2 (started by `asn run` for every robot with a `driver`).
+    Driver {
+        #[command(subcommand)]
+        what: DriverCommand,
+    },
     /// Benchmarks: `asn bench transport [--out FILE]`, `asn bench all [--out DIR]`.
     Bench {
         #[command(subcommand)]
@@ -105,7 +117,12 @@ enum Command {
     },
 }
 
-/// Bad input (a file, a field, a flag): one line naming it, exit code 2.
+#[derive(Subcommand)]
+enum DriverCommand {
+    /// A ROS 2 robot: LaserScan and PoseWithCovarianceStamped in, Twist or TwistStamped out (DDS).
+    Ros2(roles::DriverArgs),
+}
+
 /// The size of a generated office floor (`asn map office`).
 #[derive(clap::Args)]
 struct OfficeArgs {
@@ -126,6 +143,7 @@ struct OfficeArgs {
     resolution: f64,
 }
 
+/// Bad input (a file, a field, a flag): one line naming it, exit code 2.
 pub struct UserError(pub String);
 
 /// Exit codes (the README has the table).
@@ -182,9 +200,14 @@ fn main() -> ExitCode {
     // A launched child's lines get their `[name]` from the launcher; the launcher's own, `[asn]`.
     let child = matches!(
         cli.command,
-        Command::Sim(_) | Command::Node(_) | Command::Monitor(_) | Command::BenchPeer(_) | Command::BenchHog
+        Command::Sim(_)
+            | Command::Node(_)
+            | Command::Monitor(_)
+            | Command::Driver { .. }
+            | Command::BenchPeer(_)
+            | Command::BenchHog
     );
-    asn_runtime::log::init(verbosity, (!child).then_some("asn"), &OWN_CRATES);
+    asn_runtime::log::init_with(verbosity, (!child).then_some("asn"), &OWN_CRATES, &QUIETER);
     let result = match cli.command {
         Command::Run(a) => run::run(a),
         Command::Stress(a) => stress::run(a),
@@ -192,6 +215,9 @@ fn main() -> ExitCode {
         Command::Sim(a) => roles::sim(a),
         Command::Node(a) => roles::node(a),
         Command::Monitor(a) => roles::monitor(a),
+        Command::Driver {
+            what: DriverCommand::Ros2(a),
+        } => roles::driver(a),
         Command::Map { name, out, office } => write_map(&name, &out, &office),
         Command::Bench { what } => bench::run(what),
         Command::BenchPeer(a) => bench::peer(a),

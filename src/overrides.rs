@@ -232,6 +232,7 @@ fn place_robots(
                 speed_m_s: None,
                 max_rate_deg_s: None,
                 detection: None,
+                driver: None,
             });
             placed = true;
             break;
@@ -316,6 +317,7 @@ fn lattice_poses(
                 speed_m_s: None,
                 max_rate_deg_s: None,
                 detection: None,
+                driver: None,
             })
             .collect(),
     )

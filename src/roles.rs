@@ -142,14 +142,69 @@ pub struct SimArgs {
     pub role: RoleArgs,
     #[command(flatten)]
     pub rt: RtArgs,
+    #[command(flatten)]
+    pub ros2: Ros2SimArgs,
+}
+
+/// The simulated robots as ROS 2 robots.
+#[derive(Args, Clone, Default)]
+pub struct Ros2SimArgs {
+    /// Also publish every simulated robot's scan (/<robot>/scan) and pose (/<robot>/amcl_pose) over
+    /// ROS 2, and let a Twist on /<robot>/cmd_vel drive it while fresh.
+    #[arg(long)]
+    pub ros2: bool,
+    /// The DDS domain (ROS_DOMAIN_ID) of --ros2.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=asn_world::driver::MAX_DOMAIN_ID as i64))]
+    pub ros2_domain: u16,
+}
+
+impl Ros2SimArgs {
+    pub fn to_args(&self) -> Vec<String> {
+        if self.ros2 {
+            vec!["--ros2".into(), "--ros2-domain".into(), self.ros2_domain.to_string()]
+        } else {
+            Vec::new()
+        }
+    }
+}
+
+/// `asn driver ros2`: the driver of one real robot.
+#[derive(Args)]
+pub struct DriverArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// The robot it drives (its `[[robots]]` entry has `driver = { kind = "ros2", … }`).
+    #[arg(long)]
+    pub name: String,
+}
+
+pub fn driver(a: DriverArgs) -> Result<u8, Failure> {
+    let o = asn_ros2::driver::DriverOptions {
+        scenario: scenario(&a.role)?,
+        run_prefix: a.role.run,
+        robot: a.name,
+        out: a.role.out,
+    };
+    asn_ros2::driver::run(o, &Domain::current()?)?;
+    finished()
 }
 
 pub fn sim(s: SimArgs) -> Result<u8, Failure> {
     let rt = s.rt.settings();
-    let a = s.role;
+    let a = s.role.clone();
     let scenario = scenario(&a)?;
     let participants = participants(&scenario.s, &a.participants);
     let remote = a.remote();
+    let mirror: Option<Box<dyn asn_sim::process::Mirror>> = if s.ros2.ros2 {
+        let sc = &scenario.s;
+        let names: Vec<String> = asn_sim::world::simulated(sc)
+            .map(|i| sc.robots[i].name.clone())
+            .collect();
+        let bridge = asn_ros2::sim_bridge::SimBridge::new(s.ros2.ros2_domain, &names, &sc.laser, sc.period_s)?;
+        Some(Box::new(bridge))
+    } else {
+        None
+    };
     let o = asn_sim::process::SimOptions {
         scenario,
         run_prefix: a.run,
@@ -157,6 +212,7 @@ pub fn sim(s: SimArgs) -> Result<u8, Failure> {
         remote,
         out: a.out,
         rt,
+        mirror,
     };
     asn_sim::process::run(o, &Domain::current()?)?;
     finished()

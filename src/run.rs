@@ -58,6 +58,8 @@ pub struct RunArgs {
     pub links: overrides::LinkOverrides,
     #[command(flatten)]
     pub rt: crate::roles::RtArgs,
+    #[command(flatten)]
+    pub ros2: crate::roles::Ros2SimArgs,
 }
 
 /// UTC date-time for folder names, e.g. 2026-12-12T21-30-05.
@@ -352,7 +354,7 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         out.display()
     );
     let t0 = Instant::now();
-    let launch = launch(&s, &prepared, &out, &a.rt, true, false)?;
+    let launch = launch(&s, &prepared, &out, &a.rt, true, false, &a.ros2)?;
     let wall_s = t0.elapsed().as_secs_f64();
     if launch.stale_nodes_removed > 0 {
         tracing::info!(
@@ -437,6 +439,7 @@ pub fn launch(
     rt: &crate::roles::RtArgs,
     monitor: bool,
     stagger: bool,
+    ros2: &crate::roles::Ros2SimArgs,
 ) -> Result<asn_runtime::launcher::LaunchReport, Failure> {
     let exe = std::env::current_exe().map_err(|e| crate::fail(format!("cannot find the asn executable: {e}")))?;
     let run = format!(
@@ -478,6 +481,7 @@ pub fn launch(
         ..rt.clone()
     };
     sim_args.extend(sim_rt.to_args(0).into_iter().map(OsString::from));
+    sim_args.extend(ros2.to_args().into_iter().map(OsString::from));
     let mut specs = vec![ChildSpec {
         name: "sim".into(),
         program: exe.clone(),
@@ -507,6 +511,21 @@ pub fn launch(
             args,
             primary: false,
             restartable: true,
+            host: host(&r.name),
+        });
+    }
+    // A real robot's driver runs on its node's host, beside it.
+    for r in s.robots.iter().filter(|r| r.driver.is_some()) {
+        let mut args = common("driver");
+        args.insert(1, "ros2".into());
+        args.extend(["--name".into(), r.name.clone().into()]);
+        let name = asn_ros2::driver::participant_name(&r.name);
+        specs.push(ChildSpec {
+            name,
+            program: exe.clone(),
+            args,
+            primary: false,
+            restartable: false,
             host: host(&r.name),
         });
     }

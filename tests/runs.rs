@@ -306,6 +306,13 @@ fn every_scenario_in_configs_runs() {
         .unwrap_or_else(|e| panic!("{e}"))
         .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
         .filter(|n| n.ends_with(".toml"))
+        // A team with a real robot speaks DDS, whose discovery is multicast: tests/ros2.rs runs
+        // those inside a network namespace of their own, beside a ROS 2 peer.
+        .filter(|n| {
+            !std::fs::read_to_string(root.join(n))
+                .unwrap_or_default()
+                .contains("kind = \"ros2\"")
+        })
         .collect();
     names.sort();
     assert!(names.len() >= 3, "{names:?}");

@@ -62,8 +62,20 @@ where
 /// Installs the subscriber of this process; a second call changes nothing. A closed pipe
 /// (`asn run | head`) drops lines silently.
 pub fn init(verbosity: Verbosity, prefix: Option<&'static str>, own_crates: &[&str]) {
-    let filter =
-        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default_filter(verbosity, own_crates)));
+    init_with(verbosity, prefix, own_crates, &[]);
+}
+
+/// Like `init`, with `directives` (e.g. `some_crate=error`) after the default filter's, for libraries
+/// whose warnings are noise to this program's users.
+pub fn init_with(verbosity: Verbosity, prefix: Option<&'static str>, own_crates: &[&str], directives: &[&str]) {
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        let mut f = default_filter(verbosity, own_crates);
+        for d in directives {
+            f.push(',');
+            f.push_str(d);
+        }
+        EnvFilter::new(f)
+    });
     let writer = std::io::stderr.with_max_level(Level::WARN).or_else(std::io::stdout);
     let lines = tracing_subscriber::fmt::layer()
         .with_writer(writer)

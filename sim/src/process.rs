@@ -70,6 +70,9 @@ pub struct SimReport {
     /// failed to finish and the first it ran again.
     pub rejoins: Vec<RejoinEntry>,
     pub first_detectable_s: Option<f64>,
+    /// Cycles in which a robot followed a command from ROS 2 (`--ros2`) instead of its node's.
+    #[serde(default)]
+    pub ros2_commands: u64,
     pub wall_s: f64,
     /// Monotonic time at which every follower was up and connected (the common start).
     pub ready_monotonic_ns: u64,
@@ -141,7 +144,18 @@ pub fn check_prior_image(s: &Scenario) -> Result<(), PriorImageError> {
     }
 }
 
+/// The simulated robots shown elsewhere too (ROS 2, with `asn sim --ros2`): each cycle's scan and
+/// pose go out, and a command from there may drive a robot ahead of its node's.
+pub trait Mirror {
+    /// `robot` is the simulator's index: its place among the simulated robots.
+    fn publish(&mut self, robot: usize, ranges: &[f32], pose: asn_world::Pose2);
+    /// A fresh command for `robot`, as (heading rate, speed), or None.
+    fn command(&mut self, robot: usize) -> Option<(f64, f64)>;
+}
+
 struct RobotPorts {
+    /// Its index in the scenario (real robots are not simulated, so it may differ from its place).
+    index: u32,
     scan: Writer<f32, ScanHeader>,
     pose: Writer<PoseMsg>,
     cmd: Reader<CmdMsg>,
@@ -169,6 +183,10 @@ struct SimCtx {
     /// The followers as the lockstep driver found them: the commands of robots that died or were
     /// passed over are not waited for.
     followers: std::sync::Arc<Vec<std::sync::atomic::AtomicU8>>,
+    mirror: Option<Box<dyn Mirror>>,
+    /// A scan kept for the mirror (allocated once).
+    mirrored: Vec<f32>,
+    ros2_commands: u64,
 }
 
 impl SimCtx {
@@ -177,7 +195,7 @@ impl SimCtx {
         self.world.cast_all();
         for (i, p) in self.ports.iter().enumerate() {
             let header = ScanHeader {
-                robot: i as u32,
+                robot: p.index,
                 count: laser.beams as u32,
                 cycle: c.cycle,
                 stamp_ns: c.stamp_ns,
@@ -187,12 +205,20 @@ impl SimCtx {
                 _pad: 0,
             };
             // The scan, noise drawn in robot order, is written straight into the shared-memory sample.
-            let world = &mut self.world;
-            p.scan
-                .publish_with(laser.beams, header, |ranges| world.measured_scan(i, ranges))?;
+            let (world, kept, mirror) = (&mut self.world, &mut self.mirrored, self.mirror.is_some());
+            p.scan.publish_with(laser.beams, header, |ranges| {
+                world.measured_scan(i, ranges);
+                if mirror {
+                    kept.clear();
+                    kept.extend_from_slice(ranges);
+                }
+            })?;
             let pose = self.world.localised_pose(i);
+            if let Some(m) = &mut self.mirror {
+                m.publish(i, &self.mirrored, pose);
+            }
             p.pose.send(PoseMsg {
-                robot: i as u32,
+                robot: p.index,
                 _pad: 0,
                 cycle: c.cycle,
                 stamp_ns: c.stamp_ns,
@@ -223,7 +249,7 @@ impl SimCtx {
             while let Some(c) = p.cmd.receive()? {
                 let Some(c) = c.value().copied() else { continue };
                 // Another robot's command, or no number: dropped and counted.
-                if c.robot as usize != i
+                if c.robot != p.index
                     || !c.heading_rate_rad_s.is_finite()
                     || !(0.0..f64::INFINITY).contains(&c.speed_m_s)
                 {
@@ -236,6 +262,10 @@ impl SimCtx {
                 }
             }
             p.silent = if fresh.is_some() { 0 } else { p.silent + 1 };
+            if let Some(c) = self.mirror.as_mut().and_then(|m| m.command(i)) {
+                fresh = Some(c);
+                self.ros2_commands += 1;
+            }
             self.world.robots[i].command(fresh);
         }
         Ok(())
@@ -294,6 +324,8 @@ pub struct SimOptions {
     pub remote: RemoteConfig,
     /// The scheduling of its cycle: its ticks are every node's clock.
     pub rt: asn_runtime::rt::RtSettings,
+    /// Where else the simulated robots are shown (ROS 2).
+    pub mirror: Option<Box<dyn Mirror>>,
 }
 
 /// How long the simulator waits for readers over Zenoh, and for a command of the last cycle.
@@ -320,8 +352,10 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
     p.lap("world");
     let t = p.transport();
     let mut ports = Vec::new();
-    for r in &s.robots {
+    for i in crate::world::simulated(s) {
+        let r = &s.robots[i];
         ports.push(RobotPorts {
+            index: i as u32,
             scan: t.writer(&topics::scan(&r.name, s.laser.beams))?,
             pose: t.writer(&topics::pose(&r.name))?,
             cmd: t.reader(&topics::cmd(&r.name))?,
@@ -384,6 +418,9 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         late_commands: 0,
         ticks: 0,
         followers: driver.follower_states(),
+        mirrored: Vec::with_capacity(if o.mirror.is_some() { s.laser.beams } else { 0 }),
+        mirror: o.mirror,
+        ros2_commands: 0,
     };
     p.lap("ports");
     let t0 = std::time::Instant::now();
@@ -428,6 +465,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
             })
             .collect(),
         first_detectable_s: ctx.first_detectable,
+        ros2_commands: ctx.ros2_commands,
         wall_s: t0.elapsed().as_secs_f64(),
         ready_monotonic_ns,
         shm_mb,

@@ -98,7 +98,8 @@ impl SimWorld {
         let mut rng = StdRng::seed_from_u64(scenario.seed);
         let p = &scenario.platform;
         let mut robots: Vec<SimRobot> = Vec::new();
-        for (i, r) in scenario.robots.iter().enumerate() {
+        // A real robot (one with a driver) is not in the simulated world.
+        for (i, r) in scenario.robots.iter().enumerate().filter(|(_, r)| r.driver.is_none()) {
             let pose = Pose2::new(r.start[0], r.start[1], r.start[2].to_radians());
             let speed = scenario.speed_of(i);
             if !body_fits(&map, pose.x_m, pose.y_m, p.radius_m) {
@@ -158,14 +159,14 @@ impl SimWorld {
                 noise_sigma_m: l.noise_sigma_m,
             },
             pose_noise_m: l.pose_noise_m,
-            detection_range_m: (0..scenario.robots.len())
+            detection_range_m: simulated(scenario)
                 .map(|i| scenario.detection_of(i).range_max_m)
                 .collect(),
             rng,
             circles: Vec::new(),
             scanner: Default::default(),
-            scans: (0..scenario.robots.len()).map(|_| ScanWork::default()).collect(),
-            pool: (scenario.robots.len() >= PARALLEL_FROM_ROBOTS)
+            scans: simulated(scenario).map(|_| ScanWork::default()).collect(),
+            pool: (simulated(scenario).count() >= PARALLEL_FROM_ROBOTS)
                 .then(|| {
                     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
                     rayon::ThreadPoolBuilder::new()
@@ -305,4 +306,13 @@ impl SimWorld {
     pub fn rng(&mut self) -> &mut impl Rng {
         &mut self.rng
     }
+}
+
+/// The scenario indices of the robots the simulator plays: all but the real ones.
+pub fn simulated(s: &Scenario) -> impl Iterator<Item = usize> + '_ {
+    s.robots
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.driver.is_none())
+        .map(|(i, _)| i)
 }

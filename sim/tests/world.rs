@@ -211,6 +211,7 @@ fn scans_cast_side_by_side_are_the_scans_cast_one_by_one() {
                 speed_m_s: None,
                 max_rate_deg_s: None,
                 detection: None,
+                driver: None,
             });
         }
     }

@@ -3,6 +3,7 @@
 
 pub mod acfr;
 pub mod drawing;
+pub mod driver;
 pub mod failures;
 pub mod files;
 pub mod hosts;

@@ -259,6 +259,9 @@ pub struct RobotConfig {
     /// Overrides fields of `[detection]` for this robot's sensor (a heterogeneous team).
     #[serde(default)]
     pub detection: Option<DetectionOverride>,
+    /// A real robot: its driver serves this robot's services, and the simulator leaves it out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub driver: Option<crate::driver::DriverConfig>,
 }
 
 /// The fields of `[detection]` one robot's sensor has otherwise; the others are the team's.
@@ -749,6 +752,16 @@ impl Scenario {
             }
             if rb.detection.is_some() {
                 check_detection(&format!("robots[{i}].detection"), &self.detection_of(i), f.resolution_m)?;
+            }
+            if let Some(crate::driver::DriverConfig::Ros2(d)) = &rb.driver {
+                d.check(&format!("robots[{i}].driver"))
+                    .map_err(|(f, why)| invalid(f, why))?;
+                if self.clock != ClockMode::Realtime {
+                    return Err(invalid(
+                        format!("robots[{i}].driver"),
+                        "a real robot runs on the wall clock; set clock = \"realtime\" (a lockstep run cannot hold a real robot back)",
+                    ));
+                }
             }
             let [x, y, heading] = rb.start;
             if !(x.abs() <= MAX_COORD_M && y.abs() <= MAX_COORD_M && heading.abs() <= 3600.0) {

@@ -1,0 +1,103 @@
+//! ROS 2's middleware through `ros2-client` (RustDDS): one DDS participant a process, topics by their
+//! ROS names and types, QoS from the scenario's words.
+
+use asn_world::driver::Reliability;
+use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+#[derive(Debug, thiserror::Error)]
+pub enum DdsError {
+    #[error("DDS: {0}")]
+    Create(String),
+    #[error("`{0}` is not a ROS 2 name: {1}")]
+    Name(String, String),
+}
+
+fn create(e: impl std::fmt::Debug) -> DdsError {
+    DdsError::Create(format!("{e:?}"))
+}
+
+/// The ROS 2 types asn reads and writes, by package and name.
+pub mod types {
+    pub const LASER_SCAN: (&str, &str) = ("sensor_msgs", "LaserScan");
+    pub const POSE_WITH_COVARIANCE_STAMPED: (&str, &str) = ("geometry_msgs", "PoseWithCovarianceStamped");
+    pub const TWIST: (&str, &str) = ("geometry_msgs", "Twist");
+    pub const TWIST_STAMPED: (&str, &str) = ("geometry_msgs", "TwistStamped");
+}
+
+/// One ROS 2 node on DDS domain `domain_id`.
+pub struct RosNode {
+    node: Node,
+}
+
+impl RosNode {
+    /// `name` is made a valid ROS node name (letters, digits and `_`).
+    pub fn new(domain_id: u16, name: &str) -> Result<Self, DdsError> {
+        let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(create)?;
+        let base: String = name
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+            .collect();
+        let base = if base.starts_with(|c: char| c.is_ascii_alphabetic()) {
+            base
+        } else {
+            format!("asn_{base}")
+        };
+        let node_name = NodeName::new("/asn", &base).map_err(|e| DdsError::Name(base.clone(), format!("{e:?}")))?;
+        let node = context
+            .new_node(node_name, NodeOptions::new().enable_rosout(false))
+            .map_err(create)?;
+        Ok(Self { node })
+    }
+
+    fn topic(
+        &self,
+        name: &str,
+        ty: (&str, &str),
+        qos: &QosProfile,
+    ) -> Result<ros2_client::dds::rustdds::Topic, DdsError> {
+        let (ns, base) = match name.rfind('/') {
+            Some(0) => ("/", &name[1..]),
+            Some(i) => (&name[..i], &name[i + 1..]),
+            None => ("/", name),
+        };
+        let n = Name::new(ns, base).map_err(|e| DdsError::Name(name.to_string(), format!("{e:?}")))?;
+        self.node
+            .create_topic(&n, MessageTypeName::new(ty.0, ty.1), qos)
+            .map_err(create)
+    }
+
+    pub fn subscribe<M: DeserializeOwned + 'static>(
+        &mut self,
+        name: &str,
+        ty: (&str, &str),
+        reliability: Reliability,
+    ) -> Result<ros2_client::Subscription<M>, DdsError> {
+        let qos = qos(reliability);
+        let t = self.topic(name, ty, &qos)?;
+        self.node.create_subscription(&t, Some(qos)).map_err(create)
+    }
+
+    pub fn publish<M: Serialize>(
+        &mut self,
+        name: &str,
+        ty: (&str, &str),
+        reliability: Reliability,
+    ) -> Result<ros2_client::Publisher<M>, DdsError> {
+        let qos = qos(reliability);
+        let t = self.topic(name, ty, &qos)?;
+        self.node.create_publisher(&t, Some(qos)).map_err(create)
+    }
+}
+
+/// Sensor data keeps the newest few; a command is reliable and keeps only the newest.
+fn qos(r: Reliability) -> QosProfile {
+    use ros2_client::qos::{History, WhenFull};
+    match r {
+        Reliability::BestEffort => QosProfile::subscription_default().history(History::KeepLast { depth: 5 }),
+        Reliability::Reliable => QosProfile::subscription_default()
+            .reliability_reliable(WhenFull::Wait(std::time::Duration::from_millis(5)))
+            .history(History::KeepLast { depth: 5 }),
+    }
+}

@@ -1,0 +1,284 @@
+//! asn on ROS 2, tested against an independent ROS 2 peer: Cyclone DDS's Python binding (the
+//! middleware of rmw_cyclonedds_cpp), `tests/ros2/peer.py`. DDS discovery is multicast, so every
+//! test runs the peer and asn inside a network namespace of its own with only loopback up; the
+//! namespace goes when its last process ends, and no packet can leave the machine.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+use common::*;
+use serde_json::Value;
+
+/// The peer's Python: `ASN_ROS2_PYTHON`, else a virtual environment under the target folder, made
+/// once by `tests/ros2/setup-peer.sh` (which `.ci/run` also calls).
+fn peer_python() -> PathBuf {
+    static PYTHON: OnceLock<PathBuf> = OnceLock::new();
+    PYTHON
+        .get_or_init(|| {
+            if let Some(p) = std::env::var_os("ASN_ROS2_PYTHON") {
+                return PathBuf::from(p);
+            }
+            let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-peer");
+            let setup = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2/setup-peer.sh");
+            let out = Command::new(&setup)
+                .arg(&venv)
+                .output()
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert!(
+                out.status.success(),
+                "the ROS 2 test peer needs python3 with venv and the package registry (cyclonedds): {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            venv.join("bin/python")
+        })
+        .clone()
+}
+
+/// Runs the peer (`role`, its flags) in a new network namespace with only loopback up, and the asn
+/// command `asn` beside it; returns what the peer saw.
+fn peer(role: &[&str], asn: &[&str]) -> Value {
+    let setup = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
+    let cyclone = "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name=\"lo\" multicast=\"true\"/></Interfaces></General></Domain></CycloneDDS>";
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new("unshare")
+        .args(["--net", "sh", "-c", setup, "sh"])
+        .arg(peer_python())
+        .arg(root.join("tests/ros2/peer.py"))
+        .args(role)
+        .arg("--")
+        .arg(env!("CARGO_BIN_EXE_asn"))
+        .args(asn)
+        .current_dir(root)
+        .env("CYCLONEDDS_URI", cyclone)
+        .output()
+        .unwrap_or_else(|e| panic!("unshare: {e}"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().rev().find(|l| l.starts_with('{')).unwrap_or_else(|| {
+        panic!(
+            "the peer printed no result ({}):\n{stdout}\n{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}"))
+}
+
+fn json(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The twists the peer received: (seconds since it started, linear.x, angular.z).
+fn twists(seen: &Value) -> Vec<(f64, f64, f64)> {
+    seen["twists"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|t| {
+                    (
+                        t[0].as_f64().unwrap_or(-1.0),
+                        t[1].as_f64().unwrap_or(-1.0),
+                        t[2].as_f64().unwrap_or(-1.0),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The paper's office as `configs/acfr-ros2.toml` has it (mozzy real), for `duration_s` on the wall
+/// clock, with `on_crash`.
+fn mixed_team(dir: &Path, duration_s: u32, on_crash: &str) -> PathBuf {
+    config_in(dir, "acfr-ros2.toml", "mixed", |t| {
+        t.replace("duration_s = 231", &format!("duration_s = {duration_s}"))
+            .replace("on_crash = \"stop_all\"", &format!("on_crash = \"{on_crash}\""))
+    })
+}
+
+/// mozzy's start and the room it is in, for the peer: the office's corridor (y 6.0 to 7.9 m).
+const ROBOT: [&str; 14] = [
+    "robot", "--robot", "mozzy", "--start", "5", "7", "3.14159", "--room", "1", "6.05", "15", "7.9", "--rate", "10",
+];
+
+const SPEED: f64 = 0.15;
+const MAX_RATE: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
+#[test]
+fn a_real_robot_on_ros2_searches_with_two_simulated_teammates() {
+    let dir = out_dir("ros2-mixed");
+    let scenario = mixed_team(&dir, 20, "stop_all");
+    let out = dir.join("run");
+    let (s, o) = (scenario.display().to_string(), out.display().to_string());
+    let role: Vec<&str> = ROBOT.iter().copied().chain(["--out", &o]).collect();
+    let seen = peer(&role, &["run", &s, "--out", &o]);
+    assert_eq!(seen["asn_exit"], 0, "{seen}");
+    let tw = twists(&seen);
+    let moving: Vec<_> = tw.iter().filter(|t| t.1 != 0.0).collect();
+    let (first, last) = (moving.first().map_or(0.0, |t| t.0), moving.last().map_or(0.0, |t| t.0));
+    assert!(last - first > 15.0, "moving commands from {first} to {last} s");
+    // A Twist every period (they go out at 10 Hz) while the node commands.
+    for w in tw.windows(2).filter(|w| w[0].0 >= first && w[1].0 <= last) {
+        assert!(w[1].0 - w[0].0 <= 1.0, "no Twist between {} and {} s", w[0].0, w[1].0);
+    }
+    for t in &moving {
+        assert!(
+            (t.1 - SPEED).abs() < 1e-9,
+            "linear.x {} against the platform's {SPEED}",
+            t.1
+        );
+        assert!(t.2.abs() <= MAX_RATE + 1e-9, "angular.z {} over the turn rate", t.2);
+    }
+    assert!(moving.iter().any(|t| t.2 != 0.0), "the node steers");
+    // The loop is closed: the peer's robot went where the commands took it.
+    let end = &seen["end_pose"];
+    let moved = (end[0].as_f64().unwrap_or(5.0) - 5.0).hypot(end[1].as_f64().unwrap_or(7.0) - 7.0);
+    assert!(moved > 0.5, "the real robot moved {moved} m");
+    let d = json(&out.join("drivers/mozzy.json"));
+    assert!(d["scans"]["forwarded"].as_u64().unwrap_or(0) >= 150, "{d}");
+    assert!(d["poses"]["forwarded"].as_u64().unwrap_or(0) >= 150, "{d}");
+    for k in ["stale", "wrong_frame", "bad"] {
+        assert_eq!(d["scans"][k], 0, "{d}");
+    }
+    assert_eq!(d["safety_stops"], 0, "{d}");
+    // The real robot's node fuses with its teammates: all nodes agree at the end.
+    let pk: Vec<f64> = ["hornet", "mozzy", "dragonfly"]
+        .iter()
+        .map(|n| {
+            json(&out.join(format!("nodes/{n}.json")))["pk_final"]
+                .as_f64()
+                .unwrap_or(-1.0)
+        })
+        .collect();
+    let spread = pk.iter().cloned().fold(f64::MIN, f64::max) - pk.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(pk.iter().all(|p| *p > 0.0), "{pk:?}");
+    eprintln!("nodes' P_k at the end: {pk:?}");
+    assert!(spread <= 0.02, "nodes' P_k {pk:?}");
+    let m = json(&out.join("nodes/mozzy.json"));
+    assert_eq!(m["bad_messages"], 0, "{m}");
+    // The simulator played only the two others.
+    let truth = std::fs::read_to_string(out.join("ground_truth.csv")).unwrap_or_default();
+    assert!(
+        truth.contains(",hornet,") && !truth.contains(",mozzy,"),
+        "{}",
+        &truth[..truth.len().min(300)]
+    );
+    assert_no_children_left(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_driver_stops_the_robot_when_its_node_hangs_and_when_it_dies() {
+    let dir = out_dir("ros2-stop");
+    let scenario = mixed_team(&dir, 20, "keep_running");
+    let out = dir.join("run");
+    let (s, o) = (scenario.display().to_string(), out.display().to_string());
+    let (stop, cont, kill) = (6.0, 10.0, 14.0);
+    let times = [stop.to_string(), cont.to_string(), kill.to_string()];
+    let role: Vec<&str> = ROBOT
+        .iter()
+        .copied()
+        .chain(["--out", &o, "--stop-node-at", &times[0], "--cont-node-at", &times[1]])
+        .chain(["--kill-node-at", &times[2]])
+        .collect();
+    let seen = peer(&role, &["run", &s, "--out", &o]);
+    let ev = &seen["events"];
+    for e in ["stop", "cont", "kill"] {
+        assert_eq!(ev[e][1], 1, "one node signalled at {e}: {seen}");
+    }
+    let at = |e: &str| ev[e][0].as_f64().unwrap_or(f64::NAN);
+    let tw = twists(&seen);
+    assert!(
+        tw.iter().any(|t| t.0 < at("stop") && t.1 > 0.0),
+        "moving before the stop"
+    );
+    // Hung: zero within one period after the deadline it missed (the command lives 1.25 periods).
+    let zero_after = |t0: f64| tw.iter().find(|t| t.0 > t0 && t.1 == 0.0).map(|t| t.0);
+    let hung = zero_after(at("stop")).unwrap_or(f64::INFINITY) - at("stop");
+    assert!(hung <= 1.25 + 0.2, "zero {hung} s after the node stopped");
+    let resumed = tw.iter().find(|t| t.0 > at("cont") && t.1 > 0.0).map(|t| t.0);
+    for t in tw.iter().filter(|t| t.0 > at("stop") + hung && t.0 < at("cont")) {
+        assert_eq!(t.1, 0.0, "moving at {} s while the node is stopped", t.0);
+    }
+    let resumed = resumed.unwrap_or(f64::INFINITY) - at("cont");
+    assert!(resumed <= 2.0, "commands resumed {resumed} s after SIGCONT");
+    // Dead: zero within one period, and zero from then on at the driver's rate.
+    let dead = zero_after(at("kill")).unwrap_or(f64::INFINITY) - at("kill");
+    assert!(dead <= 1.0, "zero {dead} s after the node was killed");
+    let after: Vec<_> = tw.iter().filter(|t| t.0 > at("kill") + dead).collect();
+    assert!(
+        after.iter().all(|t| t.1 == 0.0 && t.2 == 0.0),
+        "moving after the node died"
+    );
+    assert!(after.len() >= 30, "zero kept coming: {} twists", after.len());
+    let d = json(&out.join("drivers/mozzy.json"));
+    assert_eq!(d["node_died"], true, "{d}");
+    assert!(d["safety_stops"].as_u64().unwrap_or(0) >= 2, "{d}");
+    assert_no_children_left(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
+    let dir = out_dir("ros2-sim");
+    let o = dir.join("run").display().to_string();
+    let seen = peer(
+        &["watch", "--robots", "hornet", "mozzy", "dragonfly"],
+        &[
+            "run",
+            "configs/acfr.toml",
+            "--realtime",
+            "--duration",
+            "8",
+            "--ros2",
+            "--out",
+            &o,
+        ],
+    );
+    assert_eq!(seen["asn_exit"], 0, "{seen}");
+    for r in ["hornet", "mozzy", "dragonfly"] {
+        let v = &seen["robots"][r];
+        let times = |k: &str| -> Vec<f64> {
+            v[k].as_array()
+                .map(|a| a.iter().filter_map(|t| t.as_f64()).collect())
+                .unwrap_or_default()
+        };
+        let (scans, poses) = (times("scans"), times("poses"));
+        assert!(scans.len() >= 7 && poses.len() >= 7, "{r}: {v}");
+        // At the scan rate: one a period.
+        for w in scans.windows(2) {
+            assert!((w[1] - w[0] - 1.0).abs() < 0.3, "{r}: scans {} s apart", w[1] - w[0]);
+        }
+        assert_eq!(v["beams"], 181, "{r}");
+        assert_eq!(v["scan_frame"], format!("{r}/base_scan"));
+        assert_eq!(v["pose_frame"], "map");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_real_robot_in_a_lockstep_run_is_refused_in_one_line() {
+    let dir = out_dir("ros2-lockstep");
+    let scenario = config_in(&dir, "acfr-ros2.toml", "lockstep", |t| {
+        t.replace("clock = \"realtime\"", "clock = \"lockstep\"")
+    });
+    let out = asn()
+        .arg("run")
+        .arg(&scenario)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("robots[1].driver") && err.contains("realtime"), "{err}");
+    let bad = config_in(&dir, "acfr-ros2.toml", "topic", |t| {
+        t.replace("cmd_vel = \"/cmd_vel\"", "cmd_vel = \"cmd vel\"")
+    });
+    let out = asn().arg("run").arg(&bad).output().unwrap_or_else(|e| panic!("{e}"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("robots[1].driver.cmd_vel"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

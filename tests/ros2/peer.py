@@ -1,0 +1,261 @@
+"""An independent ROS 2 peer for asn's tests, on Cyclone DDS (the middleware of rmw_cyclonedds_cpp).
+
+It declares the ROS 2 types under their DDS names and speaks the DDS topics a ROS 2 node puts on the
+wire (`/scan` is `rt/scan`). Two roles:
+
+  robot  plays a real robot in a rectangular room: publishes LaserScan on rt/scan and
+         PoseWithCovarianceStamped on rt/amcl_pose at --rate Hz, integrates the Twists it reads on
+         rt/cmd_vel into that pose (the loop is closed), and can stop or kill the robot's node.
+  watch  reads rt/<robot>/scan and rt/<robot>/amcl_pose of the robots named, as rviz would.
+
+Either starts the asn command after `--` itself (in this network namespace) and prints one JSON
+line of what it saw when that command ends.
+"""
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint32
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader, InvalidSample
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time = field(default_factory=Time)
+    frame_id: str = ""
+
+
+@dataclass
+class LaserScan(IdlStruct, typename="sensor_msgs::msg::dds_::LaserScan_"):
+    header: Header = field(default_factory=Header)
+    angle_min: float32 = 0.0
+    angle_max: float32 = 0.0
+    angle_increment: float32 = 0.0
+    time_increment: float32 = 0.0
+    scan_time: float32 = 0.0
+    range_min: float32 = 0.0
+    range_max: float32 = 0.0
+    ranges: sequence[float32] = field(default_factory=list)
+    intensities: sequence[float32] = field(default_factory=list)
+
+
+@dataclass
+class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+    x: float64 = 0.0
+    y: float64 = 0.0
+    z: float64 = 0.0
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64 = 0.0
+    y: float64 = 0.0
+    z: float64 = 0.0
+    w: float64 = 1.0
+
+
+@dataclass
+class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
+    position: Point = field(default_factory=Point)
+    orientation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+class PoseWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovariance_"):
+    pose: Pose = field(default_factory=Pose)
+    covariance: array[float64, 36] = field(default_factory=lambda: [0.0] * 36)
+
+
+@dataclass
+class PoseWithCovarianceStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovarianceStamped_"):
+    header: Header = field(default_factory=Header)
+    pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
+
+
+@dataclass
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: float64 = 0.0
+    y: float64 = 0.0
+    z: float64 = 0.0
+
+
+@dataclass
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3 = field(default_factory=Vector3)
+    angular: Vector3 = field(default_factory=Vector3)
+
+
+# ROS 2 messages on the wire are XCDR1, as rmw_cyclonedds_cpp writes them.
+XCDR1 = Policy.DataRepresentation(use_cdrv0_representation=True)
+SENSOR = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), XCDR1)
+RELIABLE = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)), Policy.History.KeepLast(10), XCDR1)
+
+
+RADIUS = 0.25  # the robot's, as the scenario's platform has it
+
+
+def valid(samples):
+    """The samples that carry data (a writer going away yields an invalid one)."""
+    return [s for s in samples if not isinstance(s, InvalidSample)]
+
+
+def stamp(t):
+    return Time(sec=int(t), nanosec=int((t - int(t)) * 1e9))
+
+
+def room_scan(x, y, th, room, beams, fov, rmax):
+    """Ranges from (x, y) facing th to the walls of the box room = (x0, y0, x1, y1)."""
+    x0, y0, x1, y1 = room
+    out = []
+    for i in range(beams):
+        a = th - fov / 2 + i * fov / (beams - 1)
+        dx, dy = math.cos(a), math.sin(a)
+        best = math.inf
+        for t in ((x0 - x) / dx if dx < -1e-9 else math.inf, (x1 - x) / dx if dx > 1e-9 else math.inf,
+                  (y0 - y) / dy if dy < -1e-9 else math.inf, (y1 - y) / dy if dy > 1e-9 else math.inf):
+            best = min(best, t)
+        out.append(best if best <= rmax else math.inf)
+    return out
+
+
+def pids_of(role_args):
+    """Processes whose argv holds every one of role_args (the node of this run, say)."""
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        words = [a.decode(errors="replace") for a in argv]
+        if all(r in words for r in role_args):
+            found.append(int(pid))
+    return found
+
+
+def robot(args, dp, asn):
+    scan_w = DataWriter(dp, Topic(dp, "rt/scan", LaserScan), qos=SENSOR)
+    pose_w = DataWriter(dp, Topic(dp, "rt/amcl_pose", PoseWithCovarianceStamped), qos=SENSOR)
+    cmd_r = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist), qos=RELIABLE)
+    x, y, th = args.start
+    room = tuple(args.room)
+    fov, beams = math.pi, args.beams
+    twists, events = [], {}
+    v = w = 0.0
+    period = 1.0 / args.rate
+    next_t = time.monotonic()
+    t0 = time.monotonic()
+    node_args = ["node", "--name", args.robot, "--out", args.out]
+    while asn.poll() is None:
+        now = time.monotonic()
+        for s in valid(cmd_r.take(N=100)):
+            v, w = s.linear.x, s.angular.z
+            twists.append([now - t0, v, w])
+        # The base follows its last command, as a diff-drive controller does, and stops at a wall
+        # (its bumper): it turns on the spot until the node steers it free.
+        nx, ny = x + v * period * math.cos(th), y + v * period * math.sin(th)
+        x0, y0, x1, y1 = room
+        if x0 + RADIUS <= nx <= x1 - RADIUS and y0 + RADIUS <= ny <= y1 - RADIUS:
+            x, y = nx, ny
+        th += w * period
+        wall = time.time()
+        scan_w.write(LaserScan(
+            header=Header(stamp=stamp(wall), frame_id=args.laser_frame),
+            angle_min=-fov / 2, angle_max=fov / 2, angle_increment=fov / (beams - 1),
+            scan_time=period, range_min=0.05, range_max=30.0,
+            ranges=room_scan(x, y, th, room, beams, fov, 30.0)))
+        pose_w.write(PoseWithCovarianceStamped(
+            header=Header(stamp=stamp(wall), frame_id="map"),
+            pose=PoseWithCovariance(pose=Pose(
+                position=Point(x=x, y=y),
+                orientation=Quaternion(z=math.sin(th / 2), w=math.cos(th / 2))))))
+        t = now - t0
+        for name, at, sig in (("stop", args.stop_node_at, signal.SIGSTOP),
+                              ("cont", args.cont_node_at, signal.SIGCONT),
+                              ("kill", args.kill_node_at, signal.SIGKILL)):
+            if at is not None and t >= at and name not in events:
+                pids = pids_of(node_args)
+                for pid in pids:
+                    os.kill(pid, sig)
+                events[name] = [t, len(pids)]
+        next_t += period
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    return {"twists": twists, "events": events, "end_pose": [x, y, th]}
+
+
+def watch(args, dp, asn):
+    readers = {}
+    for r in args.robots:
+        readers[r] = (DataReader(dp, Topic(dp, f"rt/{r}/scan", LaserScan), qos=SENSOR),
+                      DataReader(dp, Topic(dp, f"rt/{r}/amcl_pose", PoseWithCovarianceStamped), qos=SENSOR))
+    seen = {r: {"scans": [], "poses": [], "beams": 0, "scan_frame": "", "pose_frame": ""} for r in args.robots}
+    t0 = time.monotonic()
+    while asn.poll() is None:
+        t = time.monotonic() - t0
+        for r, (sr, pr) in readers.items():
+            for s in valid(sr.take(N=100)):
+                seen[r]["scans"].append(t)
+                seen[r]["beams"] = len(s.ranges)
+                seen[r]["scan_frame"] = s.header.frame_id
+            for p in valid(pr.take(N=100)):
+                seen[r]["poses"].append(t)
+                seen[r]["pose_frame"] = p.header.frame_id
+        time.sleep(0.01)
+    return {"robots": seen}
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("role", choices=["robot", "watch"])
+    p.add_argument("--robot", default="", help="robot: the node's name in the scenario")
+    p.add_argument("--out", default="", help="robot: the run's folder (finds its node)")
+    p.add_argument("--start", type=float, nargs=3, default=[0.0, 0.0, 0.0])
+    p.add_argument("--room", type=float, nargs=4, default=[-2.0, -2.0, 2.0, 2.0])
+    p.add_argument("--beams", type=int, default=241)
+    p.add_argument("--rate", type=float, default=10.0)
+    p.add_argument("--laser-frame", default="base_scan")
+    p.add_argument("--stop-node-at", type=float)
+    p.add_argument("--cont-node-at", type=float)
+    p.add_argument("--kill-node-at", type=float)
+    p.add_argument("--robots", nargs="*", default=[], help="watch: the robots' ROS names")
+    p.add_argument("--domain", type=int, default=0)
+    argv = sys.argv[1:]
+    cut = argv.index("--") if "--" in argv else len(argv)
+    args, cmd = p.parse_args(argv[:cut]), argv[cut + 1:]
+    if not cmd:
+        p.error("give the asn command to run after --")
+    dp = DomainParticipant(args.domain)
+    asn = subprocess.Popen(cmd)
+    try:
+        seen = robot(args, dp, asn) if args.role == "robot" else watch(args, dp, asn)
+    finally:
+        if asn.poll() is None:
+            asn.terminate()
+        code = asn.wait()
+    seen["asn_exit"] = code
+    print(json.dumps(seen), flush=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
