@@ -85,6 +85,16 @@ impl LinkOverrides {
 const NAMES: [&str; 3] = ["hornet", "mozzy", "dragonfly"];
 
 pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
+    // A real robot stands where it stands, on its own map: neither is drawn again.
+    if let Some(r) = s.robots.iter().find(|r| r.driver.is_some())
+        && (o.robots.is_some() || o.map.is_some())
+    {
+        let flag = if o.robots.is_some() { "--robots" } else { "--map" };
+        return Err(UserError(format!(
+            "{flag}: robot `{}` is real (it has a driver); place robots and choose the map in the scenario file",
+            r.name
+        )));
+    }
     o.links.apply(&mut s.network);
     if let Some(seed) = o.seed {
         s.seed = seed;

@@ -336,6 +336,12 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
     };
     crate::needs::check(&s, s.robots.len(), true)?;
     crate::hosts::check(&s)?;
+    if a.ros2.ros2 && s.clock != asn_world::scenario::ClockMode::Realtime {
+        return Err(UserError(
+            "--ros2: ROS 2 tools see the robots on the wall clock; add --realtime (or clock = \"realtime\")".into(),
+        )
+        .into());
+    }
     let domain = Domain::current().map_err(input)?;
     let folder = OutFolder::take(a.out.as_deref(), &timestamp())?;
     let out = folder.path.clone();

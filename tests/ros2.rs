@@ -121,7 +121,7 @@ fn a_real_robot_on_ros2_searches_with_two_simulated_teammates() {
     assert!(last - first > 15.0, "moving commands from {first} to {last} s");
     // A Twist every period (they go out at 10 Hz) while the node commands.
     for w in tw.windows(2).filter(|w| w[0].0 >= first && w[1].0 <= last) {
-        assert!(w[1].0 - w[0].0 <= 1.0, "no Twist between {} and {} s", w[0].0, w[1].0);
+        assert!(w[1].0 - w[0].0 <= 0.5, "no Twist between {} and {} s", w[0].0, w[1].0);
     }
     for t in &moving {
         assert!(
@@ -137,12 +137,17 @@ fn a_real_robot_on_ros2_searches_with_two_simulated_teammates() {
     let moved = (end[0].as_f64().unwrap_or(5.0) - 5.0).hypot(end[1].as_f64().unwrap_or(7.0) - 7.0);
     assert!(moved > 0.5, "the real robot moved {moved} m");
     let d = json(&out.join("drivers/mozzy.json"));
-    assert!(d["scans"]["forwarded"].as_u64().unwrap_or(0) >= 150, "{d}");
-    assert!(d["poses"]["forwarded"].as_u64().unwrap_or(0) >= 150, "{d}");
+    assert!(d["scans"]["forwarded"].as_u64().unwrap_or(0) >= 180, "{d}");
+    assert!(d["poses"]["forwarded"].as_u64().unwrap_or(0) >= 180, "{d}");
     for k in ["stale", "wrong_frame", "bad"] {
         assert_eq!(d["scans"][k], 0, "{d}");
+        assert_eq!(d["poses"][k], 0, "{d}");
     }
-    assert_eq!(d["safety_stops"], 0, "{d}");
+    for k in ["safety_stops", "twists_failed", "commands_bad", "commands_stale"] {
+        assert_eq!(d[k], 0, "{k}: {d}");
+    }
+    // The node may command before DDS has matched the peer: held until the sensors come.
+    assert!(d["sensor_stops"].as_u64().unwrap_or(99) <= 10, "{d}");
     // The real robot's node fuses with its teammates: all nodes agree at the end.
     let pk: Vec<f64> = ["hornet", "mozzy", "dragonfly"]
         .iter()
@@ -170,42 +175,54 @@ fn a_real_robot_on_ros2_searches_with_two_simulated_teammates() {
 }
 
 #[test]
-fn the_driver_stops_the_robot_when_its_node_hangs_and_when_it_dies() {
+fn the_driver_stops_the_robot_when_its_sensors_or_its_node_fail() {
     let dir = out_dir("ros2-stop");
     let scenario = mixed_team(&dir, 20, "keep_running");
     let out = dir.join("run");
     let (s, o) = (scenario.display().to_string(), out.display().to_string());
-    let (stop, cont, kill) = (6.0, 10.0, 14.0);
-    let times = [stop.to_string(), cont.to_string(), kill.to_string()];
     let role: Vec<&str> = ROBOT
         .iter()
         .copied()
-        .chain(["--out", &o, "--stop-node-at", &times[0], "--cont-node-at", &times[1]])
-        .chain(["--kill-node-at", &times[2]])
+        .chain(["--out", &o, "--mute-sensors-at", "2.5", "--unmute-sensors-at", "4.5"])
+        .chain(["--stop-node-at", "6.5", "--cont-node-at", "10", "--kill-node-at", "14"])
         .collect();
     let seen = peer(&role, &["run", &s, "--out", &o]);
     let ev = &seen["events"];
-    for e in ["stop", "cont", "kill"] {
-        assert_eq!(ev[e][1], 1, "one node signalled at {e}: {seen}");
+    for e in ["mute", "unmute", "stop", "cont", "kill"] {
+        assert_eq!(ev[e][1], 1, "{e}: {seen}");
     }
     let at = |e: &str| ev[e][0].as_f64().unwrap_or(f64::NAN);
     let tw = twists(&seen);
-    assert!(
-        tw.iter().any(|t| t.0 < at("stop") && t.1 > 0.0),
-        "moving before the stop"
-    );
-    // Hung: zero within one period after the deadline it missed (the command lives 1.25 periods).
-    let zero_after = |t0: f64| tw.iter().find(|t| t.0 > t0 && t.1 == 0.0).map(|t| t.0);
-    let hung = zero_after(at("stop")).unwrap_or(f64::INFINITY) - at("stop");
-    assert!(hung <= 1.25 + 0.2, "zero {hung} s after the node stopped");
-    let resumed = tw.iter().find(|t| t.0 > at("cont") && t.1 > 0.0).map(|t| t.0);
+    let zero_after = |t0: f64| {
+        tw.iter()
+            .find(|t| t.0 > t0 && t.1 == 0.0)
+            .map_or(f64::INFINITY, |t| t.0 - t0)
+    };
+    let moving_after = |t0: f64| {
+        tw.iter()
+            .find(|t| t.0 > t0 && t.1 > 0.0)
+            .map_or(f64::INFINITY, |t| t.0 - t0)
+    };
+    let moving_before = |t0: f64| tw.iter().any(|t| t.0 < t0 && t.1 > 0.0);
+    // No scan or pose: the node's command is held once the last ones are 1.25 periods old (counted
+    // from their arrival, before the peer went quiet), within a driver period or two after that.
+    assert!(moving_before(at("mute")), "moving before the sensors went quiet");
+    let blind = zero_after(at("mute"));
+    assert!(blind <= 1.25 + 0.3, "zero {blind} s after the sensors went quiet");
+    let seeing = moving_after(at("unmute"));
+    assert!(seeing <= 1.5, "moving again {seeing} s after the sensors came back");
+    // Hung: zero within one period after the deadline it missed (the command lives 1.25 periods,
+    // counted from when it came, which was before the signal).
+    assert!(moving_before(at("stop")), "moving before the node stopped");
+    let hung = zero_after(at("stop"));
+    assert!(hung <= 1.25 + 0.3, "zero {hung} s after the node stopped");
     for t in tw.iter().filter(|t| t.0 > at("stop") + hung && t.0 < at("cont")) {
         assert_eq!(t.1, 0.0, "moving at {} s while the node is stopped", t.0);
     }
-    let resumed = resumed.unwrap_or(f64::INFINITY) - at("cont");
+    let resumed = moving_after(at("cont"));
     assert!(resumed <= 2.0, "commands resumed {resumed} s after SIGCONT");
     // Dead: zero within one period, and zero from then on at the driver's rate.
-    let dead = zero_after(at("kill")).unwrap_or(f64::INFINITY) - at("kill");
+    let dead = zero_after(at("kill"));
     assert!(dead <= 1.0, "zero {dead} s after the node was killed");
     let after: Vec<_> = tw.iter().filter(|t| t.0 > at("kill") + dead).collect();
     assert!(
@@ -214,8 +231,9 @@ fn the_driver_stops_the_robot_when_its_node_hangs_and_when_it_dies() {
     );
     assert!(after.len() >= 30, "zero kept coming: {} twists", after.len());
     let d = json(&out.join("drivers/mozzy.json"));
-    assert_eq!(d["node_died"], true, "{d}");
+    assert_eq!(d["node_deaths"], 1, "{d}");
     assert!(d["safety_stops"].as_u64().unwrap_or(0) >= 2, "{d}");
+    assert!(d["sensor_stops"].as_u64().unwrap_or(0) >= 1, "{d}");
     assert_no_children_left(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -280,5 +298,21 @@ fn a_real_robot_in_a_lockstep_run_is_refused_in_one_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("robots[1].driver.cmd_vel"), "{err}");
+    // Two real robots on the same topics would drive each other's bases.
+    let twins = config_in(&dir, "acfr-ros2.toml", "twins", |t| {
+        let d = "driver = { kind = \"ros2\", scan = \"/scan\", pose = \"/amcl_pose\", cmd_vel = \"/cmd_vel\" }";
+        t.replace("start = [11.0, 7.0, 0.0]", &format!("start = [11.0, 7.0, 0.0]\n{d}"))
+    });
+    let refused = |args: &[&str], want: &str| {
+        let out = asn().arg("run").args(args).output().unwrap_or_else(|e| panic!("{e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+    };
+    refused(&[&twins.display().to_string()], "robots[2].driver.scan");
+    let real = config_in(&dir, "acfr-ros2.toml", "real", |t| t);
+    refused(&[&real.display().to_string(), "--robots", "4"], "--robots");
+    refused(&["configs/acfr.toml", "--ros2"], "--realtime");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -309,9 +309,10 @@ fn every_scenario_in_configs_runs() {
         // A team with a real robot speaks DDS, whose discovery is multicast: tests/ros2.rs runs
         // those inside a network namespace of their own, beside a ROS 2 peer.
         .filter(|n| {
-            !std::fs::read_to_string(root.join(n))
-                .unwrap_or_default()
-                .contains("kind = \"ros2\"")
+            let text = std::fs::read_to_string(root.join(n)).unwrap_or_default();
+            let robots = text.parse::<toml::Table>().ok().and_then(|t| t.get("robots").cloned());
+            let robots = robots.and_then(|r| r.as_array().cloned()).unwrap_or_default();
+            !robots.iter().any(|r| r.get("driver").is_some())
         })
         .collect();
     names.sort();

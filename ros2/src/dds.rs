@@ -91,7 +91,8 @@ impl RosNode {
     }
 }
 
-/// Sensor data keeps the newest few; a command is reliable and keeps only the newest.
+/// Keep the newest five; a reliable writer waits at most 5 ms for room (a reader that does not
+/// acknowledge must not hold the driver's cycle).
 fn qos(r: Reliability) -> QosProfile {
     use ros2_client::qos::{History, WhenFull};
     match r {

@@ -83,12 +83,21 @@ pub struct DriverReport {
     pub commands_bad: u64,
     /// Commands whose speed or heading rate went past the robot's and were cut to it.
     pub commands_limited: u64,
-    /// Twists sent that carried the node's command, and zero ones.
+    /// Commands of a cycle the run had already left (a node that woke from a stall): refused.
+    pub commands_stale: u64,
+    /// Twists sent that carried the node's command, zero ones, and sends DDS refused (a reliable
+    /// reader that does not acknowledge fills the writer's window).
     pub twists_moving: u64,
     pub twists_zero: u64,
+    pub twists_failed: u64,
     /// Times the robot was stopped because the node's command was late or the node had died.
     pub safety_stops: u64,
-    pub node_died: bool,
+    /// Cycles the node's command was held because no fresh scan or pose had been forwarded.
+    pub sensor_stops: u64,
+    /// Cycles its forward speed was held at zero for an obstacle in its path (it may still turn).
+    pub clearance_stops: u64,
+    /// Times the node was seen dead (a restarted one commands again).
+    pub node_deaths: u64,
     pub participant: ParticipantReport,
 }
 
@@ -98,7 +107,8 @@ enum CmdPublisher {
 }
 
 impl CmdPublisher {
-    fn send(&self, t: Twist) {
+    /// Whether DDS took it.
+    fn send(&self, t: Twist) -> bool {
         let r = match self {
             Self::Twist(p) => p.publish(t).map_err(|e| format!("{e:?}")),
             Self::Stamped(p, frame) => p
@@ -111,9 +121,7 @@ impl CmdPublisher {
                 })
                 .map_err(|e| format!("{e:?}")),
         };
-        if let Err(e) = r {
-            tracing::warn!("cmd_vel not sent: {e}");
-        }
+        r.map_err(|e| tracing::warn!("cmd_vel not sent: {e}")).is_ok()
     }
 }
 
@@ -142,10 +150,27 @@ struct DriverCtx {
     cmd: Reader<CmdMsg>,
     peers: PeerWatch,
     command: Option<Command>,
+    /// The run's cycle as the node's newest command gave it, and when that came (monotonic ns).
+    run_cycle: Option<(u64, u64)>,
+    /// When a scan and a pose were last forwarded (monotonic ns).
+    scan_at: Option<u64>,
+    pose_at: Option<u64>,
+    /// Free distance straight ahead of the robot's body in the last scan.
+    front_clear_m: f64,
+    radius_m: f64,
+    /// The node is seen dead now.
+    node_dead: bool,
     /// The robot is held still for a failure (counted once a stop).
     stopped_for_failure: bool,
     report: Counts,
 }
+
+/// Forward speed is held at zero when an obstacle is this close ahead of the body: the robot's
+/// own reflex, as the simulator's robots have one (a base should still run its collision monitor).
+pub const STOP_DISTANCE_M: f64 = 0.2;
+
+/// Most messages of a kind taken in one cycle (a flood cannot hold the cycle).
+const MAX_TAKEN: usize = 1000;
 
 #[derive(Default)]
 struct Counts {
@@ -154,10 +179,14 @@ struct Counts {
     commands_received: u64,
     commands_bad: u64,
     commands_limited: u64,
+    commands_stale: u64,
     twists_moving: u64,
     twists_zero: u64,
+    twists_failed: u64,
     safety_stops: u64,
-    node_died: bool,
+    sensor_stops: u64,
+    clearance_stops: u64,
+    node_deaths: u64,
 }
 
 /// A message stamped within one period of now (ROS stamps are system time).
@@ -168,9 +197,9 @@ fn fresh(stamp: &Time, period_ns: u64) -> bool {
 
 impl DriverCtx {
     /// The newest fresh scan of the right frame, resampled straight into the node's sample.
-    fn forward_scans(&mut self, c: &CycleInfo) -> Result<(), StageError> {
+    fn forward_scans(&mut self) -> Result<(), StageError> {
         let mut newest = None;
-        loop {
+        for _ in 0..MAX_TAKEN {
             match self.scans_in.take() {
                 Ok(Some((m, _))) => {
                     self.report.scans.received += 1;
@@ -186,7 +215,6 @@ impl DriverCtx {
                 Err(e) => {
                     self.report.scans.bad += 1;
                     tracing::debug!("scan not read: {e:?}");
-                    break;
                 }
             }
         }
@@ -203,26 +231,38 @@ impl DriverCtx {
             return Ok(());
         }
         let l = self.layout;
+        let now = monotonic_ns();
         let header = ScanHeader {
             robot: self.me,
             count: l.beams as u32,
-            cycle: c.cycle,
-            stamp_ns: monotonic_ns(),
+            cycle: self.run_cycle_at(now),
+            stamp_ns: now,
             angle_min_rad: l.angle_min_rad as f32,
             angle_increment_rad: l.increment_rad as f32,
             range_max_m: l.range_max_m as f32,
             _pad: 0,
         };
-        let mount = self.mount;
-        self.scan
-            .publish_with(l.beams, header, |out| resample(&raw, mount, &l, out))?;
+        let (mount, radius) = (self.mount, self.radius_m);
+        let mut front = f64::INFINITY;
+        self.scan.publish_with(l.beams, header, |out| {
+            resample(&raw, mount, &l, out);
+            front = front_clearance(out, &l, radius);
+        })?;
+        self.front_clear_m = front;
+        self.scan_at = Some(now);
         self.report.scans.forwarded += 1;
         Ok(())
     }
 
-    fn forward_poses(&mut self, c: &CycleInfo) -> Result<(), StageError> {
+    /// The run's cycle at `now`: the newest command's, plus the whole periods since it came.
+    fn run_cycle_at(&self, now: u64) -> u64 {
+        self.run_cycle
+            .map_or(0, |(k, at)| k + now.saturating_sub(at) / self.period_ns.max(1))
+    }
+
+    fn forward_poses(&mut self) -> Result<(), StageError> {
         let mut newest = None;
-        loop {
+        for _ in 0..MAX_TAKEN {
             match self.poses_in.take() {
                 Ok(Some((m, _))) => {
                     self.report.poses.received += 1;
@@ -245,20 +285,21 @@ impl DriverCtx {
                 Err(e) => {
                     self.report.poses.bad += 1;
                     tracing::debug!("pose not read: {e:?}");
-                    break;
                 }
             }
         }
         if let Some((x, y, heading)) = newest {
+            let now = monotonic_ns();
             self.pose.send(PoseMsg {
                 robot: self.me,
                 _pad: 0,
-                cycle: c.cycle,
-                stamp_ns: monotonic_ns(),
+                cycle: self.run_cycle_at(now),
+                stamp_ns: now,
                 x_m: x,
                 y_m: y,
                 heading_rad: heading,
             })?;
+            self.pose_at = Some(now);
             self.report.poses.forwarded += 1;
         }
         Ok(())
@@ -276,6 +317,15 @@ impl DriverCtx {
                 self.report.commands_bad += 1;
                 continue;
             }
+            let now = monotonic_ns();
+            // A command of a cycle the run has left was planned on old sensing.
+            if self.run_cycle.is_some() && c.cycle + 1 < self.run_cycle_at(now) {
+                self.report.commands_stale += 1;
+                continue;
+            }
+            if self.run_cycle.is_none_or(|(k, _)| c.cycle >= k) {
+                self.run_cycle = Some((c.cycle, now));
+            }
             let speed = c.speed_m_s.min(self.max_speed);
             let rate = c.heading_rate_rad_s.clamp(-self.max_rate, self.max_rate);
             if speed != c.speed_m_s || rate != c.heading_rate_rad_s {
@@ -284,49 +334,85 @@ impl DriverCtx {
             self.command = Some(Command {
                 speed_m_s: speed,
                 rate_rad_s: rate,
-                at_ns: monotonic_ns(),
+                at_ns: now,
             });
         }
         Ok(())
     }
 
-    /// The twist to send now: the node's command while it is fresh and the node lives, else zero.
+    /// The twist to send now: the node's command while it is fresh, the node lives and the sensors
+    /// it plans on are fresh, else zero; no forward speed with an obstacle right ahead.
     fn twist(&mut self) -> Twist {
         let now = monotonic_ns();
         let life = (COMMAND_LIFE_PERIODS * self.period_ns as f64) as u64;
-        let dead = !self.report.node_died && self.peers.dead().contains(&self.robot);
-        if dead {
-            self.report.node_died = true;
-            // A node that told its robot to stand still before it ended is no failure.
-            if self.command.is_some_and(|c| c.speed_m_s > 0.0) {
+        let dead = self.peers.dead().contains(&self.robot);
+        if dead && !self.node_dead {
+            self.report.node_deaths += 1;
+            if self.command.is_some_and(|c| c.speed_m_s > 0.0) && !self.stopped_for_failure {
                 tracing::warn!("node {} died: stopping the robot", self.robot);
+                self.report.safety_stops += 1;
+                self.stopped_for_failure = true;
             }
+            // Only a command from after the death (a restarted node's) moves the robot again.
+            self.command = None;
         }
-        let live = self
-            .command
-            .filter(|c| !self.report.node_died && now.saturating_sub(c.at_ns) <= life);
+        self.node_dead = dead;
+        let fresh = |at: Option<u64>| at.is_some_and(|at| now.saturating_sub(at) <= life);
+        let sensed = fresh(self.scan_at) && fresh(self.pose_at);
+        let live = self.command.filter(|c| !dead && now.saturating_sub(c.at_ns) <= life);
         match live {
             Some(c) if c.speed_m_s > 0.0 => {
                 self.stopped_for_failure = false;
-                self.report.twists_moving += 1;
-                Twist::planar(c.speed_m_s, c.rate_rad_s)
+                if !sensed {
+                    self.report.sensor_stops += 1;
+                    Twist::default()
+                } else if self.front_clear_m < STOP_DISTANCE_M {
+                    self.report.clearance_stops += 1;
+                    Twist::planar(0.0, c.rate_rad_s)
+                } else {
+                    Twist::planar(c.speed_m_s, c.rate_rad_s)
+                }
             }
             // The node asked to stand still.
-            Some(_) => {
-                self.report.twists_zero += 1;
-                Twist::default()
-            }
+            Some(_) => Twist::default(),
             None => {
                 if self.command.is_some_and(|c| c.speed_m_s > 0.0) && !self.stopped_for_failure {
                     self.stopped_for_failure = true;
                     self.report.safety_stops += 1;
                     tracing::warn!("no command from node {} in time: stopping the robot", self.robot);
                 }
-                self.report.twists_zero += 1;
                 Twist::default()
             }
         }
     }
+
+    fn send(&mut self, t: Twist) {
+        if !self.cmd_out.send(t) {
+            self.report.twists_failed += 1;
+        } else if t.linear.x != 0.0 || t.angular.z != 0.0 {
+            self.report.twists_moving += 1;
+        } else {
+            self.report.twists_zero += 1;
+        }
+    }
+}
+
+/// The free distance straight ahead of a body of `radius` (its corridor as wide as itself), from a
+/// scan in the robot's frame.
+fn front_clearance(ranges: &[f32], l: &BeamLayout, radius: f64) -> f64 {
+    let mut clear = f64::INFINITY;
+    for (j, r) in ranges.iter().enumerate() {
+        let r = *r as f64;
+        if r >= l.range_max_m {
+            continue;
+        }
+        let b = l.angle_min_rad + j as f64 * l.increment_rad;
+        let (x, y) = (r * b.cos(), r * b.sin());
+        if x > 0.0 && y.abs() < radius {
+            clear = clear.min(x - radius);
+        }
+    }
+    clear
 }
 
 /// The driver's one stage, at `rate_hz`: sensors to the node, the node's command (or a stop) to the
@@ -338,12 +424,12 @@ impl Stage<DriverCtx> for Bridge {
         "bridge"
     }
 
-    fn process(&mut self, d: &mut DriverCtx, c: &CycleInfo) -> Result<(), StageError> {
-        d.forward_scans(c)?;
-        d.forward_poses(c)?;
+    fn process(&mut self, d: &mut DriverCtx, _: &CycleInfo) -> Result<(), StageError> {
+        d.forward_scans()?;
+        d.forward_poses()?;
         d.take_commands()?;
         let t = d.twist();
-        d.cmd_out.send(t);
+        d.send(t);
         Ok(())
     }
 }
@@ -399,6 +485,12 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         cmd: t.reader(&topics::cmd(&o.robot))?,
         peers: t.peer_watch()?,
         command: None,
+        run_cycle: None,
+        scan_at: None,
+        pose_at: None,
+        front_clear_m: f64::INFINITY,
+        radius_m: s.platform.radius_m,
+        node_dead: false,
         stopped_for_failure: false,
         cfg,
         report: Counts::default(),
@@ -411,8 +503,7 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
     let result = p.run(&mut ex, &mut ctx, &mut clock);
     // Whatever ended the loop, the robot is left standing still.
     for _ in 0..3 {
-        ctx.cmd_out.send(Twist::default());
-        ctx.report.twists_zero += 1;
+        ctx.send(Twist::default());
         std::thread::sleep(period.min(Duration::from_millis(50)));
     }
     let c = &ctx.report;
@@ -423,10 +514,14 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         commands_received: c.commands_received,
         commands_bad: c.commands_bad,
         commands_limited: c.commands_limited,
+        commands_stale: c.commands_stale,
         twists_moving: c.twists_moving,
         twists_zero: c.twists_zero,
+        twists_failed: c.twists_failed,
         safety_stops: c.safety_stops,
-        node_died: c.node_died,
+        sensor_stops: c.sensor_stops,
+        clearance_stops: c.clearance_stops,
+        node_deaths: c.node_deaths,
         participant: p.report(&ex),
     };
     let dir = o.out.join("drivers");

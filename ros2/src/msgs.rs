@@ -97,8 +97,9 @@ impl Quaternion {
         if !q.iter().all(|v| v.is_finite()) || norm2 < 1e-12 {
             return None;
         }
+        // The form that holds for a quaternion of any length.
         let (x, y, z, w) = (self.x, self.y, self.z, self.w);
-        Some((2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
+        Some((2.0 * (w * z + x * y)).atan2(w * w + x * x - y * y - z * z))
     }
 }
 
@@ -219,6 +220,16 @@ mod tests {
             w: 0.0,
         };
         assert_eq!(zero.yaw(), None);
+        let q = Quaternion::from_yaw(1.2);
+        let long = Quaternion {
+            z: 3.0 * q.z,
+            w: 3.0 * q.w,
+            ..q
+        };
+        assert!(
+            (long.yaw().unwrap_or(0.0) - 1.2).abs() < 1e-9,
+            "a quaternion not of unit length"
+        );
         assert_eq!(Quaternion { w: f64::NAN, ..zero }.yaw(), None);
     }
 

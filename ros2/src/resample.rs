@@ -33,7 +33,9 @@ pub struct RawScan<'a> {
 /// Most rays a scan may have (a 0.1 degree scanner over 360 degrees has 3600).
 pub const MAX_RAYS: usize = 16_384;
 
-/// Two returns of neighbouring rays closer than this are one surface and joined.
+/// Two returns of neighbouring rays are one surface, and joined, when they are closer than this plus
+/// twice the rays' spacing at the nearer range (a wall seen at a slant spreads its returns apart; a
+/// leg before a wall is metres from it).
 const JOIN_M: f64 = 0.15;
 
 /// Why a scan cannot be used.
@@ -41,7 +43,7 @@ const JOIN_M: f64 = 0.15;
 pub enum ScanError {
     #[error("it has no rays, or more than {MAX_RAYS}")]
     Rays,
-    #[error("its angles or range limits are not finite, or the increment is zero")]
+    #[error("its angles or range limits are not finite, the increment is zero, or range_min > range_max")]
     Geometry,
 }
 
@@ -57,7 +59,7 @@ impl RawScan<'_> {
             self.range_min_m,
             self.range_max_m,
         ];
-        if !finite.iter().all(|v| v.is_finite()) || self.increment_rad == 0.0 {
+        if !finite.iter().all(|v| v.is_finite()) || self.increment_rad == 0.0 || self.range_min_m > self.range_max_m {
             return Err(ScanError::Geometry);
         }
         Ok(())
@@ -69,23 +71,21 @@ pub fn resample(raw: &RawScan, mount: Mounting, layout: &BeamLayout, out: &mut [
     let rmax = layout.range_max_m;
     out.fill(rmax as f32);
     let (c, s) = (mount.yaw_rad.cos(), mount.yaw_rad.sin());
-    // A return in the robot's frame, or None for no return (out of the laser's limits, inf, NaN).
+    // A return in the robot's frame, or None for no return (+inf, NaN, out of the laser's limits).
+    // REP 117: -inf is something nearer than range_min, an obstacle.
     let point = |i: usize| -> Option<[f64; 2]> {
-        let r = raw.ranges[i] as f64;
-        if !(r.is_finite() && r >= raw.range_min_m && r <= raw.range_max_m) {
-            return None;
-        }
+        let r = match raw.ranges[i] as f64 {
+            r if r == f64::NEG_INFINITY => raw.range_min_m,
+            r if r.is_finite() && r >= raw.range_min_m && r <= raw.range_max_m => r,
+            _ => return None,
+        };
         let a = raw.angle_min_rad + i as f64 * raw.increment_rad;
         let (px, py) = (r * a.cos(), r * a.sin());
         Some([mount.x_m + c * px - s * py, mount.y_m + s * px + c * py])
     };
-    let mut put = |p: [f64; 2]| {
-        let d = p[0].hypot(p[1]);
-        if d >= rmax {
-            return;
-        }
-        let j = ((p[1].atan2(p[0]) - layout.angle_min_rad) / layout.increment_rad).round();
-        if j >= 0.0 && (j as usize) < out.len() {
+    let bin = |p: [f64; 2]| ((p[1].atan2(p[0]) - layout.angle_min_rad) / layout.increment_rad).round();
+    let mut put = |j: f64, d: f64| {
+        if d < rmax && j >= 0.0 && (j as usize) < out.len() {
             let v = &mut out[j as usize];
             *v = v.min(d as f32);
         }
@@ -94,23 +94,35 @@ pub fn resample(raw: &RawScan, mount: Mounting, layout: &BeamLayout, out: &mut [
     for i in 0..raw.ranges.len() {
         let p = point(i);
         if let (Some(a), Some(b)) = (last, p) {
-            let gap = (b[0] - a[0]).hypot(b[1] - a[1]);
-            if gap < JOIN_M {
-                // Enough points along the joint that no bin between the two bearings is skipped.
-                let near = a[0].hypot(a[1]).min(b[0].hypot(b[1])).max(1e-3);
-                let steps = ((gap / near) / layout.increment_rad).ceil().min(64.0) as usize;
-                for k in 1..steps {
-                    let t = k as f64 / steps as f64;
-                    put([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+            let d = [b[0] - a[0], b[1] - a[1]];
+            let near = a[0].hypot(a[1]).min(b[0].hypot(b[1])).max(1e-3);
+            let (ja, jb) = (bin(a), bin(b));
+            if d[0].hypot(d[1]) < JOIN_M + 2.0 * near * raw.increment_rad.abs() && (ja - jb).abs() <= MAX_JOINED_BINS {
+                // Each bin strictly between the two gets where its beam crosses the joint.
+                let (lo, hi) = (ja.min(jb) as i64, ja.max(jb) as i64);
+                for j in lo + 1..hi {
+                    let th = layout.angle_min_rad + j as f64 * layout.increment_rad;
+                    let u = [th.cos(), th.sin()];
+                    let ud = u[0] * d[1] - u[1] * d[0];
+                    if ud.abs() > 1e-12 {
+                        let s = (a[0] * d[1] - a[1] * d[0]) / ud;
+                        let t = (a[0] * u[1] - a[1] * u[0]) / ud;
+                        if s > 0.0 && (0.0..=1.0).contains(&t) {
+                            put(j as f64, s);
+                        }
+                    }
                 }
             }
         }
         if let Some(p) = p {
-            put(p);
+            put(bin(p), p[0].hypot(p[1]));
         }
         last = p;
     }
 }
+
+/// A joint spans at most this many bins (a scanner's wrap from +180 to -180 degrees is no joint).
+const MAX_JOINED_BINS: f64 = 64.0;
 
 #[cfg(test)]
 mod tests {
@@ -173,19 +185,31 @@ mod tests {
         for (j, r) in out.iter().enumerate() {
             let a = l.angle_min_rad + j as f64 * l.increment_rad;
             if a.abs() < 60f64.to_radians() {
-                let want = 3.0 / a.cos();
-                assert!((*r as f64 - want).abs() < 0.05, "beam {j}: {r} against {want}");
+                // A bin holds the nearest return within half an increment of its bearing.
+                let h = 0.5 * l.increment_rad;
+                let (near, far) = (3.0 / (a.abs() - h).max(0.0).cos(), 3.0 / (a.abs() + h).cos());
+                let r = *r as f64;
+                assert!(
+                    r > near - 0.01 && r < far + 0.01,
+                    "beam {j}: {r} outside [{near}, {far}]"
+                );
             }
         }
     }
 
     #[test]
     fn returns_out_of_range_are_no_return_and_bad_scans_are_refused() {
-        let ranges = [f32::NAN, 0.01, 50.0, f32::INFINITY, 2.0];
+        let ranges = [f32::NAN, 0.01, 50.0, f32::INFINITY, f32::NEG_INFINITY];
         let mut out = [0.0f32; 5];
         assert_eq!(raw(&ranges, 5).check(), Ok(()));
         resample(&raw(&ranges, 5), Mounting::default(), &layout(5), &mut out);
-        assert_eq!(out, [10.0, 10.0, 10.0, 10.0, 2.0]);
+        // Too close (-inf) is an obstacle at the laser's minimum range.
+        assert_eq!(out, [10.0, 10.0, 10.0, 10.0, 0.05]);
+        let crossed = RawScan {
+            range_min_m: 40.0,
+            ..raw(&ranges, 5)
+        };
+        assert_eq!(crossed.check(), Err(ScanError::Geometry));
         assert_eq!(raw(&[], 5).check(), Err(ScanError::Rays));
         let zero = RawScan {
             increment_rad: 0.0,

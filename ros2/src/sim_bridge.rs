@@ -59,8 +59,19 @@ impl SimBridge {
     ) -> Result<Self, DdsError> {
         let mut node = RosNode::new(domain_id, "sim")?;
         let mut topics = Vec::with_capacity(robots.len());
+        let mut taken = std::collections::HashMap::new();
         for r in robots {
             let n = ros_name(r);
+            // `a-b` and `a_b` would share topics; `a--b` has ROS 2's reserved `__`.
+            if let Some(other) = taken.insert(n.clone(), r) {
+                return Err(DdsError::Name(
+                    r.clone(),
+                    format!("its ROS 2 name `{n}` is robot `{other}`'s too"),
+                ));
+            }
+            if n.contains("__") {
+                return Err(DdsError::Name(r.clone(), format!("its ROS 2 name `{n}` has `__`")));
+            }
             topics.push(RobotTopics {
                 scan: node.publish(&format!("/{n}/scan"), types::LASER_SCAN, Reliability::BestEffort)?,
                 pose: node.publish(

@@ -180,17 +180,23 @@ def robot(args, dp, asn):
             x, y = nx, ny
         th += w * period
         wall = time.time()
-        scan_w.write(LaserScan(
-            header=Header(stamp=stamp(wall), frame_id=args.laser_frame),
-            angle_min=-fov / 2, angle_max=fov / 2, angle_increment=fov / (beams - 1),
-            scan_time=period, range_min=0.05, range_max=30.0,
-            ranges=room_scan(x, y, th, room, beams, fov, 30.0)))
-        pose_w.write(PoseWithCovarianceStamped(
-            header=Header(stamp=stamp(wall), frame_id="map"),
-            pose=PoseWithCovariance(pose=Pose(
-                position=Point(x=x, y=y),
-                orientation=Quaternion(z=math.sin(th / 2), w=math.cos(th / 2))))))
         t = now - t0
+        muted = args.mute_sensors_at is not None and args.mute_sensors_at <= t < args.unmute_sensors_at
+        if muted:
+            events.setdefault("mute", [t, 1])
+        elif "mute" in events:
+            events.setdefault("unmute", [t, 1])
+        if not muted:
+            scan_w.write(LaserScan(
+                header=Header(stamp=stamp(wall), frame_id=args.laser_frame),
+                angle_min=-fov / 2, angle_max=fov / 2, angle_increment=fov / (beams - 1),
+                scan_time=period, range_min=0.05, range_max=30.0,
+                ranges=room_scan(x, y, th, room, beams, fov, 30.0)))
+            pose_w.write(PoseWithCovarianceStamped(
+                header=Header(stamp=stamp(wall), frame_id="map"),
+                pose=PoseWithCovariance(pose=Pose(
+                    position=Point(x=x, y=y),
+                    orientation=Quaternion(z=math.sin(th / 2), w=math.cos(th / 2))))))
         for name, at, sig in (("stop", args.stop_node_at, signal.SIGSTOP),
                               ("cont", args.cont_node_at, signal.SIGCONT),
                               ("kill", args.kill_node_at, signal.SIGKILL)):
@@ -238,6 +244,8 @@ def main():
     p.add_argument("--stop-node-at", type=float)
     p.add_argument("--cont-node-at", type=float)
     p.add_argument("--kill-node-at", type=float)
+    p.add_argument("--mute-sensors-at", type=float, help="robot: stop publishing scan and pose then")
+    p.add_argument("--unmute-sensors-at", type=float, default=math.inf)
     p.add_argument("--robots", nargs="*", default=[], help="watch: the robots' ROS names")
     p.add_argument("--domain", type=int, default=0)
     argv = sys.argv[1:]

@@ -52,7 +52,9 @@ pub struct Ros2Driver {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum CmdVelType {
     #[default]
+    #[serde(alias = "twist")]
     Twist,
+    #[serde(alias = "twist_stamped")]
     TwistStamped,
 }
 
@@ -169,6 +171,9 @@ pub fn check_topic(name: &str) -> Result<(), &'static str> {
     if name.len() > 200 {
         return Err("longer than 200 characters");
     }
+    if name.contains("__") {
+        return Err("has `__`, which ROS 2 keeps for its own names");
+    }
     for token in rest.split('/') {
         let mut chars = token.chars();
         match chars.next() {
@@ -213,7 +218,7 @@ mod tests {
     #[test]
     fn topic_names_and_ranges_are_checked() {
         assert!(check_topic("/robot_1/scan").is_ok());
-        for bad in ["scan", "/", "/a//b", "/a/", "/1a", "/a-b", "/a b"] {
+        for bad in ["scan", "/", "/a//b", "/a/", "/1a", "/a-b", "/a b", "/a__b"] {
             assert!(check_topic(bad).is_err(), "{bad}");
         }
         let mut d: Ros2Driver = toml::from_str("").expect("all defaults");

@@ -754,8 +754,45 @@ impl Scenario {
                 check_detection(&format!("robots[{i}].detection"), &self.detection_of(i), f.resolution_m)?;
             }
             if let Some(crate::driver::DriverConfig::Ros2(d)) = &rb.driver {
-                d.check(&format!("robots[{i}].driver"))
-                    .map_err(|(f, why)| invalid(f, why))?;
+                let field = format!("robots[{i}].driver");
+                d.check(&field).map_err(|(f, why)| invalid(f, why))?;
+                if d.rate_hz * self.period_s < 2.0 {
+                    return Err(invalid(
+                        format!("{field}.rate_hz"),
+                        format!(
+                            "{} Hz is under two commands a period ({} s): a late command would not be stopped in time",
+                            d.rate_hz, self.period_s
+                        ),
+                    ));
+                }
+                if self.network.hosts == Hosts::PerRobot {
+                    return Err(invalid(
+                        field,
+                        "a real robot's services stay on its own machine; emulated hosts (network.hosts = \"per_robot\") are not for teams with one",
+                    ));
+                }
+                // Two drivers on one topic would each command the other's base.
+                for (j, other) in self.robots[..i].iter().enumerate() {
+                    if let Some(crate::driver::DriverConfig::Ros2(o)) = &other.driver
+                        && o.domain_id == d.domain_id
+                    {
+                        for (name, a, b) in [
+                            ("scan", &d.scan, &o.scan),
+                            ("pose", &d.pose, &o.pose),
+                            ("cmd_vel", &d.cmd_vel, &o.cmd_vel),
+                        ] {
+                            if a == b {
+                                return Err(invalid(
+                                    format!("{field}.{name}"),
+                                    format!(
+                                        "`{a}` on DDS domain {} is robots[{j}]'s too; give each real robot its own topics (e.g. /{}/{name})",
+                                        d.domain_id, rb.name
+                                    ),
+                                ));
+                            }
+                        }
+                    }
+                }
                 if self.clock != ClockMode::Realtime {
                     return Err(invalid(
                         format!("robots[{i}].driver"),
