@@ -92,7 +92,7 @@ pub struct DriverReport {
     pub twists_failed: u64,
     /// Times the robot was stopped because the node's command was late or the node had died.
     pub safety_stops: u64,
-    /// Cycles the node's command was held because no fresh scan or pose had been forwarded.
+    /// Cycles the node's command was held because no fresh scan had been forwarded.
     pub sensor_stops: u64,
     /// Cycles its forward speed was held at zero for an obstacle in its path (it may still turn).
     pub clearance_stops: u64,
@@ -152,9 +152,8 @@ struct DriverCtx {
     command: Option<Command>,
     /// The run's cycle as the node's newest command gave it, and when that came (monotonic ns).
     run_cycle: Option<(u64, u64)>,
-    /// When a scan and a pose were last forwarded (monotonic ns).
+    /// When a scan was last forwarded (monotonic ns).
     scan_at: Option<u64>,
-    pose_at: Option<u64>,
     /// Free distance straight ahead of the robot's body in the last scan.
     front_clear_m: f64,
     radius_m: f64,
@@ -299,7 +298,6 @@ impl DriverCtx {
                 y_m: y,
                 heading_rad: heading,
             })?;
-            self.pose_at = Some(now);
             self.report.poses.forwarded += 1;
         }
         Ok(())
@@ -358,7 +356,9 @@ impl DriverCtx {
         }
         self.node_dead = dead;
         let fresh = |at: Option<u64>| at.is_some_and(|at| now.saturating_sub(at) <= life);
-        let sensed = fresh(self.scan_at) && fresh(self.pose_at);
+        // Scans gate the command; a pose does not, since AMCL publishes one only when it updates
+        // (every 0.25 m by default), and the node plans from the newest between them.
+        let sensed = fresh(self.scan_at);
         let live = self.command.filter(|c| !dead && now.saturating_sub(c.at_ns) <= life);
         match live {
             Some(c) if c.speed_m_s > 0.0 => {
@@ -487,7 +487,6 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         command: None,
         run_cycle: None,
         scan_at: None,
-        pose_at: None,
         front_clear_m: f64::INFINITY,
         radius_m: s.platform.radius_m,
         node_dead: false,
