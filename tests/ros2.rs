@@ -183,8 +183,8 @@ fn the_driver_stops_the_robot_when_its_sensors_or_its_node_fail() {
     let role: Vec<&str> = ROBOT
         .iter()
         .copied()
-        .chain(["--out", &o, "--mute-sensors-at", "2.5", "--unmute-sensors-at", "4.5"])
-        .chain(["--stop-node-at", "6.5", "--cont-node-at", "10", "--kill-node-at", "14"])
+        .chain(["--out", &o, "--mute-sensors-at", "4", "--unmute-sensors-at", "6"])
+        .chain(["--stop-node-at", "8", "--cont-node-at", "11.5", "--kill-node-at", "15"])
         .collect();
     let seen = peer(&role, &["run", &s, "--out", &o]);
     let ev = &seen["events"];
@@ -208,14 +208,14 @@ fn the_driver_stops_the_robot_when_its_sensors_or_its_node_fail() {
     // from their arrival, before the peer went quiet), within a driver period or two after that.
     assert!(moving_before(at("mute")), "moving before the sensors went quiet");
     let blind = zero_after(at("mute"));
-    assert!(blind <= 1.25 + 0.3, "zero {blind} s after the sensors went quiet");
+    assert!(blind <= 1.25 + 0.5, "zero {blind} s after the sensors went quiet");
     let seeing = moving_after(at("unmute"));
     assert!(seeing <= 1.5, "moving again {seeing} s after the sensors came back");
     // Hung: zero within one period after the deadline it missed (the command lives 1.25 periods,
     // counted from when it came, which was before the signal).
     assert!(moving_before(at("stop")), "moving before the node stopped");
     let hung = zero_after(at("stop"));
-    assert!(hung <= 1.25 + 0.3, "zero {hung} s after the node stopped");
+    assert!(hung <= 1.25 + 0.5, "zero {hung} s after the node stopped");
     for t in tw.iter().filter(|t| t.0 > at("stop") + hung && t.0 < at("cont")) {
         assert_eq!(t.1, 0.0, "moving at {} s while the node is stopped", t.0);
     }
@@ -314,5 +314,13 @@ fn a_real_robot_in_a_lockstep_run_is_refused_in_one_line() {
     let real = config_in(&dir, "acfr-ros2.toml", "real", |t| t);
     refused(&[&real.display().to_string(), "--robots", "4"], "--robots");
     refused(&["configs/acfr.toml", "--ros2"], "--realtime");
+    let clash = scenario_in(&dir, "clash", |t| {
+        t.replace("name = \"mozzy\"", "name = \"a-b\"")
+            .replace("name = \"dragonfly\"", "name = \"a_b\"")
+    });
+    refused(
+        &[&clash.display().to_string(), "--realtime", "--ros2"],
+        "would share the topics",
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

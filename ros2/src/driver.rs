@@ -168,8 +168,10 @@ struct DriverCtx {
 /// own reflex, as the simulator's robots have one (a base should still run its collision monitor).
 pub const STOP_DISTANCE_M: f64 = 0.2;
 
-/// Most messages of a kind taken in one cycle (a flood cannot hold the cycle).
+/// Most messages of a kind taken in one cycle (a flood cannot hold the cycle), and most that fail
+/// to read before the rest wait for the next cycle.
 const MAX_TAKEN: usize = 1000;
+const MAX_ERRORS: usize = 10;
 
 #[derive(Default)]
 struct Counts {
@@ -197,7 +199,7 @@ fn fresh(stamp: &Time, period_ns: u64) -> bool {
 impl DriverCtx {
     /// The newest fresh scan of the right frame, resampled straight into the node's sample.
     fn forward_scans(&mut self) -> Result<(), StageError> {
-        let mut newest = None;
+        let (mut newest, mut errors) = (None, 0);
         for _ in 0..MAX_TAKEN {
             match self.scans_in.take() {
                 Ok(Some((m, _))) => {
@@ -214,6 +216,10 @@ impl DriverCtx {
                 Err(e) => {
                     self.report.scans.bad += 1;
                     tracing::debug!("scan not read: {e:?}");
+                    errors += 1;
+                    if errors >= MAX_ERRORS {
+                        break;
+                    }
                 }
             }
         }
@@ -260,7 +266,7 @@ impl DriverCtx {
     }
 
     fn forward_poses(&mut self) -> Result<(), StageError> {
-        let mut newest = None;
+        let (mut newest, mut errors) = (None, 0);
         for _ in 0..MAX_TAKEN {
             match self.poses_in.take() {
                 Ok(Some((m, _))) => {
@@ -284,6 +290,10 @@ impl DriverCtx {
                 Err(e) => {
                     self.report.poses.bad += 1;
                     tracing::debug!("pose not read: {e:?}");
+                    errors += 1;
+                    if errors >= MAX_ERRORS {
+                        break;
+                    }
                 }
             }
         }
@@ -321,6 +331,8 @@ impl DriverCtx {
                 self.report.commands_stale += 1;
                 continue;
             }
+            // A command after a death is a restarted node's.
+            self.node_dead = false;
             if self.run_cycle.is_none_or(|(k, _)| c.cycle >= k) {
                 self.run_cycle = Some((c.cycle, now));
             }
@@ -354,12 +366,14 @@ impl DriverCtx {
             // Only a command from after the death (a restarted node's) moves the robot again.
             self.command = None;
         }
-        self.node_dead = dead;
+        self.node_dead |= dead;
         let fresh = |at: Option<u64>| at.is_some_and(|at| now.saturating_sub(at) <= life);
         // Scans gate the command; a pose does not, since AMCL publishes one only when it updates
         // (every 0.25 m by default), and the node plans from the newest between them.
         let sensed = fresh(self.scan_at);
-        let live = self.command.filter(|c| !dead && now.saturating_sub(c.at_ns) <= life);
+        let live = self
+            .command
+            .filter(|c| !self.node_dead && now.saturating_sub(c.at_ns) <= life);
         match live {
             Some(c) if c.speed_m_s > 0.0 => {
                 self.stopped_for_failure = false;
@@ -405,6 +419,10 @@ fn front_clearance(ranges: &[f32], l: &BeamLayout, radius: f64) -> f64 {
         let r = *r as f64;
         if r >= l.range_max_m {
             continue;
+        }
+        // Something within the body's radius touches it, wherever it is.
+        if r <= radius {
+            return 0.0;
         }
         let b = l.angle_min_rad + j as f64 * l.increment_rad;
         let (x, y) = (r * b.cos(), r * b.sin());

@@ -786,7 +786,8 @@ impl Scenario {
                                     format!("{field}.{name}"),
                                     format!(
                                         "`{a}` on DDS domain {} is robots[{j}]'s too; give each real robot its own topics (e.g. /{}/{name})",
-                                        d.domain_id, rb.name
+                                        d.domain_id,
+                                        rb.name.replace('-', "_")
                                     ),
                                 ));
                             }
