@@ -343,24 +343,8 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         .into());
     }
     if a.ros2.ros2 {
-        let mut seen = std::collections::HashMap::new();
-        for r in &s.robots {
-            let n = asn_ros2::sim_bridge::ros_name(&r.name);
-            if n.contains("__") {
-                return Err(UserError(format!(
-                    "--ros2: robot `{}` would be `/{n}/…`, and ROS 2 keeps `__` for itself",
-                    r.name
-                ))
-                .into());
-            }
-            if let Some(other) = seen.insert(n.clone(), &r.name) {
-                return Err(UserError(format!(
-                    "--ros2: robots `{other}` and `{}` would share the topics `/{n}/…`",
-                    r.name
-                ))
-                .into());
-            }
-        }
+        asn_ros2::sim_bridge::check_names(s.robots.iter().map(|r| &r.name))
+            .map_err(|why| UserError(format!("--ros2: {why}")))?;
     }
     let domain = Domain::current().map_err(input)?;
     let folder = OutFolder::take(a.out.as_deref(), &timestamp())?;

@@ -190,6 +190,43 @@ struct Counts {
     node_deaths: u64,
 }
 
+/// Takes what came on `sub` and keeps the newest message of `frame` stamped within one period of
+/// now; the others are counted in `inflow` by why they were refused.
+fn take_newest<M: serde::de::DeserializeOwned + 'static>(
+    sub: &ros2_client::Subscription<M>,
+    inflow: &mut Inflow,
+    frame: &str,
+    period_ns: u64,
+    header: impl Fn(&M) -> &Header,
+) -> Option<M> {
+    let (mut newest, mut errors) = (None, 0);
+    for _ in 0..MAX_TAKEN {
+        match sub.take() {
+            Ok(Some((m, _))) => {
+                inflow.received += 1;
+                let h = header(&m);
+                if h.frame_id != frame {
+                    inflow.wrong_frame += 1;
+                } else if !fresh(&h.stamp, period_ns) {
+                    inflow.stale += 1;
+                } else {
+                    newest = Some(m);
+                }
+            }
+            Ok(None) => break,
+            Err(e) => {
+                inflow.bad += 1;
+                tracing::debug!("a message not read: {e:?}");
+                errors += 1;
+                if errors >= MAX_ERRORS {
+                    break;
+                }
+            }
+        }
+    }
+    newest
+}
+
 /// A message stamped within one period of now (ROS stamps are system time).
 fn fresh(stamp: &Time, period_ns: u64) -> bool {
     let age = Time::now().unix_ns() - stamp.unix_ns();
@@ -199,30 +236,13 @@ fn fresh(stamp: &Time, period_ns: u64) -> bool {
 impl DriverCtx {
     /// The newest fresh scan of the right frame, resampled straight into the node's sample.
     fn forward_scans(&mut self) -> Result<(), StageError> {
-        let (mut newest, mut errors) = (None, 0);
-        for _ in 0..MAX_TAKEN {
-            match self.scans_in.take() {
-                Ok(Some((m, _))) => {
-                    self.report.scans.received += 1;
-                    if m.header.frame_id != self.cfg.laser_frame {
-                        self.report.scans.wrong_frame += 1;
-                    } else if !fresh(&m.header.stamp, self.period_ns) {
-                        self.report.scans.stale += 1;
-                    } else {
-                        newest = Some(m);
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    self.report.scans.bad += 1;
-                    tracing::debug!("scan not read: {e:?}");
-                    errors += 1;
-                    if errors >= MAX_ERRORS {
-                        break;
-                    }
-                }
-            }
-        }
+        let newest = take_newest(
+            &self.scans_in,
+            &mut self.report.scans,
+            &self.cfg.laser_frame,
+            self.period_ns,
+            |m| &m.header,
+        );
         let Some(m) = newest else { return Ok(()) };
         let raw = RawScan {
             angle_min_rad: m.angle_min as f64,
@@ -266,37 +286,25 @@ impl DriverCtx {
     }
 
     fn forward_poses(&mut self) -> Result<(), StageError> {
-        let (mut newest, mut errors) = (None, 0);
-        for _ in 0..MAX_TAKEN {
-            match self.poses_in.take() {
-                Ok(Some((m, _))) => {
-                    self.report.poses.received += 1;
-                    let p = m.pose.pose;
-                    let coord = |v: f64| v.abs() <= asn_world::scenario::limits::MAX_COORD_M;
-                    if m.header.frame_id != self.cfg.map_frame {
-                        self.report.poses.wrong_frame += 1;
-                    } else if !fresh(&m.header.stamp, self.period_ns) {
-                        self.report.poses.stale += 1;
-                    } else {
-                        match p.orientation.yaw() {
-                            Some(yaw) if coord(p.position.x) && coord(p.position.y) => {
-                                newest = Some((p.position.x, p.position.y, yaw))
-                            }
-                            _ => self.report.poses.bad += 1,
-                        }
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    self.report.poses.bad += 1;
-                    tracing::debug!("pose not read: {e:?}");
-                    errors += 1;
-                    if errors >= MAX_ERRORS {
-                        break;
-                    }
-                }
+        let m = take_newest(
+            &self.poses_in,
+            &mut self.report.poses,
+            &self.cfg.map_frame,
+            self.period_ns,
+            |m| &m.header,
+        );
+        let coord = |v: f64| v.abs() <= asn_world::scenario::limits::MAX_COORD_M;
+        let newest = m.and_then(|m| {
+            let p = m.pose.pose;
+            let yaw = p
+                .orientation
+                .yaw()
+                .filter(|_| coord(p.position.x) && coord(p.position.y));
+            if yaw.is_none() {
+                self.report.poses.bad += 1;
             }
-        }
+            Some((p.position.x, p.position.y, yaw?))
+        });
         if let Some((x, y, heading)) = newest {
             let now = monotonic_ns();
             self.pose.send(PoseMsg {

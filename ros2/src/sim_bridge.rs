@@ -49,6 +49,24 @@ pub fn ros_name(robot: &str) -> String {
     }
 }
 
+/// Each robot's ROS 2 name is its own and valid: `a-b` and `a_b` would share topics, and `a--b`
+/// would carry ROS 2's reserved `__`.
+pub fn check_names<'a>(robots: impl IntoIterator<Item = &'a String>) -> Result<(), String> {
+    let mut taken = std::collections::HashMap::new();
+    for r in robots {
+        let n = ros_name(r);
+        if n.contains("__") {
+            return Err(format!(
+                "robot `{r}` would be `/{n}/…`, and ROS 2 keeps `__` for itself"
+            ));
+        }
+        if let Some(other) = taken.insert(n.clone(), r) {
+            return Err(format!("robots `{other}` and `{r}` would share the topics `/{n}/…`"));
+        }
+    }
+    Ok(())
+}
+
 impl SimBridge {
     /// Topics for each of `robots` on DDS domain `domain_id`; the laser as the scenario has it.
     pub fn new(
@@ -59,19 +77,9 @@ impl SimBridge {
     ) -> Result<Self, DdsError> {
         let mut node = RosNode::new(domain_id, "sim")?;
         let mut topics = Vec::with_capacity(robots.len());
-        let mut taken = std::collections::HashMap::new();
+        check_names(robots).map_err(|why| DdsError::Name("--ros2".into(), why))?;
         for r in robots {
             let n = ros_name(r);
-            // `a-b` and `a_b` would share topics; `a--b` has ROS 2's reserved `__`.
-            if let Some(other) = taken.insert(n.clone(), r) {
-                return Err(DdsError::Name(
-                    r.clone(),
-                    format!("its ROS 2 name `{n}` is robot `{other}`'s too"),
-                ));
-            }
-            if n.contains("__") {
-                return Err(DdsError::Name(r.clone(), format!("its ROS 2 name `{n}` has `__`")));
-            }
             topics.push(RobotTopics {
                 scan: node.publish(&format!("/{n}/scan"), types::LASER_SCAN, Reliability::BestEffort)?,
                 pose: node.publish(
