@@ -1,7 +1,8 @@
-//! `asn bench transport`: a 160 x 140 f32 grid from one process to another over (a) asn's transport,
-//! (b) raw iceoryx2 with the same payload and settings, (c) a TCP loopback socket. For each: one-way
-//! latency with the receiver polling and with it asleep (event / blocking read), and CPU per grid.
-//! Also the wake-up lateness of idle 1 Hz and 100 Hz loops.
+//! `asn bench transport`: an f32 grid from one process to another over (a) asn's transport, (b) raw
+//! iceoryx2 with the same payload and settings, (c) asn's transport over Zenoh, (d) a TCP loopback
+//! socket. For each: one-way latency with the receiver polling and with it asleep (event / blocking
+//! read), transport only and end to end, and CPU per grid; with `--payload`, the same across sizes
+//! (`bench_sweep.rs`). Also the wake-up lateness of idle 1 Hz and 100 Hz loops.
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -13,14 +14,14 @@ use asn_runtime::LatencyHistogram;
 use asn_runtime::clock::{CycleClock, WallClock, monotonic_ns};
 use asn_runtime::transport::Transport;
 use asn_runtime::{Event, Limits, Topic};
-use asn_world::msg::GridHeader;
 use clap::{Args, Subcommand};
 use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::Failure;
 
-const CELLS: usize = 160 * 140;
+/// The grid of the fixed-size measurement: the office's 160 x 140 cells.
+pub const CELLS: usize = 160 * 140;
 const LIMITS: Limits = Limits {
     max_publishers: 1,
     max_subscribers: 1,
@@ -29,6 +30,33 @@ const LIMITS: Limits = Limits {
     max_held: 2,
     max_loaned: 2,
 };
+
+/// What a measured message carries ahead of its cells: when the sender began writing them and when
+/// it handed the written sample over.
+#[derive(Debug, Default, Clone, Copy, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+#[type_name("asn::bench::Stamps")]
+pub struct Stamps {
+    written_ns: u64,
+    published_ns: u64,
+}
+
+/// The cells' values, so the receiver can check what it read.
+pub fn cell(i: usize) -> f32 {
+    (i % 97) as f32 * 0.01
+}
+
+/// Reads every cell once, in eight lanes so that it runs at memory speed, not at one add a cycle.
+pub fn read_all(cells: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let mut chunks = cells.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, v) in acc.iter_mut().zip(c) {
+            *a += v;
+        }
+    }
+    acc.iter().sum::<f32>() + chunks.remainder().iter().sum::<f32>()
+}
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
@@ -42,10 +70,11 @@ pub enum BenchCommand {
 
 #[derive(Args)]
 pub struct TransportArgs {
-    /// Also write the figures as JSON to this file (they always go to stdout).
+    /// Also write the figures as JSON to this file (they always go to stdout); with `--payload`, the
+    /// sweep's log-log picture goes next to it (`<name>-payload.png`).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
-    /// Grids per measurement (1 to 1,000,000).
+    /// Grids per measurement (1 to 1,000,000); the sweep sends fewer of its large payloads.
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub messages: u64,
     /// Seconds of the idle-loop wake-up measurement, each loop run side by side (0 to 3600).
@@ -54,13 +83,17 @@ pub struct TransportArgs {
     /// Measure only this transport.
     #[arg(long, value_parser = KINDS)]
     pub only: Option<String>,
+    /// Also sweep these payload sizes, comma-separated bytes with k or m for KiB or MiB
+    /// (e.g. 1k,64k,1m,4m); each a multiple of 4 bytes, from 4 B to 64 MiB.
+    #[arg(long, value_delimiter = ',', value_parser = crate::bench_sweep::payload_size)]
+    pub payload: Vec<usize>,
 }
 
 /// The transports measured, in the report's order.
-const KINDS: [&str; 4] = ["asn", "iceoryx2", "zenoh", "tcp"];
+pub const KINDS: [&str; 4] = ["asn", "iceoryx2", "zenoh", "tcp"];
 
 /// A number of seconds in [0, 3600].
-fn seconds(v: &str) -> Result<f64, String> {
+pub fn seconds(v: &str) -> Result<f64, String> {
     let s: f64 = v.parse().map_err(|_| format!("`{v}` is not a number"))?;
     if (0.0..=3600.0).contains(&s) {
         Ok(s)
@@ -69,7 +102,7 @@ fn seconds(v: &str) -> Result<f64, String> {
     }
 }
 
-/// The receiving side, run as `asn bench-peer KIND MODE ARG`.
+/// The receiving side, run as `asn bench-peer KIND MODE ARG MESSAGES CELLS`.
 #[derive(Args)]
 pub struct PeerArgs {
     /// The transport measured: asn, iceoryx2, tcp or zenoh.
@@ -80,6 +113,8 @@ pub struct PeerArgs {
     pub arg: String,
     /// Grids to receive.
     pub messages: usize,
+    /// Cells (f32) of each grid.
+    pub cells: usize,
 }
 
 fn cpu_ns() -> u64 {
@@ -109,12 +144,16 @@ impl Latency {
 }
 
 /// One transport's row: the receiver polling and asleep, and CPU per grid where it sleeps.
+/// `polled` and `woken` are transport only: from the written sample's hand-over to the reader holding
+/// it. The `_end_to_end` pair runs from the sender's first byte written to the reader's last byte read.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TransportRow {
     pub polled: Latency,
     pub woken: Latency,
     pub cpu_us_per_grid: f64,
+    pub polled_end_to_end: Latency,
+    pub woken_end_to_end: Latency,
 }
 
 /// Wake-up lateness of an idle loop at one rate.
@@ -140,6 +179,9 @@ pub struct TransportReport {
     pub zenoh: Option<TransportRow>,
     pub tcp: Option<TransportRow>,
     pub wakeup_lateness: WakeupLateness,
+    /// One entry per `--payload` size; absent without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub payload_sweep: Option<Vec<crate::bench_sweep::SweepEntry>>,
 }
 
 /// Idle loops at 1 Hz and 100 Hz, side by side.
@@ -156,9 +198,12 @@ pub struct WakeupLateness {
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PeerResult {
-    latency: Latency,
+    transport: Latency,
+    end_to_end: Latency,
     cpu_ns: u64,
     received: u64,
+    /// Grids whose cells were not what the sender wrote.
+    corrupt: u64,
 }
 
 pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
@@ -173,27 +218,20 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
         return Err(crate::UserError(format!("--out {}: not a file in an existing folder", out.display())).into());
     }
     let exe = std::env::current_exe()?;
-    let messages = a.messages as usize;
-    let mut rows = [None, None, None, None];
-    for (k, kind) in KINDS.into_iter().enumerate() {
-        if a.only.as_deref().is_some_and(|o| o != kind) {
-            continue;
-        }
-        let (polled, _) = measure(&exe, kind, "polled", messages)?;
-        // A polling receiver spins between grids, so CPU per grid is taken where it sleeps.
-        let (woken, cpu_us_per_grid) = measure(&exe, kind, "woken", messages)?;
-        asn_runtime::errln!(
-            "{kind:>8}: polled p99 {:.1} µs, woken p99 {:.1} µs, cpu {cpu_us_per_grid:.1} µs/grid",
-            polled.p99_us,
-            woken.p99_us
-        );
-        rows[k] = Some(TransportRow {
-            polled,
-            woken,
-            cpu_us_per_grid,
-        });
-    }
-    let [asn, iceoryx2, zenoh, tcp] = rows;
+    let kinds: Vec<&str> = KINDS
+        .into_iter()
+        .filter(|k| a.only.as_deref().is_none_or(|o| o == *k))
+        .collect();
+    let [asn, iceoryx2, zenoh, tcp] = rows(&exe, &kinds, CELLS, a.messages as usize)?;
+    let payload_sweep = match a.payload.is_empty() {
+        true => None,
+        false => Some(crate::bench_sweep::sweep(
+            &exe,
+            &kinds,
+            &a.payload,
+            a.messages as usize,
+        )?),
+    };
     let report = TransportReport {
         payload_bytes: CELLS * 4,
         asn,
@@ -201,20 +239,69 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
         zenoh,
         tcp,
         wakeup_lateness: lateness(a.lateness_s),
+        payload_sweep,
     };
     let text = serde_json::to_string_pretty(&report)?;
     asn_runtime::outln!("{text}");
     if let Some(out) = a.out {
         asn_runtime::output::write_atomic(&out, text.as_bytes())?;
+        if let Some(sweep) = &report.payload_sweep {
+            let stem = out
+                .file_stem()
+                .map_or("transport".into(), |s| s.to_string_lossy().into_owned());
+            let png = out.with_file_name(format!("{stem}-payload.png"));
+            crate::bench_sweep::picture(&png, sweep)?;
+            asn_runtime::errln!("payload sweep picture: {}", png.display());
+        }
     }
     Ok(0)
 }
 
-/// Starts the receiver process, sends the grids, returns the receiver's latency summary and the CPU
-/// time per grid of both processes together.
-fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Result<(Latency, f64), Failure> {
-    let grid: Vec<f32> = (0..CELLS).map(|i| (i % 97) as f32 * 0.01).collect();
-    let prefix = format!("asn-bench/{}-{kind}-{mode}", std::process::id());
+/// Every transport of `kinds` with grids of `cells`: its row, in `KINDS`' order.
+pub fn rows(
+    exe: &std::path::Path,
+    kinds: &[&str],
+    cells: usize,
+    messages: usize,
+) -> Result<[Option<TransportRow>; 4], Failure> {
+    let mut rows = [None, None, None, None];
+    for (k, kind) in KINDS.into_iter().enumerate() {
+        if !kinds.contains(&kind) {
+            continue;
+        }
+        let polled = measure(exe, kind, "polled", cells, messages)?;
+        // A polling receiver spins between grids, so CPU per grid is taken where it sleeps.
+        let woken = measure(exe, kind, "woken", cells, messages)?;
+        asn_runtime::errln!(
+            "{kind:>8}, {:>8} B: polled p50 {:.1} µs (end to end {:.1}), woken p50 {:.1} µs, cpu {:.1} µs/grid",
+            cells * 4,
+            polled.transport.p50_us,
+            polled.end_to_end.p50_us,
+            woken.transport.p50_us,
+            woken.cpu_us
+        );
+        rows[k] = Some(TransportRow {
+            polled: polled.transport,
+            woken: woken.transport,
+            cpu_us_per_grid: woken.cpu_us,
+            polled_end_to_end: polled.end_to_end,
+            woken_end_to_end: woken.end_to_end,
+        });
+    }
+    Ok(rows)
+}
+
+/// One transport in one mode: both latencies, and the CPU time per grid of both processes.
+struct Measured {
+    transport: Latency,
+    end_to_end: Latency,
+    cpu_us: f64,
+}
+
+/// Starts the receiver process and sends it the grids.
+fn measure(exe: &std::path::Path, kind: &str, mode: &str, cells: usize, messages: usize) -> Result<Measured, Failure> {
+    let grid: Vec<f32> = (0..cells).map(cell).collect();
+    let prefix = format!("asn-bench/{}-{kind}-{mode}-{cells}", std::process::id());
     let listener = if kind == "tcp" || kind == "zenoh" {
         Some(TcpListener::bind("127.0.0.1:0")?)
     } else {
@@ -234,7 +321,14 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
         _ => listener,
     };
     let child = Command::new(exe)
-        .args(["bench-peer", kind, mode, &arg, &messages.to_string()])
+        .args([
+            "bench-peer",
+            kind,
+            mode,
+            &arg,
+            &messages.to_string(),
+            &cells.to_string(),
+        ])
         .stdout(Stdio::piped())
         .spawn()?;
     let cpu0 = cpu_ns();
@@ -242,28 +336,33 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
         "tcp" => {
             let (mut s, _) = listener.as_ref().ok_or_else(|| crate::fail("no listener"))?.accept()?;
             s.set_nodelay(true)?;
-            let mut buf = vec![0u8; 8 + CELLS * 4];
+            // Four f32 words of stamps, then the cells: the same copy into a buffer as into a sample.
+            let mut buf = vec![0f32; 4 + cells];
             for _ in 0..messages {
                 std::thread::sleep(Duration::from_micros(500));
-                buf[..8].copy_from_slice(&monotonic_ns().to_le_bytes());
-                for (chunk, v) in buf[8..].chunks_exact_mut(4).zip(&grid) {
-                    chunk.copy_from_slice(&v.to_le_bytes());
-                }
-                s.write_all(&buf)?;
+                let written_ns = monotonic_ns();
+                buf[4..].copy_from_slice(&grid);
+                let stamps = Stamps {
+                    written_ns,
+                    published_ns: monotonic_ns(),
+                };
+                buf[..4].copy_from_slice(bytemuck::cast_slice(std::slice::from_ref(&stamps)));
+                s.write_all(bytemuck::cast_slice(&buf))?;
             }
         }
         "asn" | "zenoh" => {
             let t = bench_transport(kind, &arg, "sender")?;
-            let p = t.writer(&grid_topic())?;
+            let p = t.writer(&grid_topic(cells))?;
             let n = t.notifier(&grid_event())?;
             wait_for_peer(|| {
                 p.update_connections() && p.matched() && n.matched() && n.notify().map(|c| c > 0).unwrap_or(false)
             });
             for _ in 0..messages {
                 std::thread::sleep(Duration::from_micros(500));
-                p.publish_stamped(&grid, || GridHeader {
-                    stamp_ns: monotonic_ns(),
-                    ..Default::default()
+                let written_ns = monotonic_ns();
+                p.publish_stamped(&grid, || Stamps {
+                    written_ns,
+                    published_ns: monotonic_ns(),
                 })?;
                 n.notify()?;
             }
@@ -278,7 +377,7 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
             let (svc, ev) = raw_services(&node, &prefix)?;
             let p = svc
                 .publisher_builder()
-                .initial_max_slice_len(CELLS)
+                .initial_max_slice_len(cells)
                 .create()
                 .map_err(|e| crate::fail(format!("{e:?}")))?;
             let n = ev
@@ -292,9 +391,19 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, messages: usize) -> Re
     let sender_cpu = cpu_ns() - cpu0;
     let out = child.wait_with_output()?;
     let v: PeerResult = serde_json::from_slice(&out.stdout).map_err(|e| crate::fail(format!("bench peer: {e}")))?;
+    if v.corrupt > 0 {
+        return Err(crate::fail(format!(
+            "bench peer: {kind} delivered {} of {} grids with other cells than were sent",
+            v.corrupt, v.received
+        )));
+    }
     // The peer's CPU excludes its start-up and its wait for the first grid.
     let cpu = (sender_cpu as f64 + v.cpu_ns as f64) / messages as f64 / 1000.0;
-    Ok((v.latency, cpu))
+    Ok(Measured {
+        transport: v.transport,
+        end_to_end: v.end_to_end,
+        cpu_us: cpu,
+    })
 }
 
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -324,8 +433,8 @@ fn bench_transport(kind: &str, arg: &str, who: &str) -> Result<Transport, Failur
 }
 
 /// The measured grid's topic and its wake-up event, as both sides open them.
-fn grid_topic() -> Topic<f32, GridHeader> {
-    Topic::new("grid", CELLS, LIMITS)
+fn grid_topic(cells: usize) -> Topic<f32, Stamps> {
+    Topic::new("grid", cells, LIMITS)
 }
 
 fn grid_event() -> Event {
@@ -334,16 +443,22 @@ fn grid_event() -> Event {
 
 /// Sends `messages` grids at 2 kHz, stamped at publication, each followed by a wake-up event.
 fn send_grids(
-    p: &iceoryx2::port::publisher::Publisher<ipc::Service, [f32], GridHeader>,
+    p: &iceoryx2::port::publisher::Publisher<ipc::Service, [f32], Stamps>,
     n: &iceoryx2::port::notifier::Notifier<ipc::Service>,
     grid: &[f32],
     messages: usize,
 ) -> Result<(), Failure> {
     for _ in 0..messages {
         std::thread::sleep(Duration::from_micros(500));
-        let s = p.loan_slice_uninit(CELLS).map_err(|e| crate::fail(format!("{e:?}")))?;
+        let written_ns = monotonic_ns();
+        let s = p
+            .loan_slice_uninit(grid.len())
+            .map_err(|e| crate::fail(format!("{e:?}")))?;
         let mut s = s.write_from_slice(grid);
-        s.user_header_mut().stamp_ns = monotonic_ns();
+        *s.user_header_mut() = Stamps {
+            written_ns,
+            published_ns: monotonic_ns(),
+        };
         s.send().map_err(|e| crate::fail(format!("{e:?}")))?;
         n.notify().map_err(|e| crate::fail(format!("{e:?}")))?;
     }
@@ -360,7 +475,7 @@ fn wait_for_peer(mut connected: impl FnMut() -> bool) {
 }
 
 type RawServices = (
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], GridHeader>,
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], Stamps>,
     iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
 );
 
@@ -377,7 +492,7 @@ fn raw_services(node: &Node<ipc::Service>, prefix: &str) -> Result<RawServices, 
     let svc = node
         .service_builder(&name)
         .publish_subscribe::<[f32]>()
-        .user_header::<GridHeader>()
+        .user_header::<Stamps>()
         .max_publishers(1)
         .max_subscribers(1)
         .max_nodes(2)
@@ -396,40 +511,72 @@ fn raw_services(node: &Node<ipc::Service>, prefix: &str) -> Result<RawServices, 
     Ok((svc, ev))
 }
 
+/// The receiver's tally: both latencies of each grid, and whether its cells were the sender's.
+struct Tally {
+    transport: LatencyHistogram,
+    end_to_end: LatencyHistogram,
+    corrupt: u64,
+    cpu_start: Option<u64>,
+    expected_sum: f32,
+}
+
+impl Tally {
+    fn new(cells: usize) -> Self {
+        let grid: Vec<f32> = (0..cells).map(cell).collect();
+        Self {
+            transport: LatencyHistogram::new(),
+            end_to_end: LatencyHistogram::new(),
+            corrupt: 0,
+            cpu_start: None,
+            expected_sum: read_all(&grid),
+        }
+    }
+
+    /// Called as soon as the reader holds a grid: it reads every cell, then stamps the end.
+    fn record(&mut self, stamps: &Stamps, cells: &[f32]) {
+        let held = monotonic_ns();
+        self.transport.record_ns(held.saturating_sub(stamps.published_ns));
+        let sum = read_all(cells);
+        self.end_to_end
+            .record_ns(monotonic_ns().saturating_sub(stamps.written_ns));
+        let last = cells.len().wrapping_sub(1);
+        if sum.to_bits() != self.expected_sum.to_bits() || cells.last().copied() != Some(cell(last)) {
+            self.corrupt += 1;
+        }
+        self.cpu_start.get_or_insert_with(cpu_ns);
+    }
+}
+
 pub fn peer(a: PeerArgs) -> Result<u8, Failure> {
     asn_runtime::transport::init_logging();
-    let mut h = LatencyHistogram::new();
     let polled = a.mode == "polled";
-    let mut cpu_start = None;
-    let mut record = |stamp: u64, h: &mut LatencyHistogram| {
-        h.record_ns(monotonic_ns().saturating_sub(stamp));
-        cpu_start.get_or_insert_with(cpu_ns);
-    };
+    let mut tally = Tally::new(a.cells);
     match a.kind.as_str() {
         "tcp" => {
             let mut s = TcpStream::connect(&a.arg)?;
             s.set_nodelay(true)?;
             s.set_nonblocking(polled)?;
-            let mut buf = vec![0u8; 8 + CELLS * 4];
+            let mut buf = vec![0f32; 4 + a.cells];
             for _ in 0..a.messages {
+                let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut buf);
                 let mut got = 0;
-                while got < buf.len() {
-                    match s.read(&mut buf[got..]) {
+                while got < bytes.len() {
+                    match s.read(&mut bytes[got..]) {
                         Ok(0) => return Err(crate::fail("sender closed")),
                         Ok(n) => got += n,
                         Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::hint::spin_loop(),
                         Err(e) => return Err(e.into()),
                     }
                 }
-                let stamp = u64::from_le_bytes(buf[..8].try_into().unwrap_or([0; 8]));
-                record(stamp, &mut h);
+                let stamps: Stamps = bytemuck::pod_read_unaligned(bytemuck::cast_slice(&buf[..4]));
+                tally.record(&stamps, &buf[4..]);
             }
         }
         kind => {
             // Keep whichever node owns the ports alive for the whole measurement.
             if kind == "asn" || kind == "zenoh" {
                 let t = bench_transport(kind, &a.arg, "receiver")?;
-                let sub = t.reader(&grid_topic())?;
+                let sub = t.reader(&grid_topic(a.cells))?;
                 let listener = t.listener(&grid_event())?;
                 let mut n = 0;
                 let t0 = std::time::Instant::now();
@@ -440,7 +587,7 @@ pub fn peer(a: PeerArgs) -> Result<u8, Failure> {
                         listener.wait(Duration::from_secs(5))
                     };
                     while let Some(s) = sub.receive()? {
-                        record(s.header().stamp_ns, &mut h);
+                        tally.record(s.header(), s.payload());
                         n += 1;
                     }
                     if polled {
@@ -473,7 +620,7 @@ pub fn peer(a: PeerArgs) -> Result<u8, Failure> {
                         let _ = listener.try_wait(|_| {});
                     }
                     while let Some(s) = sub.receive().map_err(|e| crate::fail(format!("{e:?}")))? {
-                        record(s.user_header().stamp_ns, &mut h);
+                        tally.record(s.user_header(), s.payload());
                         n += 1;
                     }
                     if polled {
@@ -484,9 +631,11 @@ pub fn peer(a: PeerArgs) -> Result<u8, Failure> {
         }
     }
     let result = PeerResult {
-        latency: Latency::of(&h),
-        cpu_ns: cpu_ns() - cpu_start.unwrap_or(0),
-        received: h.len(),
+        transport: Latency::of(&tally.transport),
+        end_to_end: Latency::of(&tally.end_to_end),
+        cpu_ns: cpu_ns() - tally.cpu_start.unwrap_or(0),
+        received: tally.transport.len(),
+        corrupt: tally.corrupt,
     };
     asn_runtime::outln!("{}", serde_json::to_string(&result)?);
     Ok(0)

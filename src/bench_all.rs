@@ -41,6 +41,12 @@ pub struct AllArgs {
     /// Seconds of the idle-loop wake-up measurement.
     #[arg(long, default_value_t = 60.0)]
     pub lateness_s: f64,
+    /// Payload sizes of the transport sweep (as `bench transport --payload`).
+    #[arg(long, value_delimiter = ',', default_value = "1k,64k,1m,4m", value_parser = crate::bench_sweep::payload_size)]
+    pub payload: Vec<usize>,
+    /// Seconds of each run of the deadlines-under-load table (`bench load`, 24 runs); 0 leaves it out.
+    #[arg(long, default_value_t = 20.0, value_parser = crate::bench::seconds)]
+    pub load_duration: f64,
 }
 
 /// Where a benchmark of many runs is: steps done of all, and since when.
@@ -113,6 +119,8 @@ struct AllReport {
     lockstep: Option<Lockstep>,
     scaling: Vec<Measured>,
     rates: Vec<Rate>,
+    /// `bench load`'s cases, as its `load.json` holds them.
+    load: Option<serde_json::Value>,
 }
 
 #[derive(Debug, Serialize)]
@@ -183,15 +191,28 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
         lockstep: None,
         scaling: Vec::new(),
         rates: Vec::new(),
+        load: None,
     };
 
     // Transport: asn vs raw iceoryx2 vs TCP loopback.
     let tr = p("transport.json");
     let lat = a.lateness_s.to_string();
-    let mut progress = Progress::new(2 + a.nodes.len() + a.rates.len());
+    let load = a.load_duration > 0.0;
+    let mut progress = Progress::new(2 + a.nodes.len() + a.rates.len() + usize::from(load));
+    let sizes = a.payload.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(",");
     let t = child(
         &mut progress,
-        &["bench", "transport", "--out", &tr, "--lateness-s", &lat].map(String::from),
+        &[
+            "bench",
+            "transport",
+            "--out",
+            &tr,
+            "--lateness-s",
+            &lat,
+            "--payload",
+            &sizes,
+        ]
+        .map(String::from),
     )
     .and_then(|_| read::<TransportReport>(Path::new(&tr)));
     md.push(
@@ -214,6 +235,10 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
                     trio(&e.woken),
                     f(e.cpu_us_per_grid)
                 ));
+            }
+            if let Some(sweep) = &t.payload_sweep {
+                md.push(String::new());
+                md.extend(crate::bench_sweep::table(sweep));
             }
             all.transport = Some(t.clone());
         }
@@ -358,6 +383,32 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
         None => "3 nodes held none of the rates tried.".into(),
     });
     md.push(format!("Rates tried: {}.", tried.join(", ")));
+
+    // Deadlines next to a CPU hog: its own table, as `bench load` writes it.
+    if load {
+        let dir = out.join("load");
+        let args = [
+            "bench",
+            "load",
+            "--duration",
+            &a.load_duration.to_string(),
+            "--out",
+            &p("load"),
+        ]
+        .map(String::from);
+        md.push(String::new());
+        match child(&mut progress, &args).and_then(|_| {
+            let table = std::fs::read_to_string(dir.join("load.md")).map_err(|e| format!("load.md: {e}"))?;
+            Ok((table, read::<serde_json::Value>(&dir.join("load.json"))?))
+        }) {
+            Ok((table, json)) => {
+                md.push("Deadlines under load (`asn bench load`):\n".into());
+                md.push(table);
+                all.load = Some(json);
+            }
+            Err(e) => md.push(format!("Deadlines under load: failed: {e}")),
+        }
+    }
 
     let table = md.join("\n") + "\n";
     asn_runtime::output::write_atomic(&out.join("performance.md"), table.as_bytes())?;

@@ -51,7 +51,24 @@ pub struct LinkOverrides {
     /// Share of robot-to-robot messages the radio loses, in [0, 1).
     #[arg(long)]
     pub radio_loss: Option<f64>,
+    /// The tree of links: star, chain or tree:K (K children a node); with `--robots` above 5 a
+    /// star becomes tree:2 unless this is given.
+    #[arg(long, value_parser = topology)]
+    pub topology: Option<Topology>,
 }
+
+/// `--topology`'s value, as `[network] topology` spells it.
+fn topology(v: &str) -> Result<Topology, String> {
+    match v.parse::<Topology>() {
+        Ok(Topology::Edges) => Err("edges are listed in the scenario file ([network] edges), not here".into()),
+        Ok(t) => Ok(t),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// The most robots `--robots` links in a star. A star's hub predicts one channel estimate per
+/// teammate every cycle, so above this a binary tree (tree:2) keeps every node at three links.
+pub const MAX_STAR_ROBOTS: usize = 5;
 
 impl LinkOverrides {
     pub fn apply(&self, n: &mut asn_world::scenario::NetworkConfig) {
@@ -78,6 +95,9 @@ impl LinkOverrides {
         }
         if let Some(loss) = self.radio_loss {
             n.radio.loss = loss;
+        }
+        if let Some(t) = self.topology {
+            n.topology = t;
         }
     }
 }
@@ -164,6 +184,9 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
     if s.network.topology == Topology::Edges {
         s.network.topology = Topology::Star;
         s.network.edges.clear();
+    }
+    if s.network.topology == Topology::Star && n > MAX_STAR_ROBOTS && o.links.topology.is_none() {
+        s.network.topology = Topology::Tree(2);
     }
     s.validate().map_err(crate::input)?;
     Ok(())
@@ -396,5 +419,35 @@ mod tests {
         // Wider spacings give fewer lattice points; too many robots fit nowhere.
         assert!(lattice_points(&map, radius, d + 0.05).map_or(0, |p| p.len()) < 600);
         assert_eq!(spacing_that_fits(&map, radius, 5000), None);
+    }
+
+    #[test]
+    fn a_large_team_from_a_star_scenario_gets_a_binary_tree_unless_told_otherwise() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acfr.toml");
+        let with = |robots: usize, topology: Option<Topology>| {
+            let mut s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            let mut o = Overrides {
+                robots: Some(robots),
+                ..Overrides::default()
+            };
+            o.links.topology = topology;
+            apply(&mut s, &o).unwrap_or_else(|e| panic!("{}", e.0));
+            let net = asn_world::network::Network::resolve(&s).unwrap_or_else(|e| panic!("{e}"));
+            let most = (0..robots).map(|i| net.neighbours(i).len()).max().unwrap_or(0);
+            (s.network.topology, most)
+        };
+        assert_eq!(with(3, None), (Topology::Star, 2));
+        assert_eq!(with(MAX_STAR_ROBOTS, None), (Topology::Star, MAX_STAR_ROBOTS - 1));
+        assert_eq!(with(10, None), (Topology::Tree(2), 3));
+        assert_eq!(with(10, Some(Topology::Star)), (Topology::Star, 9));
+        assert_eq!(with(10, Some(Topology::Chain)), (Topology::Chain, 2));
+    }
+
+    #[test]
+    fn topology_flag_takes_the_scenario_spellings_but_not_edges() {
+        assert_eq!(topology("tree:2"), Ok(Topology::Tree(2)));
+        assert_eq!(topology("star"), Ok(Topology::Star));
+        assert!(topology("edges").is_err_and(|e| e.contains("[network] edges")));
+        assert!(topology("ring").is_err());
     }
 }

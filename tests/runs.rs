@@ -411,7 +411,17 @@ fn the_transport_benchmark_reports_every_figure() {
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
     let file = dir.join("transport.json");
     let out = asn()
-        .args(["bench", "transport", "--messages", "50", "--lateness-s", "0.3", "--out"])
+        .args([
+            "bench",
+            "transport",
+            "--messages",
+            "50",
+            "--lateness-s",
+            "0.3",
+            "--payload",
+            "4k,1m",
+            "--out",
+        ])
         .arg(&file)
         .output()
         .unwrap_or_else(|e| panic!("{e}"));
@@ -433,6 +443,30 @@ fn the_transport_benchmark_reports_every_figure() {
         );
     }
     assert!(v["wakeup_lateness"]["100hz"]["p99_us"].as_f64().is_some());
+    // The sweep: one entry a size, both latencies for every transport, the memory bound, a picture.
+    let sweep = v["payload_sweep"].as_array().cloned().unwrap_or_default();
+    let sizes: Vec<_> = sweep.iter().map(|e| e["payload_bytes"].as_u64()).collect();
+    assert_eq!(sizes, [Some(4096), Some(1 << 20)], "{v}");
+    for e in &sweep {
+        for kind in ["asn", "iceoryx2", "zenoh", "tcp"] {
+            for mode in ["polled", "woken"] {
+                let t = e[kind][mode]["p50_us"].as_f64().unwrap_or(-1.0);
+                let end = e[kind][format!("{mode}_end_to_end")]["p50_us"].as_f64().unwrap_or(-1.0);
+                // Each grid's end-to-end span holds its transport-only one.
+                assert!(t > 0.0 && end >= t, "{kind}.{mode}: {t} then {end} in {e}");
+            }
+        }
+        assert!(e["memory"]["write_us"].as_f64().is_some_and(|x| x > 0.0), "{e}");
+    }
+    let png = std::fs::read(dir.join("transport-payload.png")).unwrap_or_default();
+    assert!(png.starts_with(b"\x89PNG"), "no sweep picture");
+    // A size that is not one: a one-line refusal, exit 2.
+    let bad = asn()
+        .args(["bench", "transport", "--payload", "3"])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("multiple of 4 bytes"));
 }
 
 #[test]

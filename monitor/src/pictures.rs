@@ -456,3 +456,86 @@ pub fn detection_model(path: &Path, m: &asn_nodes::detection::DetectionModel) ->
         },
     )
 }
+
+/// A named curve of (x, y) points; `true` draws it dashed, as a bound rather than a measurement.
+pub type Curve = (String, Vec<(f64, f64)>, bool);
+
+/// One line with markers per series on log–log axes (a benchmark's cost against a size); a dashed
+/// series is a bound rather than a measurement.
+pub fn log_log(path: &Path, title: &str, (x_desc, y_desc): (&str, &str), series: &[Curve]) -> Result<(), MonitorError> {
+    register_font();
+    let (w, h) = (900u32, 560u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let pts = || {
+        series
+            .iter()
+            .flat_map(|s| &s.1)
+            .filter(|p| p.0 > 0.0 && p.1 > 0.0 && p.0.is_finite() && p.1.is_finite())
+    };
+    let span = |v: Vec<f64>| {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if lo.is_finite() && hi >= lo {
+            (lo / 1.5, hi * 1.5)
+        } else {
+            (1.0, 10.0)
+        }
+    };
+    let (x_lo, x_hi) = span(pts().map(|p| p.0).collect());
+    let (y_lo, y_hi) = span(pts().map(|p| p.1).collect());
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(14)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x_lo..x_hi).log_scale(), (y_lo..y_hi).log_scale())
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .x_label_formatter(&|x| short(*x))
+            .y_label_formatter(&|y| short(*y))
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(plot_err)?;
+        for (i, (name, s, dashed)) in series.iter().enumerate() {
+            let c = if *dashed { BLACK } else { colour(i) };
+            let line: Vec<(f64, f64)> = s.iter().copied().filter(|p| p.0 > 0.0 && p.1 > 0.0).collect();
+            let drawn = if *dashed {
+                chart.draw_series(DashedLineSeries::new(line.clone(), 8, 5, c.stroke_width(2)))
+            } else {
+                chart.draw_series(LineSeries::new(line.clone(), c.stroke_width(2)))
+            };
+            drawn
+                .map_err(plot_err)?
+                .label(name.clone())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 14, y + 4)], c.filled()));
+            chart
+                .draw_series(line.iter().map(|&p| Circle::new(p, 3, c.filled())))
+                .map_err(plot_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    save(path, buf, w, h)
+}
+
+/// An axis label without trailing zeros: 0.1, 10, 1000, 1e6.
+fn short(v: f64) -> String {
+    match v.abs() {
+        a if a >= 1e5 => format!("{v:.0e}"),
+        a if a >= 1.0 => format!("{v:.0}"),
+        _ => format!("{v}"),
+    }
+}

@@ -187,11 +187,13 @@ impl Link {
         self.pending.as_ref()
     }
 
-    /// One step of the target's motion for every estimate the link keeps.
+    /// One step of the target's motion for every estimate the link reads. While a grid is in
+    /// flight the common estimate is not read (`agreed` is the kept grid) and the answer replaces
+    /// it (`receive`), so it is left as it is: one prediction a link instead of two.
     pub fn predict(&mut self, motion: &MotionModel, scratch: &mut MotionScratch) {
-        motion.predict(&mut self.channel.common, scratch);
-        if let Some(p) = &mut self.pending {
-            motion.predict(p, scratch);
+        match &mut self.pending {
+            Some(p) => motion.predict(p, scratch),
+            None => motion.predict(&mut self.channel.common, scratch),
         }
     }
 

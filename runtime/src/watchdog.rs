@@ -53,7 +53,8 @@ impl Watchdog {
                     }
                 }
                 // A few wake-ups a second: a thousand processes' watchdogs must cost next to nothing.
-                std::thread::sleep(Duration::from_millis(200));
+                // Parked, not asleep, so that `finish` wakes it and the process ends at once.
+                std::thread::park_timeout(Duration::from_millis(200));
             }
         })?;
         Ok(Self {
@@ -70,6 +71,7 @@ impl Watchdog {
     fn stop_thread(&mut self) {
         self.done.store(true, Ordering::SeqCst);
         if let Some(t) = self.thread.take() {
+            t.thread().unpark();
             let _ = t.join();
         }
     }
