@@ -62,6 +62,7 @@ fn topology(v: &str) -> Result<Topology, String> {
     match v.parse::<Topology>() {
         Ok(Topology::Edges) => Err("edges are listed in the scenario file ([network] edges), not here".into()),
         Ok(t) => Ok(t),
+        Err(asn_world::network::TopologyError::Unknown(_)) => Err(format!("`{v}` is not one of star, chain, tree:K")),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -448,6 +449,7 @@ mod tests {
         assert_eq!(topology("tree:2"), Ok(Topology::Tree(2)));
         assert_eq!(topology("star"), Ok(Topology::Star));
         assert!(topology("edges").is_err_and(|e| e.contains("[network] edges")));
-        assert!(topology("ring").is_err());
+        assert!(topology("ring").is_err_and(|e| e.contains("not one of star, chain, tree:K")));
+        assert!(topology("tree:0").is_err_and(|e| e.contains("branching factor")));
     }
 }
