@@ -159,7 +159,7 @@ fn machine() -> String {
 }
 
 /// A figure with as many digits as its size deserves.
-fn f(x: f64) -> String {
+pub fn f(x: f64) -> String {
     if !x.is_finite() {
         "–".into()
     } else if x >= 100.0 {
@@ -393,7 +393,7 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
             "--duration",
             &a.load_duration.to_string(),
             "--out",
-            &p("load"),
+            &dir.display().to_string(),
         ]
         .map(String::from);
         md.push(String::new());

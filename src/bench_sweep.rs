@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Failure;
 use crate::bench::{TransportRow, cell, read_all};
+use crate::bench_all::f;
 
 const KIB: usize = 1024;
 const MIB: usize = 1024 * 1024;
@@ -118,11 +119,12 @@ fn memory_cost(cells: usize) -> MemoryCost {
             let mut sink = 0f32;
             for k in 0..reps {
                 wait_for(&written, k + 1);
-                let t0 = Instant::now();
+                // The lock only hands the buffer over (the counters order the two threads): untimed.
                 if let Ok(b) = bufs[k % BUFFERS].lock() {
+                    let t0 = Instant::now();
                     sink += read_all(std::hint::black_box(&b));
+                    reads.push(t0.elapsed().as_secs_f64());
                 }
-                reads.push(t0.elapsed().as_secs_f64());
                 read.store(k + 1, Ordering::Release);
             }
             std::hint::black_box(sink);
@@ -131,11 +133,11 @@ fn memory_cost(cells: usize) -> MemoryCost {
         let mut writes = Vec::with_capacity(reps);
         for k in 0..reps {
             wait_for(&read, k);
-            let t0 = Instant::now();
             if let Ok(mut b) = bufs[k % BUFFERS].lock() {
+                let t0 = Instant::now();
                 b.copy_from_slice(&src);
+                writes.push(t0.elapsed().as_secs_f64());
             }
-            writes.push(t0.elapsed().as_secs_f64());
             written.store(k + 1, Ordering::Release);
         }
         (writes, reader.join().unwrap_or_default())
@@ -205,24 +207,15 @@ fn size(bytes: usize) -> String {
     }
 }
 
-fn us(x: f64) -> String {
-    match x {
-        x if !x.is_finite() => "–".into(),
-        x if x >= 100.0 => format!("{x:.0}"),
-        x if x >= 10.0 => format!("{x:.1}"),
-        x => format!("{x:.2}"),
-    }
-}
-
 /// The sweep as a Markdown table (polled receivers, p50 / p99 in µs) and the two claims' figures.
 pub fn table(sweep: &[SweepEntry]) -> Vec<String> {
-    let pair = |l: &crate::bench::Latency| format!("{} / {}", us(l.p50_us), us(l.p99_us));
+    let pair = |l: &crate::bench::Latency| format!("{} / {}", f(l.p50_us), f(l.p99_us));
     let both = |r: &Option<TransportRow>| {
         r.as_ref().map_or("–".into(), |r| {
             format!("{} / {}", pair(&r.polled), pair(&r.polled_end_to_end))
         })
     };
-    let cpu = |r: &Option<TransportRow>| r.as_ref().map_or("–".into(), |r| us(r.cpu_us_per_grid));
+    let cpu = |r: &Option<TransportRow>| r.as_ref().map_or("–".into(), |r| f(r.cpu_us_per_grid));
     let mut md = vec![
         "Payload sweep (receiver polling; p50 / p99 in µs, transport only / end to end; CPU per message with the receiver woken):\n".into(),
         "| payload | messages | asn | raw iceoryx2 | Zenoh | TCP loopback | one write + one read (GB/s) | CPU µs: asn / iceoryx2 / Zenoh / TCP |".into(),
@@ -237,8 +230,8 @@ pub fn table(sweep: &[SweepEntry]) -> Vec<String> {
             both(&e.iceoryx2),
             both(&e.zenoh),
             both(&e.tcp),
-            us(e.memory.write_us),
-            us(e.memory.read_us),
+            f(e.memory.write_us),
+            f(e.memory.read_us),
             e.memory.write_gb_s,
             e.memory.read_gb_s,
             cpu(&e.asn),
@@ -254,16 +247,16 @@ pub fn table(sweep: &[SweepEntry]) -> Vec<String> {
             "asn transport only, {} to {}: p50 {} → {} µs ({:.2}x; the claim is within 1.5x).",
             size(lo.payload_bytes),
             size(hi.payload_bytes),
-            us(lo_r.polled.p50_us),
-            us(hi_r.polled.p50_us),
+            f(lo_r.polled.p50_us),
+            f(hi_r.polled.p50_us),
             hi_r.polled.p50_us / lo_r.polled.p50_us
         ));
         let bound = hi.memory.write_us + hi.memory.read_us;
         md.push(format!(
             "asn end to end at {}: p50 {} µs against one write plus one read of {} µs ({:.2}x; the claim is within 1.5x).",
             size(hi.payload_bytes),
-            us(hi_r.polled_end_to_end.p50_us),
-            us(bound),
+            f(hi_r.polled_end_to_end.p50_us),
+            f(bound),
             hi_r.polled_end_to_end.p50_us / bound
         ));
     }

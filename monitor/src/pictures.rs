@@ -44,6 +44,23 @@ fn plot_err(e: impl std::fmt::Debug) -> MonitorError {
     MonitorError::Picture(format!("drawing failed: {e:?}"))
 }
 
+/// The labels of a chart's series in a box at `at`, as every picture here draws them.
+fn legend<'a, DB, CT>(chart: &mut ChartContext<'a, DB, CT>, at: SeriesLabelPosition) -> Result<(), MonitorError>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(at)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(plot_err)
+}
+
 pub struct Snapshot<'a> {
     pub t_s: f64,
     pub map: &'a FilterMap,
@@ -164,13 +181,7 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
                 .label("detection")
                 .legend(move |(x, y)| Cross::new((x + 7, y), 5, red.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(plot_err)?;
+        legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         whole.present().map_err(plot_err)?;
     }
     save(path, buf, w, h)
@@ -342,14 +353,7 @@ pub fn curves(
                     .label(names[i].clone())
                     .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 14, y + 4)], c.filled()));
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 13))
-                .draw()
-                .map_err(plot_err)?;
+            legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         }
         root.present().map_err(plot_err)?;
     }
@@ -409,14 +413,7 @@ pub fn bands(
                 .label(names.get(i).cloned().unwrap_or_default())
                 .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 14, y + 4)], c.filled()));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(plot_err)?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         root.present().map_err(plot_err)?;
     }
     save(path, buf, w, h)
@@ -518,14 +515,7 @@ pub fn log_log(path: &Path, title: &str, (x_desc, y_desc): (&str, &str), series:
                 .draw_series(line.iter().map(|&p| Circle::new(p, 3, c.filled())))
                 .map_err(plot_err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(plot_err)?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(plot_err)?;
     }
     save(path, buf, w, h)

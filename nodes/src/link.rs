@@ -390,6 +390,55 @@ mod tests {
     }
 
     #[test]
+    fn a_grid_in_flight_is_predicted_and_becomes_what_both_ends_hold_when_answered() {
+        let map = crate::filter_map::FilterMap::from_mask(GEOM, vec![false; 8]);
+        let walk = crate::motion::RandomWalk {
+            sigma_m_s: 0.5,
+            dt_s: 1.0,
+        };
+        let motion = MotionModel::new(&map, walk).unwrap_or_else(|e| panic!("{e}"));
+        let mut ms = motion.scratch();
+        let prior = grid(&[1.0; 8]);
+        let (mut a, mut b) = (
+            Link::new(0, 1, &prior, Rule::Acknowledged, 10),
+            Link::new(1, 0, &prior, Rule::Acknowledged, 10),
+        );
+        let mut node_a = grid(&[1.0, 6.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]);
+        let (mut node_b, mut scratch) = (prior.clone(), prior.clone());
+        let out = a.outgoing(&node_a, -1e-6, 0, true).unwrap_or_else(|| panic!("a sends"));
+        a.sent(out, Some(&node_a), 0);
+        assert_eq!(
+            b.receive(out.message, &mut node_b, Some(&node_a), &mut scratch),
+            Ok(Receipt::Fused)
+        );
+        // Three cycles before the answer: every estimate steps, the kept grid with them.
+        let mut sent = node_a.clone();
+        for _ in 0..3 {
+            for g in [&mut node_a, &mut node_b, &mut sent] {
+                motion.predict(g, &mut ms);
+            }
+            a.predict(&motion, &mut ms);
+            b.predict(&motion, &mut ms);
+        }
+        assert_eq!(
+            a.agreed().cells(),
+            sent.cells(),
+            "the send rule reads the kept grid, predicted"
+        );
+        let pass = b
+            .outgoing(&node_b, -1e-6, 3, true)
+            .unwrap_or_else(|| panic!("b answers"));
+        b.sent(pass, None, 3);
+        assert_eq!(
+            a.receive(pass.message, &mut node_a, None, &mut scratch),
+            Ok(Receipt::Passed)
+        );
+        // Both ends hold the same common estimate, bit for bit: the grid sent, stepped three times.
+        assert_eq!(a.channel.common.cells(), b.channel.common.cells());
+        assert_eq!(a.channel.common.cells(), sent.cells());
+    }
+
+    #[test]
     fn a_link_restored_from_its_bytes_sends_the_same_message_again_and_goes_on() {
         let prior = grid(&[1.0; 8]);
         let (mut a, mut b) = (
