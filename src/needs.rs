@@ -55,9 +55,9 @@ pub fn of(s: &Scenario, robots: usize, monitor: bool) -> Result<Needs, UserError
         // open per child); each child: its cycle thread and its watchdog.
         threads: (1.0 + 2.0 * children + 2.0 * children) as u64 + 16,
         launcher_fds: (3.0 * children) as u64 + 64,
-        // Measured: 21 a robot in the simulator at 300 robots (ports' shared memory, connections,
-        // port tags, an event socket).
-        child_fds: (22.0 * n) as u64 + 256,
+        // Measured in the simulator: 1,927 at 100 robots, 19,028 at 1000 (its ports' shared memory,
+        // their connections, port tags, the tick's event socket to each follower).
+        child_fds: (19.5 * n) as u64 + 256,
         memory_bytes: memory as u64,
         shm_bytes: shm as u64,
     })

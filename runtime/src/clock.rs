@@ -40,7 +40,7 @@ pub enum ClockError {
     /// A control message could not be read, or its wake-up not waited for.
     #[error(transparent)]
     Receive(#[from] ReceiveError),
-    /// A tick, a done report or its wake-up could not be sent.
+    /// A tick, its wake-up or a done report could not be sent.
     #[error(transparent)]
     Send(#[from] SendError),
     /// A control topic or event could not be opened.
@@ -206,36 +206,15 @@ pub struct TickMsg {
     pub _pad: u32,
 }
 
-/// A follower's report to the driver: it finished cycle `cycle` (or, with `READY`, its ports exist).
-#[derive(Debug, Default, Clone, Copy, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
-#[repr(C)]
-#[type_name("asn::DoneMsg")]
-pub struct DoneMsg {
-    /// The follower's index, `0..followers`.
-    pub participant: u32,
-    /// With `READY`: `LOST_STATE` when a restarted follower came back without its state.
-    pub flags: u32,
-    /// The cycle finished, or `READY`.
-    pub cycle: u64,
-}
+pub use crate::done::{DoneMsg, LOST_STATE, READY};
 
-/// The cycle a follower reports once all its ports exist: the driver waits for it before tick 0.
-pub const READY: u64 = u64::MAX;
-
-/// A `DoneMsg` flag: the follower was restarted and lost its state (no usable checkpoint). What the
-/// others share with it is no longer known, so the driver gives it up for dead at the cycle it
-/// failed, as if it had not come back.
-pub const LOST_STATE: u32 = 1;
-
-/// The control topics and their wake-up events, for `followers` followers.
+/// The control topics, the tick's wake-up and the done reports, for `followers` followers.
 pub struct Control {
     /// Driver to followers: the cycle to run, or stop.
     pub tick: Topic<TickMsg>,
     /// Wakes the followers once a tick is published.
     pub tick_event: Event,
-    /// Followers to driver: a cycle done, or ready.
-    pub done: Topic<DoneMsg>,
-    /// Wakes the driver once a follower has reported.
+    /// Followers to driver: a cycle done, or ready, as the event's id (see `crate::done`).
     pub done_event: Event,
     /// Driver to followers: which followers died, and in which cycle.
     pub members: Topic<u32, MembersHeader>,
@@ -267,8 +246,7 @@ impl Control {
             members: Topic::new("ctl/members", followers, members).stamped(|h, _| h.cycle),
             tick: Topic::single("ctl/tick", tick),
             tick_event: Event::new("ctl/tick", tick),
-            done: Topic::single("ctl/done", done),
-            done_event: Event::new("ctl/done", done),
+            done_event: Event::new("ctl/done", done).with_ids(crate::done::ids(followers)),
         }
     }
 }
@@ -281,9 +259,10 @@ pub struct LockstepFollower {
     participant: u32,
     ticks: Reader<TickMsg, ()>,
     tick_event: Listener,
-    done: Writer<DoneMsg, ()>,
     done_event: Notifier,
     last_cycle: Option<u64>,
+    /// A tick after `last_cycle` already taken from the queue, to run next.
+    newer_tick: Option<TickMsg>,
     /// The last tick run, for guessing when the next one comes (staggered real time).
     last_tick: Option<TickMsg>,
     stop_pending: bool,
@@ -311,9 +290,9 @@ impl LockstepFollower {
             participant,
             ticks: t.reader(&c.tick)?,
             tick_event: t.listener(&c.tick_event)?,
-            done: t.writer(&c.done)?,
             done_event: t.notifier(&c.done_event)?,
             last_cycle: None,
+            newer_tick: None,
             last_tick: None,
             stop_pending: false,
             stop,
@@ -357,12 +336,11 @@ impl LockstepFollower {
     }
 
     fn report(&mut self, cycle: u64) -> Result<(), ClockError> {
-        self.done.send(DoneMsg {
+        self.done_event.notify_id(crate::done::encode(DoneMsg {
             participant: self.participant,
             flags: if cycle == READY { self.flags } else { 0 },
             cycle,
-        })?;
-        self.done_event.notify()?;
+        }))?;
         Ok(())
     }
 }
@@ -374,18 +352,10 @@ impl CycleClock for LockstepFollower {
             if self.stop_pending {
                 return Ok(None);
             }
-            // The newest tick to run; a stop that came with it is acted on at the next call, so the
-            // last cycle still runs.
-            let mut newest: Option<TickMsg> = None;
-            while let Some(s) = self.ticks.receive()? {
-                let Some(t) = s.value().copied() else { continue };
-                if t.stop != 0 {
-                    self.stop_pending = true;
-                } else if self.last_cycle.is_none_or(|l| t.cycle > l) {
-                    newest = Some(t);
-                }
-            }
-            if let Some(t) = newest {
+            // A stop that came with the newest tick is acted on at the next call, so the last cycle
+            // still runs.
+            self.take_ticks()?;
+            if let Some(t) = self.newer_tick.take() {
                 let due = t.sent_ns + self.phase_ns;
                 if self.phase_ns > 0 {
                     let _ = sleep_until_ns(due);
@@ -409,8 +379,8 @@ impl CycleClock for LockstepFollower {
                 return Ok(None);
             }
             let woke = self.tick_event.wait(Duration::from_millis(200))?;
-            // Until the first tick, repeat READY: the driver's subscriber may not have existed when
-            // it was first sent, and samples are not kept for late subscribers.
+            // Until the first tick, repeat READY: the driver's listener may not have existed when it
+            // was first sent, and a notification reaches only the listeners that exist.
             if !woke && self.last_cycle.is_none() {
                 self.ready()?;
             }
@@ -418,11 +388,33 @@ impl CycleClock for LockstepFollower {
     }
 
     fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), ClockError> {
+        // In lockstep a newer tick means the driver went on without this cycle (its timeout): the
+        // report would be stale, and read as a later cycle of the same residue (`crate::done`).
+        self.take_ticks()?;
+        if self.newer_tick.is_some() && !self.realtime {
+            return Ok(());
+        }
         self.report(info.cycle)
     }
 
     fn on_wall_clock(&self) -> bool {
         self.realtime
+    }
+}
+
+impl LockstepFollower {
+    /// Takes the ticks that came: the newest one after the cycle in hand into `newer_tick`, a stop
+    /// into `stop_pending`.
+    fn take_ticks(&mut self) -> Result<(), ClockError> {
+        while let Some(s) = self.ticks.receive()? {
+            let Some(t) = s.value().copied() else { continue };
+            if t.stop != 0 {
+                self.stop_pending = true;
+            } else if self.last_cycle.is_none_or(|l| t.cycle > l) && self.newer_tick.is_none_or(|n| t.cycle > n.cycle) {
+                self.newer_tick = Some(t);
+            }
+        }
+        Ok(())
     }
 }
 
@@ -433,8 +425,12 @@ impl CycleClock for LockstepFollower {
 pub struct LockstepDriver {
     ticks: Writer<TickMsg, ()>,
     tick_event: Notifier,
-    done: Reader<DoneMsg, ()>,
     done_event: Listener,
+    /// Report ids taken by one wait (from iceoryx2 each at most once: no growth past the first
+    /// cycles).
+    done_ids: Vec<usize>,
+    /// Reports over Zenoh that were no id of the event, as last warned of.
+    malformed_reports: u64,
     done_flags: Vec<bool>,
     /// Followers that died: no longer waited for.
     pub gone: Vec<bool>,
@@ -476,6 +472,10 @@ pub struct LockstepDriver {
     fresh: Vec<bool>,
     /// Followers that came back in the barrier just ended (their cycle was not run).
     rejoined: Vec<bool>,
+    /// The first cycle each follower runs after its last return (0: never came back).
+    back_at: Vec<u64>,
+    /// Since which barrier each follower has been passed over without reporting.
+    lag_from: Vec<Option<u64>>,
     /// Every return of a follower that was restarted, in order.
     pub rejoins: Vec<Rejoin>,
 }
@@ -529,8 +529,9 @@ impl LockstepDriver {
         Ok(Self {
             ticks: t.writer(&c.tick)?,
             tick_event: t.notifier(&c.tick_event)?,
-            done: t.reader(&c.done)?,
             done_event: t.listener(&c.done_event)?,
+            done_ids: Vec::with_capacity(crate::done::ids(followers)),
+            malformed_reports: 0,
             members: t.writer(&c.members)?,
             done_flags: vec![false; followers],
             gone: vec![false; followers],
@@ -555,6 +556,8 @@ impl LockstepDriver {
             down_since: vec![None; followers],
             fresh: vec![true; followers],
             rejoined: vec![false; followers],
+            back_at: vec![0; followers],
+            lag_from: vec![None; followers],
             rejoins: Vec::new(),
         })
     }
@@ -567,8 +570,13 @@ impl LockstepDriver {
             return;
         }
         if d.cycle != READY {
-            self.fresh[p] = false;
-            if d.cycle == cycle {
+            // A late report of the process that died does not make the new one's ready stale.
+            if d.cycle >= self.back_at[p] {
+                self.fresh[p] = false;
+            }
+            // The first report after a long lag may be of a cycle a multiple of the residues back.
+            let lagged = self.lag_from[p].take();
+            if d.cycle == cycle && !lagged.is_some_and(|c0| crate::done::ambiguous(c0, d.cycle)) {
                 self.done_flags[p] = true;
             }
             return;
@@ -597,6 +605,8 @@ impl LockstepDriver {
         self.fresh[p] = true;
         self.done_flags[p] = true;
         self.rejoined[p] = true;
+        self.back_at[p] = cycle.saturating_add(1);
+        self.lag_from[p] = None;
         self.rejoins.push(Rejoin {
             follower: p,
             failed,
@@ -676,6 +686,8 @@ impl LockstepDriver {
         let mut quiet_since = Instant::now();
         let began = Instant::now();
         let mut reported = Instant::now();
+        // Later reports are taken by the wait at the end of each round.
+        self.take_reports(cycle, None)?;
         loop {
             if cycle == READY && reported.elapsed() >= Duration::from_secs(2) {
                 reported = Instant::now();
@@ -683,10 +695,6 @@ impl LockstepDriver {
                 let t = began.elapsed().as_secs_f64();
                 let left = (n - ready) as f64 * t / ready.max(1) as f64;
                 tracing::info!("start-up: {ready} of {n} ready after {t:.0} s, about {left:.0} s left");
-            }
-            while let Some(s) = self.done.receive()? {
-                let Some(d) = s.value().copied() else { continue };
-                self.take_done(d, cycle);
             }
             let all = self.done_flags.iter().zip(&self.gone).all(|(d, g)| *d || *g);
             let timed_out = cycle != READY && self.timeout.is_some_and(|t| began.elapsed() > t);
@@ -698,6 +706,9 @@ impl LockstepDriver {
                 for p in 0..self.done_flags.len() {
                     let silent = !self.done_flags[p] && !self.gone[p];
                     self.passed_over += u64::from(silent);
+                    if silent && self.lag_from[p].is_none() {
+                        self.lag_from[p] = Some(cycle);
+                    }
                     // One back from a restart did not run this cycle either.
                     let late = silent || std::mem::take(&mut self.rejoined[p]);
                     self.late[p] = late;
@@ -718,7 +729,7 @@ impl LockstepDriver {
             if self.stop.requested() {
                 return Ok(Barrier::Stopped);
             }
-            if self.done_event.wait(Duration::from_millis(100))? {
+            if self.take_reports(cycle, Some(Duration::from_millis(100)))? {
                 quiet_since = Instant::now();
             } else if quiet_since.elapsed() > Duration::from_millis(500) {
                 self.mark_dead(cycle);
@@ -726,6 +737,31 @@ impl LockstepDriver {
             }
             self.give_up_late_restarts();
         }
+    }
+
+    /// Takes the reports that came, during the barrier of `cycle`, after waiting up to `wait` for
+    /// one; true when there was one.
+    fn take_reports(&mut self, cycle: u64, wait: Option<Duration>) -> Result<bool, ClockError> {
+        let mut ids = std::mem::take(&mut self.done_ids);
+        ids.clear();
+        let taken = match wait {
+            Some(t) => self.done_event.wait_ids(t, |id| ids.push(id)),
+            None => self.done_event.try_wait_ids(|id| ids.push(id)),
+        };
+        for &id in &ids {
+            if let Some(d) = crate::done::decode(id, cycle) {
+                self.take_done(d, cycle);
+            }
+        }
+        let any = !ids.is_empty();
+        self.done_ids = ids;
+        let malformed = self.done_event.malformed();
+        if malformed > self.malformed_reports {
+            tracing::warn!("{malformed} done reports were not ids of the done event: dropped");
+            self.malformed_reports = malformed;
+        }
+        taken?;
+        Ok(any)
     }
 
     /// Asks who died; those newly dead failed to finish `cycle` (`READY`: before the first). With a
@@ -773,10 +809,7 @@ impl CycleClock for LockstepDriver {
         if self.wall.is_some() {
             // Nobody is waited for on the wall clock; reports are read for followers back from a
             // restart, and the dead are looked for once a second.
-            while let Some(s) = self.done.receive()? {
-                let Some(d) = s.value().copied() else { continue };
-                self.take_done(d, self.next.saturating_sub(1));
-            }
+            self.take_reports(self.next.saturating_sub(1), None)?;
             self.rejoined.iter_mut().for_each(|r| *r = false);
             self.done_flags.iter_mut().for_each(|d| *d = false);
             if self.last_check.elapsed() > Duration::from_secs(1) {

@@ -11,6 +11,7 @@
 pub mod checkpoint;
 pub mod clock;
 pub mod domain;
+pub mod done;
 pub mod host;
 pub mod latency;
 pub mod launcher;

@@ -122,21 +122,36 @@ impl<E: Wire, H: Wire> Topic<E, H> {
     }
 }
 
-/// An event service (a wake-up with no data) declared once.
+/// An event service (a wake-up that carries at most an id) declared once.
 #[derive(Debug, Clone)]
 pub struct Event {
     name: String,
     limits: Limits,
+    ids: usize,
 }
 
 impl Event {
-    /// An event named `name` below the run prefix; of `limits`, only the publisher (notifier),
-    /// subscriber (listener) and node counts apply.
+    /// An event named `name` below the run prefix, whose notifications all carry id 0; of
+    /// `limits`, only the publisher (notifier), subscriber (listener) and node counts apply.
     pub fn new(name: impl Into<String>, limits: Limits) -> Self {
         Self {
             name: name.into(),
             limits,
+            ids: 1,
         }
+    }
+
+    /// Notifications carry ids `0..ids` (at least 1). An id notified before a listener waits is
+    /// kept until it does, however often it came (iceoryx2: in the listener's shared memory), so
+    /// it cannot be lost to a full queue.
+    pub fn with_ids(mut self, ids: usize) -> Self {
+        self.ids = ids.max(1);
+        self
+    }
+
+    /// How many ids a notification may carry.
+    pub fn ids(&self) -> usize {
+        self.ids
     }
 
     /// The name below the run prefix.

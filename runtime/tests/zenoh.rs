@@ -81,7 +81,8 @@ fn samples_arrive_whole_in_order_and_a_reader_waits_for_its_cycle() {
 #[test]
 fn events_wake_across_and_placement_keeps_the_rest_local() {
     let ev = Event::new("wake", Limits::one_to_one(4));
-    let (ta, tb, _) = pair(&run_prefix("events"), Placement::remote(["wake".to_string()]));
+    let remote = ["wake".to_string(), "ids-remote".to_string()];
+    let (ta, tb, _) = pair(&run_prefix("events"), Placement::remote(remote));
     let n = ta.notifier(&ev).unwrap_or_else(|e| panic!("{e}"));
     let l = tb.listener(&ev).unwrap_or_else(|e| panic!("{e}"));
     ta.wait_matched(Duration::from_secs(20))
@@ -89,6 +90,8 @@ fn events_wake_across_and_placement_keeps_the_rest_local() {
     assert!(!l.wait(Duration::from_millis(20)).unwrap_or(true));
     n.notify().unwrap_or_else(|e| panic!("{e}"));
     assert!(l.wait(Duration::from_secs(10)).unwrap_or(false), "woken over Zenoh");
+    ids_arrive_each_once(&ta, &tb, "ids-remote");
+    ids_arrive_each_once(&ta, &tb, "ids-local");
     // `frames` is not in the placement: iceoryx2 carries it, at once.
     let w = ta.writer(&frames()).unwrap_or_else(|e| panic!("{e}"));
     let r = tb.reader(&frames()).unwrap_or_else(|e| panic!("{e}"));
@@ -97,6 +100,31 @@ fn events_wake_across_and_placement_keeps_the_rest_local() {
         .unwrap_or_else(|e| panic!("{e}"));
     let s = r.receive().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(s.map(|s| s.header().cycle), Some(7));
+}
+
+/// Ids notified before the listener looks come once each, however often they were sent, over
+/// Zenoh ("ids-remote") as over iceoryx2.
+fn ids_arrive_each_once(ta: &Transport, tb: &Transport, name: &str) {
+    let ev = Event::new(name, Limits::one_to_one(4)).with_ids(16);
+    let n = ta.notifier(&ev).unwrap_or_else(|e| panic!("{e}"));
+    let l = tb.listener(&ev).unwrap_or_else(|e| panic!("{e}"));
+    ta.wait_matched(Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("{e}"));
+    for id in [5, 11, 5, 0, 15] {
+        n.notify_id(id).unwrap_or_else(|e| panic!("{e}"));
+    }
+    let mut got = Vec::new();
+    let until = std::time::Instant::now() + Duration::from_secs(10);
+    while got.len() < 4 && std::time::Instant::now() < until {
+        l.wait_ids(Duration::from_millis(100), |id| got.push(id))
+            .unwrap_or_else(|e| panic!("{e}"));
+    }
+    l.try_wait_ids(|id| got.push(id)).unwrap_or_else(|e| panic!("{e}"));
+    // Over Zenoh the second 5 may come after the first was taken.
+    got.sort_unstable();
+    got.dedup();
+    assert_eq!(got, vec![0, 5, 11, 15], "{name}");
+    assert!(n.notify_id(16).is_err(), "an id out of range is refused");
 }
 
 #[test]
@@ -120,6 +148,9 @@ fn a_payload_that_does_not_fit_its_topic_is_counted_and_dropped() {
     .unwrap_or_else(|e| panic!("{e}"));
     drop(tb);
     let r = tc.cycle_reader(&frames()).unwrap_or_else(|e| panic!("{e}"));
+    let l = tc
+        .listener(&Event::new("wake", Limits::one_to_one(4)).with_ids(4))
+        .unwrap_or_else(|e| panic!("{e}"));
     // A stranger on the same key, connected to c: too short for the header, then a ragged element.
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"peer\"").unwrap_or_else(|e| panic!("{e}"));
@@ -157,4 +188,27 @@ fn a_payload_that_does_not_fit_its_topic_is_counted_and_dropped() {
         r.next_before(8).unwrap_or_else(|e| panic!("{e}")).is_none(),
         "and dropped"
     );
+    // An event of several ids takes 8 bytes below their count: no payload, a short one and one out
+    // of range are counted and dropped.
+    let e = stranger
+        .declare_publisher(format!("{run}/e/wake"))
+        .wait()
+        .unwrap_or_else(|e| panic!("{e}"));
+    while !e.matching_status().wait().is_ok_and(|m| m.matching()) {
+        assert!(std::time::Instant::now() < until, "the listener never matched");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for bad in [vec![], vec![1u8, 2, 3], 9u64.to_le_bytes().to_vec()] {
+        e.put(bad).wait().unwrap_or_else(|e| panic!("{e}"));
+    }
+    e.put(2u64.to_le_bytes().to_vec())
+        .wait()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut ids = Vec::new();
+    while ids.is_empty() && std::time::Instant::now() < until {
+        l.wait_ids(Duration::from_millis(100), |id| ids.push(id))
+            .unwrap_or_else(|e| panic!("{e}"));
+    }
+    assert_eq!(ids, vec![2], "only the good id wakes");
+    assert_eq!(l.malformed(), 3, "every bad one counted");
 }

@@ -41,6 +41,8 @@ pub enum SimError {
     Output(#[from] OutputError),
     #[error(transparent)]
     Rt(#[from] asn_runtime::rt::RtError),
+    #[error("a thread could not be started: {0}")]
+    Thread(std::io::Error),
     #[error("interrupted before the run started")]
     Interrupted,
     #[error("the report: {0}")]
@@ -273,20 +275,21 @@ impl SimCtx {
 
     fn write_truth(&mut self, c: &CycleInfo) -> Result<(), StageError> {
         let t_s = c.cycle as f64 * self.period_s;
-        for row in self.world.truth(t_s) {
-            if row.detectable && self.first_detectable.is_none() {
-                self.first_detectable = Some(t_s);
+        let (truth, first) = (&mut self.truth, &mut self.first_detectable);
+        self.world.each_truth(|row| {
+            if row.detectable && first.is_none() {
+                *first = Some(t_s);
             }
-            self.truth.row(format_args!(
+            truth.row(format_args!(
                 "{:.1},{},{:.4},{:.4},{:.4},{}",
-                row.t_s,
+                t_s,
                 row.body,
                 row.x_m,
                 row.y_m,
                 row.heading_rad,
                 u8::from(row.detectable)
             ));
-        }
+        });
         self.truth.commit().map_err(|e| StageError::failed("world", e))
     }
 }
@@ -364,19 +367,26 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         });
     }
     let names = o.participants.clone();
-    let peers = t.peer_watch()?;
-    let check_alive = Box::new(move || {
-        let dead = peers.dead();
+    let indices = move |dead: Vec<String>| {
         names
             .iter()
             .enumerate()
             .filter(|(_, n)| dead.contains(n))
             .map(|(i, _)| i)
             .collect::<Vec<_>>()
-    });
+    };
     let cycles = (s.duration_s / s.period_s).round() as u64;
     let period = Duration::from_secs_f64(s.period_s);
     let realtime = s.clock == ClockMode::Realtime;
+    let peers = t.peer_watch()?;
+    // On the wall clock the dead are looked for beside the cycles (a thousand take up to half a
+    // second); in lockstep, when a barrier asks.
+    let check_alive: Box<dyn FnMut() -> Vec<usize>> = if realtime {
+        let watch = peers.in_background(Duration::from_secs(1)).map_err(SimError::Thread)?;
+        Box::new(move || indices(watch.dead()))
+    } else {
+        Box::new(move || indices(peers.dead()))
+    };
     let mut driver = LockstepDriver::new(
         t,
         o.participants.len(),

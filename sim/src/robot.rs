@@ -222,7 +222,7 @@ impl SimRobot {
         }
         let hit = others
             .iter()
-            .position(|o| (o.center[0] - p.x_m).hypot(o.center[1] - p.y_m) <= o.radius_m + self.radius_m);
+            .position(|o| within(o.center[0] - p.x_m, o.center[1] - p.y_m, o.radius_m + self.radius_m));
         match hit {
             Some(i) if i >= robots => Touch::Person,
             _ => Touch::Robot,
@@ -238,13 +238,62 @@ impl SimRobot {
         body_fits(map, p.x_m, p.y_m, radius_m)
             && others
                 .iter()
-                .all(|o| (o.center[0] - p.x_m).hypot(o.center[1] - p.y_m) > o.radius_m + radius_m)
+                .all(|o| !within(o.center[0] - p.x_m, o.center[1] - p.y_m, o.radius_m + radius_m))
     }
+}
+
+/// Relative width of the band around `r` inside which `within` asks `hypot`: far wider than the
+/// rounding of `dx² + dy²` (a few 1e-16) and of `hypot` (below one ulp).
+const HYPOT_BAND: f64 = 1e-9;
+
+/// `dx.hypot(dy) <= r`, the same answer for every input, with `hypot` (a sixth of a thousand-robot
+/// simulator's time) called only within a hair of the edge.
+pub(crate) fn within(dx: f64, dy: f64, r: f64) -> bool {
+    let (d2, r2) = (dx * dx + dy * dy, r * r);
+    // Squares near underflow lose their relative precision, a negative r squares to a positive,
+    // and one that overflows compares with nothing: those go to hypot.
+    if r > 0.0 && r2 > 1e-200 && r2.is_finite() {
+        if d2 > r2 * (1.0 + HYPOT_BAND) {
+            return false;
+        }
+        if d2 < r2 * (1.0 - HYPOT_BAND) && d2 > 1e-200 {
+            return true;
+        }
+    }
+    dx.hypot(dy) <= r
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn within_answers_as_hypot_does() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let r = 0.4;
+        for _ in 0..200_000 {
+            // Mostly on the circle's edge, to within a few ulps, where the answers could part.
+            let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let d = r * (1.0 + rng.random_range(-4.0..4.0) * f64::EPSILON);
+            let (dx, dy) = (d * a.cos(), d * a.sin());
+            assert_eq!(within(dx, dy, r), dx.hypot(dy) <= r, "{dx:e} {dy:e}");
+            let (fx, fy) = (rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0));
+            assert_eq!(within(fx, fy, r), fx.hypot(fy) <= r, "{fx:e} {fy:e}");
+        }
+        for (dx, dy, r) in [
+            (f64::NAN, 0.0, 1.0),
+            (f64::INFINITY, 0.0, 1.0),
+            (1e-170, 0.0, 1e-170),
+            (1e-200, 1e-200, 0.5),
+            (0.0, 0.0, 0.0),
+            (3.0, 4.0, 5.0),
+            (0.1, 0.1, -0.5),
+            (1e200, 1e200, 1e300),
+        ] {
+            assert_eq!(within(dx, dy, r), dx.hypot(dy) <= r, "{dx:e} {dy:e} {r:e}");
+        }
+    }
 
     #[test]
     fn a_contact_is_told_apart_by_what_was_touched() {

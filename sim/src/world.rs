@@ -63,7 +63,7 @@ fn bodies_near(
 ) -> usize {
     circles.clear();
     let c = robots[skip].pose;
-    let near = |b: &Circle| (b.center[0] - c.x_m).hypot(b.center[1] - c.y_m) <= reach_m + b.radius_m;
+    let near = |b: &Circle| crate::robot::within(b.center[0] - c.x_m, b.center[1] - c.y_m, reach_m + b.radius_m);
     for (i, r) in robots.iter().enumerate() {
         if i != skip && near(&r.body()) {
             circles.push(r.body());
@@ -76,11 +76,10 @@ fn bodies_near(
     n
 }
 
-/// One row of ground truth per body per tick.
-#[derive(Debug, Clone)]
-pub struct TruthRow {
-    pub t_s: f64,
-    pub body: String,
+/// One row of ground truth per body per tick, borrowed from the world.
+#[derive(Debug, Clone, Copy)]
+pub struct TruthRow<'a> {
+    pub body: &'a str,
     pub x_m: f64,
     pub y_m: f64,
     pub heading_rad: f64,
@@ -251,12 +250,14 @@ impl SimWorld {
 
     /// Whether any robot has the person within the detection range, in its field of view and in sight.
     pub fn person_detectable(&mut self) -> bool {
-        let Some(p) = self.person.clone() else { return false };
+        let Some((px, py)) = self.person.as_ref().map(|p| (p.x_m, p.y_m)) else {
+            return false;
+        };
         let half_fov = 0.5 * self.laser.fov_rad;
         (0..self.robots.len()).any(|i| {
             let range = self.detection_range_m.get(i).copied().unwrap_or(0.0);
             let r = &self.robots[i].pose;
-            let (dx, dy) = (p.x_m - r.x_m, p.y_m - r.y_m);
+            let (dx, dy) = (px - r.x_m, py - r.y_m);
             let d = dx.hypot(dy);
             let bearing = asn_world::pose::wrap_angle(dy.atan2(dx) - r.heading_rad);
             if d > range || bearing.abs() > half_fov {
@@ -267,31 +268,27 @@ impl SimWorld {
         })
     }
 
-    pub fn truth(&mut self, t_s: f64) -> Vec<TruthRow> {
+    /// Each body's ground truth this tick, robots first, then the person; nothing allocated.
+    pub fn each_truth(&mut self, mut f: impl FnMut(TruthRow<'_>)) {
         let detectable = self.person_detectable();
-        let mut rows: Vec<TruthRow> = self
-            .robots
-            .iter()
-            .map(|r| TruthRow {
-                t_s,
-                body: r.name.clone(),
+        for r in &self.robots {
+            f(TruthRow {
+                body: &r.name,
                 x_m: r.pose.x_m,
                 y_m: r.pose.y_m,
                 heading_rad: r.pose.heading_rad,
                 detectable: false,
-            })
-            .collect();
+            });
+        }
         if let Some(p) = &self.person {
-            rows.push(TruthRow {
-                t_s,
-                body: "person".into(),
+            f(TruthRow {
+                body: "person",
                 x_m: p.x_m,
                 y_m: p.y_m,
                 heading_rad: p.heading_rad,
                 detectable,
             });
         }
-        rows
     }
 
     /// Every robot's contacts, by kind.

@@ -36,7 +36,6 @@ pub fn remote_names(r: &Resolved, participant: &str) -> Vec<String> {
         for n in [
             c.tick.name(),
             c.tick_event.name(),
-            c.done.name(),
             c.done_event.name(),
             c.members.name(),
         ] {

@@ -10,6 +10,9 @@ mod remote;
 mod upkeep;
 
 use std::fmt::Debug;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
@@ -318,7 +321,7 @@ impl Transport {
     /// A notifier of `event`, to wake its listeners.
     pub fn notifier(&self, event: &Event) -> Result<Notifier, OpenError> {
         if let Some(r) = self.remote_for(event.name()) {
-            let n = r.notifier(event.name())?;
+            let n = r.notifier(event)?;
             let probe = n.probe();
             self.track(
                 event.name(),
@@ -328,23 +331,21 @@ impl Transport {
         }
         let name = self.service_name(event.name())?;
         match &self.node {
-            AnyNode::Ipc(n) => ports::notifier(n, &name, event.limits()).map(|p| Notifier::Ipc(Box::new(p))),
-            AnyNode::Local(n) => ports::notifier(n, &name, event.limits()).map(|p| Notifier::Local(Box::new(p))),
+            AnyNode::Ipc(n) => ports::notifier(n, &name, event).map(|p| Notifier::Ipc(Box::new(p))),
+            AnyNode::Local(n) => ports::notifier(n, &name, event).map(|p| Notifier::Local(Box::new(p))),
         }
     }
 
     /// A listener of `event`, to wait for its notifications.
     pub fn listener(&self, event: &Event) -> Result<Listener, OpenError> {
         if let Some(r) = self.remote_for(event.name()) {
-            return Ok(Listener::Remote(r.listener(event.name())?));
+            return Ok(Listener::Remote(r.listener(event)?));
         }
         let name = self.service_name(event.name())?;
         match &self.node {
-            AnyNode::Ipc(n) => {
-                ports::listener(n, &name, event.limits()).map(|l| Listener::Ipc(Box::new(l), name.to_string()))
-            }
+            AnyNode::Ipc(n) => ports::listener(n, &name, event).map(|l| Listener::Ipc(Box::new(l), name.to_string())),
             AnyNode::Local(n) => {
-                ports::listener(n, &name, event.limits()).map(|l| Listener::Local(Box::new(l), name.to_string()))
+                ports::listener(n, &name, event).map(|l| Listener::Local(Box::new(l), name.to_string()))
             }
         }
     }
@@ -434,5 +435,53 @@ impl PeerWatch {
         // A new process of a participant (restarted) is alive whatever its dead one left.
         dead.retain(|n| !alive.contains(n));
         dead
+    }
+
+    /// This watch looking on a thread of its own, every `every` or, when a look takes longer than
+    /// a quarter of that, four looks' time (at most a fifth of a core). Listing a thousand
+    /// participants' nodes takes 0.2–0.5 s here: on a cycle of the wall clock that made ticks late.
+    pub fn in_background(self, every: Duration) -> std::io::Result<BackgroundPeerWatch> {
+        let latest = Arc::new(Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (l, s) = (latest.clone(), stop.clone());
+        let thread = std::thread::Builder::new().name("peer-watch".into()).spawn(move || {
+            while !s.load(Ordering::Relaxed) {
+                let began = std::time::Instant::now();
+                let dead = self.dead();
+                if let Ok(mut g) = l.lock() {
+                    *g = dead;
+                }
+                std::thread::park_timeout(every.max(4 * began.elapsed()));
+            }
+        })?;
+        Ok(BackgroundPeerWatch {
+            latest,
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+/// A `PeerWatch` on its own thread: `dead` answers at once, with its last look.
+pub struct BackgroundPeerWatch {
+    latest: Arc<Mutex<Vec<String>>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl BackgroundPeerWatch {
+    /// Names (after the run prefix) of the participants whose process had died at the last look.
+    pub fn dead(&self) -> Vec<String> {
+        self.latest.lock().map(|g| g.clone()).unwrap_or_default()
+    }
+}
+
+impl Drop for BackgroundPeerWatch {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark();
+            let _ = t.join();
+        }
     }
 }

@@ -9,7 +9,7 @@ use iceoryx2::service::Service;
 
 use super::remote::{RemoteListener, RemoteNotifier, RemoteReader, RemoteSample, RemoteWriter};
 use super::{OpenError, ReceiveError, SendError};
-use crate::topic::{Limits, Stamp, Topic, Wire};
+use crate::topic::{Event, Limits, Stamp, Topic, Wire};
 
 type Publisher<S, E, H> = iceoryx2::port::publisher::Publisher<S, [E], H>;
 type Subscriber<S, E, H> = iceoryx2::port::subscriber::Subscriber<S, [E], H>;
@@ -71,10 +71,12 @@ pub(super) fn subscriber<S: Service, E: Wire, H: Wire>(
 fn event<S: Service>(
     node: &Node<S>,
     name: &ServiceName,
-    limits: Limits,
+    e: &Event,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, OpenError> {
+    let limits = e.limits();
     node.service_builder(name)
         .event()
+        .event_id_max_value(e.ids() - 1)
         .max_notifiers(limits.max_publishers)
         .max_listeners(limits.max_subscribers)
         .max_nodes(limits.max_nodes)
@@ -88,9 +90,9 @@ fn event<S: Service>(
 pub(super) fn notifier<S: Service>(
     node: &Node<S>,
     name: &ServiceName,
-    limits: Limits,
+    e: &Event,
 ) -> Result<iceoryx2::port::notifier::Notifier<S>, OpenError> {
-    event(node, name, limits)?
+    event(node, name, e)?
         .notifier_builder()
         .create()
         .map_err(|e| port_err(name, e))
@@ -99,9 +101,9 @@ pub(super) fn notifier<S: Service>(
 pub(super) fn listener<S: Service>(
     node: &Node<S>,
     name: &ServiceName,
-    limits: Limits,
+    e: &Event,
 ) -> Result<iceoryx2::port::listener::Listener<S>, OpenError> {
-    event(node, name, limits)?
+    event(node, name, e)?
         .listener_builder()
         .create()
         .map_err(|e| port_err(name, e))
@@ -415,7 +417,20 @@ impl Notifier {
             Notifier::Ipc(n) => n.notify().map_err(err),
             Notifier::Local(n) => n.notify().map_err(err),
             // Listeners elsewhere are not counted.
-            Notifier::Remote(n, name) => n.notify(name).map(|()| 1),
+            Notifier::Remote(n, name) => n.notify(name, 0).map(|()| 1),
+        }
+    }
+
+    /// Wakes every listener with `id` (below the event's `ids`); returns how many there are.
+    pub fn notify_id(&self, id: usize) -> Result<usize, SendError> {
+        let err = |e| SendError::Send {
+            topic: "event".into(),
+            cause: format!("{e:?}"),
+        };
+        match self {
+            Notifier::Ipc(n) => n.notify_with_custom_event_id(EventId::new(id)).map_err(err),
+            Notifier::Local(n) => n.notify_with_custom_event_id(EventId::new(id)).map_err(err),
+            Notifier::Remote(n, name) => n.notify(name, id).map(|()| 1),
         }
     }
 
@@ -442,18 +457,8 @@ impl Listener {
     /// Takes the notifications that came, without waiting; true when there was one.
     pub fn try_wait(&self) -> Result<bool, ReceiveError> {
         let mut any = false;
-        let (result, topic) = match self {
-            Listener::Ipc(l, t) => (l.try_wait(|_| any = true), t),
-            Listener::Local(l, t) => (l.try_wait(|_| any = true), t),
-            Listener::Remote(l) => return Ok(l.try_wait()),
-        };
-        match result {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(any),
-            Err(e) => Err(ReceiveError::Wait {
-                topic: topic.clone(),
-                cause: format!("{e:?}"),
-            }),
-        }
+        self.try_wait_ids(|_| any = true)?;
+        Ok(any)
     }
 
     /// Waits for at most `timeout`; true when at least one notification came. A wait cut short by a
@@ -461,17 +466,50 @@ impl Listener {
     /// and the caller checks whether a stop was asked for.
     pub fn wait(&self, timeout: Duration) -> Result<bool, ReceiveError> {
         let mut any = false;
-        let (result, topic) = match self {
-            Listener::Ipc(l, t) => (l.timed_wait(|_| any = true, timeout), t),
-            Listener::Local(l, t) => (l.timed_wait(|_| any = true, timeout), t),
-            Listener::Remote(l) => return l.wait(timeout),
-        };
-        match result {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(any),
-            Err(e) => Err(ReceiveError::Wait {
-                topic: topic.clone(),
-                cause: format!("{e:?}"),
-            }),
+        self.wait_ids(timeout, |_| any = true)?;
+        Ok(any)
+    }
+
+    /// Notifications dropped for a payload that was not one of the event's ids (over Zenoh; an
+    /// iceoryx2 notifier cannot send one).
+    pub fn malformed(&self) -> u64 {
+        match self {
+            Listener::Remote(l) => l.malformed(),
+            _ => 0,
         }
+    }
+
+    /// Calls `f` with each id notified since the last wait, without waiting: once each from
+    /// iceoryx2; over Zenoh an id notified again while it was being taken may come twice.
+    pub fn try_wait_ids(&self, mut f: impl FnMut(usize)) -> Result<(), ReceiveError> {
+        let (result, topic) = match self {
+            Listener::Ipc(l, t) => (l.try_wait(|a| f(a.id.as_value())), t),
+            Listener::Local(l, t) => (l.try_wait(|a| f(a.id.as_value())), t),
+            Listener::Remote(l) => {
+                l.try_wait(f);
+                return Ok(());
+            }
+        };
+        wait_result(result, topic)
+    }
+
+    /// As `try_wait_ids`, once at least one notification came or `timeout` passed (or a signal).
+    pub fn wait_ids(&self, timeout: Duration, mut f: impl FnMut(usize)) -> Result<(), ReceiveError> {
+        let (result, topic) = match self {
+            Listener::Ipc(l, t) => (l.timed_wait(|a| f(a.id.as_value()), timeout), t),
+            Listener::Local(l, t) => (l.timed_wait(|a| f(a.id.as_value()), timeout), t),
+            Listener::Remote(l) => return l.wait(timeout, f),
+        };
+        wait_result(result, topic)
+    }
+}
+
+fn wait_result(result: Result<u64, ListenerWaitError>, topic: &str) -> Result<(), ReceiveError> {
+    match result {
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(e) => Err(ReceiveError::Wait {
+            topic: topic.to_string(),
+            cause: format!("{e:?}"),
+        }),
     }
 }

@@ -7,7 +7,7 @@
 use std::cell::RefCell;
 use std::collections::HashSet;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
@@ -16,7 +16,7 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 use super::{OpenError, ReceiveError, SendError};
-use crate::topic::{Stamp, Topic, Wire};
+use crate::topic::{Event, Stamp, Topic, Wire};
 
 /// Which topics and events (by name, below the run prefix) go over Zenoh; the rest stay on
 /// iceoryx2. Whoever starts a participant decides it from where each topic's ends run.
@@ -250,28 +250,55 @@ impl Remote {
         })
     }
 
-    pub(super) fn notifier(&self, name: &str) -> Result<RemoteNotifier, OpenError> {
+    pub(super) fn notifier(&self, event: &Event) -> Result<RemoteNotifier, OpenError> {
         Ok(RemoteNotifier {
-            publisher: self.publisher("e", name)?,
+            publisher: self.publisher("e", event.name())?,
+            ids: event.ids(),
         })
     }
 
-    pub(super) fn listener(&self, name: &str) -> Result<RemoteListener, OpenError> {
-        // Wake-ups coalesce: one pending is as good as many.
-        let (tx, rx) = bounded::<()>(1);
+    pub(super) fn listener(&self, event: &Event) -> Result<RemoteListener, OpenError> {
+        // Ids as they came, each at most once pending (as iceoryx2's listeners keep them), so the
+        // queue holds at most `ids`; an id out of range or a payload that is not one is dropped and
+        // counted.
+        let ids = event.ids();
+        let pending: Arc<Vec<AtomicBool>> = Arc::new((0..ids).map(|_| AtomicBool::new(false)).collect());
+        let (tx, rx) = bounded::<usize>(ids);
+        let malformed = Arc::new(AtomicU64::new(0));
+        let (p, m) = (pending.clone(), malformed.clone());
         let subscriber = self
             .session
-            .declare_subscriber(self.key("e", name)?)
-            .callback(move |_| {
-                let _ = tx.try_send(());
+            .declare_subscriber(self.key("e", event.name())?)
+            .callback(move |sample| match event_id(&sample.payload().to_bytes(), ids) {
+                Some(id) => {
+                    if !p[id].swap(true, Ordering::AcqRel) {
+                        let _ = tx.try_send(id);
+                    }
+                }
+                None => {
+                    m.fetch_add(1, Ordering::Relaxed);
+                }
             })
             .wait()
-            .map_err(|e| port_err(name, e))?;
+            .map_err(|e| port_err(event.name(), e))?;
         Ok(RemoteListener {
             _subscriber: subscriber,
             rx,
+            pending,
+            malformed,
         })
     }
+}
+
+/// The id a notification's payload carries: 8 bytes little-endian below `ids` (or none, for an
+/// event of one id).
+fn event_id(bytes: &[u8], ids: usize) -> Option<usize> {
+    let id = match bytes.len() {
+        0 if ids == 1 => 0,
+        8 => usize::try_from(u64::from_le_bytes(bytes.try_into().ok()?)).ok()?,
+        _ => return None,
+    };
+    (id < ids).then_some(id)
 }
 
 fn port_err(name: &str, e: impl std::fmt::Display) -> OpenError {
@@ -334,14 +361,24 @@ impl<E: Wire> RemoteWriter<E> {
 /// The sending end of an event over Zenoh.
 pub struct RemoteNotifier {
     publisher: Arc<zenoh::pubsub::Publisher<'static>>,
+    ids: usize,
 }
 
 impl RemoteNotifier {
-    pub(super) fn notify(&self, event: &str) -> Result<(), SendError> {
-        self.publisher.put(&[][..]).wait().map_err(|e| SendError::Send {
-            topic: event.to_string(),
-            cause: e.to_string(),
-        })
+    pub(super) fn notify(&self, event: &str, id: usize) -> Result<(), SendError> {
+        if id >= self.ids {
+            return Err(SendError::Send {
+                topic: event.to_string(),
+                cause: format!("event id {id} is out of range (the event has {} ids)", self.ids),
+            });
+        }
+        self.publisher
+            .put(&(id as u64).to_le_bytes()[..])
+            .wait()
+            .map_err(|e| SendError::Send {
+                topic: event.to_string(),
+                cause: e.to_string(),
+            })
     }
 
     pub(super) fn matched(&self) -> bool {
@@ -469,22 +506,44 @@ impl<E: Wire, H: Wire> RemoteReader<E, H> {
 /// The waiting end of an event over Zenoh.
 pub struct RemoteListener {
     _subscriber: zenoh::pubsub::Subscriber<()>,
-    rx: Receiver<()>,
+    rx: Receiver<usize>,
+    /// Which ids are queued in `rx` and not yet taken.
+    pending: Arc<Vec<AtomicBool>>,
+    /// Notifications whose payload was not an id of the event: dropped.
+    malformed: Arc<AtomicU64>,
 }
 
 impl RemoteListener {
-    pub(super) fn try_wait(&self) -> bool {
-        self.rx.try_recv().is_ok()
+    fn take(&self, id: usize, f: &mut impl FnMut(usize)) {
+        if let Some(p) = self.pending.get(id) {
+            p.store(false, Ordering::Release);
+        }
+        f(id);
     }
 
-    pub(super) fn wait(&self, timeout: Duration) -> Result<bool, ReceiveError> {
+    pub(super) fn try_wait(&self, mut f: impl FnMut(usize)) {
+        while let Ok(id) = self.rx.try_recv() {
+            self.take(id, &mut f);
+        }
+    }
+
+    pub(super) fn wait(&self, timeout: Duration, mut f: impl FnMut(usize)) -> Result<(), ReceiveError> {
         match self.rx.recv_timeout(timeout) {
-            Ok(()) => Ok(true),
-            Err(RecvTimeoutError::Timeout) => Ok(false),
+            Ok(id) => {
+                self.take(id, &mut f);
+                self.try_wait(f);
+                Ok(())
+            }
+            Err(RecvTimeoutError::Timeout) => Ok(()),
             Err(RecvTimeoutError::Disconnected) => Err(ReceiveError::Wait {
                 topic: "event".into(),
                 cause: "the Zenoh subscriber is gone".into(),
             }),
         }
+    }
+
+    /// Notifications dropped for a payload that was not one of the event's ids.
+    pub fn malformed(&self) -> u64 {
+        self.malformed.load(Ordering::Relaxed)
     }
 }

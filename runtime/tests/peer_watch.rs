@@ -1,0 +1,59 @@
+//! A participant whose process is killed is seen dead by a watch that looks on its own thread,
+//! and one alive is not. The test binary runs itself as the participant (the ignored
+//! `participant_child` test).
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use asn_runtime::prelude::*;
+
+const RUN_ENV: &str = "ASN_TEST_PEER_WATCH_RUN";
+
+#[test]
+#[ignore = "run by a_killed_participant_is_seen_dead_in_the_background as its child process"]
+fn participant_child() {
+    let run = std::env::var(RUN_ENV).unwrap_or_else(|e| panic!("{e}"));
+    let domain = Domain::current().unwrap_or_else(|e| panic!("{e}"));
+    let _t = Transport::new(&domain, &run, "child").unwrap_or_else(|e| panic!("{e}"));
+    println!("READY");
+    std::thread::sleep(Duration::from_secs(120));
+}
+
+#[test]
+fn a_killed_participant_is_seen_dead_in_the_background() {
+    let run = format!("asn-test/peer-watch-{}", std::process::id());
+    let domain = Domain::current().unwrap_or_else(|e| panic!("{e}"));
+    let me = Transport::new(&domain, &run, "watcher").unwrap_or_else(|e| panic!("{e}"));
+    let exe = std::env::current_exe().unwrap_or_else(|e| panic!("{e}"));
+    let mut child = Command::new(exe)
+        .args(["--ignored", "--exact", "participant_child", "--nocapture"])
+        .env(RUN_ENV, &run)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap_or_else(|| panic!("no stdout")));
+    let mut line = String::new();
+    while !line.contains("READY") {
+        line.clear();
+        if std::io::BufRead::read_line(&mut out, &mut line).unwrap_or(0) == 0 {
+            panic!("the child ended before it was ready");
+        }
+    }
+    let watch = me
+        .peer_watch()
+        .and_then(|w| w.in_background(Duration::from_millis(50)).map_err(|e| panic!("{e}")))
+        .unwrap_or_else(|e| panic!("{e}"));
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(watch.dead().is_empty(), "alive: {:?}", watch.dead());
+    let _ = child.kill();
+    let _ = child.wait();
+    let t0 = Instant::now();
+    while !watch.dead().contains(&"child".to_string()) {
+        assert!(t0.elapsed() < Duration::from_secs(20), "never seen dead");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Dropping the watch ends its thread.
+    drop(watch);
+    // What the killed child left is removed, as a run's start would.
+    asn_runtime::transport::remove_stale_resources(&domain);
+}
