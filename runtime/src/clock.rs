@@ -306,6 +306,9 @@ impl LockstepFollower {
     /// tick's send time plus one period), so that a thousand followers are not all woken by the tick
     /// event only to sleep again. A tick later than expected is still waited for on the event.
     fn sleep_to_expected_slot(&self) {
+        if self.newer_tick.is_some() || self.stop_pending {
+            return;
+        }
         let Some(t) = self.last_tick.filter(|t| self.phase_ns > 0 && t.cycle > 0) else {
             return;
         };
@@ -349,9 +352,6 @@ impl CycleClock for LockstepFollower {
     fn next_cycle(&mut self) -> Result<Option<Wakeup>, ClockError> {
         self.sleep_to_expected_slot();
         loop {
-            if self.stop_pending {
-                return Ok(None);
-            }
             // A stop that came with the newest tick is acted on at the next call, so the last cycle
             // still runs.
             self.take_ticks()?;
@@ -390,9 +390,11 @@ impl CycleClock for LockstepFollower {
     fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), ClockError> {
         // In lockstep a newer tick means the driver went on without this cycle (its timeout): the
         // report would be stale, and read as a later cycle of the same residue (`crate::done`).
-        self.take_ticks()?;
-        if self.newer_tick.is_some() && !self.realtime {
-            return Ok(());
+        if !self.realtime {
+            self.take_ticks()?;
+            if self.newer_tick.is_some() {
+                return Ok(());
+            }
         }
         self.report(info.cycle)
     }
@@ -453,7 +455,9 @@ pub struct LockstepDriver {
     next: u64,
     /// On the wall clock: ticks at deadlines, no waiting.
     wall: Option<WallClock>,
-    check_alive: Box<dyn FnMut() -> Vec<usize>>,
+    check_alive: Box<dyn FnMut() -> (Vec<usize>, Instant)>,
+    /// When each follower was last heard from (a report of any kind).
+    heard: Vec<Option<Instant>>,
     /// Set when the run ended before its last cycle (a stop).
     pub stopped: bool,
     /// Set when every follower finished the last cycle.
@@ -514,7 +518,9 @@ pub enum Barrier {
 
 impl LockstepDriver {
     /// Drives `cycles` cycles of `period` for `followers` followers. `check_alive` is called after
-    /// each quiet interval of a barrier and returns the indices of followers that died. With
+    /// each quiet interval of a barrier and returns the indices of followers that died, and when it
+    /// looked (an answer from a look beside the cycles may be older than a follower's last
+    /// report: that follower came back meanwhile, and is not taken for dead). With
     /// `wall_start_ns` the ticks come at wall-clock deadlines from that time and nobody is waited for.
     pub fn new(
         t: &Transport,
@@ -522,7 +528,7 @@ impl LockstepDriver {
         period: Duration,
         cycles: u64,
         wall_start_ns: Option<u64>,
-        check_alive: Box<dyn FnMut() -> Vec<usize>>,
+        check_alive: Box<dyn FnMut() -> (Vec<usize>, Instant)>,
         stop: Stop,
     ) -> Result<Self, OpenError> {
         let c = Control::new(followers);
@@ -547,6 +553,7 @@ impl LockstepDriver {
             next: 0,
             wall: wall_start_ns.map(|s| WallClock::new(s, period, Some(cycles), stop)),
             check_alive,
+            heard: vec![None; followers],
             stopped: false,
             finished: false,
             restart: None,
@@ -569,6 +576,7 @@ impl LockstepDriver {
         if p >= self.done_flags.len() || self.gone[p] {
             return;
         }
+        self.heard[p] = Some(Instant::now());
         if d.cycle != READY {
             // A late report of the process that died does not make the new one's ready stale.
             if d.cycle >= self.back_at[p] {
@@ -768,8 +776,10 @@ impl LockstepDriver {
     /// restart policy, one that may still come back is waited for instead.
     fn mark_dead(&mut self, cycle: u64) {
         self.last_check = Instant::now();
-        for p in (self.check_alive)() {
-            if p < self.gone.len() && !self.gone[p] && self.down_since[p].is_none() {
+        let (dead, looked_at) = (self.check_alive)();
+        for p in dead {
+            let heard_since = self.heard.get(p).copied().flatten().is_some_and(|h| h > looked_at);
+            if p < self.gone.len() && !self.gone[p] && self.down_since[p].is_none() && !heard_since {
                 if let Some(w) = &self.restart
                     && cycle != READY
                     && w.restarted.get(p).copied().unwrap_or(false)

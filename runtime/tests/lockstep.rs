@@ -3,7 +3,7 @@
 //! stale report is neither sent nor counted for a later cycle, and it comes back in step.
 
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use asn_runtime::clock::{Control, DoneMsg, FollowerState};
 use asn_runtime::prelude::*;
@@ -31,8 +31,16 @@ fn a_follower_passed_over_is_late_and_its_stale_report_is_not_taken_for_a_later_
     let run = format!("asn-test/lockstep-{}", std::process::id());
     let (td, ta, tb) = (transport(&run, "sim"), transport(&run, "a"), transport(&run, "b"));
     let stop = Stop::detached();
-    let mut d = LockstepDriver::new(&td, 2, Duration::from_millis(10), 20, None, Box::new(Vec::new), stop)
-        .unwrap_or_else(|e| panic!("{e}"));
+    let mut d = LockstepDriver::new(
+        &td,
+        2,
+        Duration::from_millis(10),
+        20,
+        None,
+        Box::new(|| (Vec::new(), Instant::now())),
+        stop,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     d.timeout = Some(Duration::from_millis(30));
     let states = d.follower_states();
     let state = |p: usize| states[p].load(Ordering::Relaxed);

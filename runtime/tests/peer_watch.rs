@@ -39,16 +39,35 @@ fn a_killed_participant_is_seen_dead_in_the_background() {
             panic!("the child ended before it was ready");
         }
     }
+    // Killed whatever happens below.
+    struct Reaper(std::process::Child);
+    impl Drop for Reaper {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let mut child = Reaper(child);
     let watch = me
         .peer_watch()
         .and_then(|w| w.in_background(Duration::from_millis(50)).map_err(|e| panic!("{e}")))
         .unwrap_or_else(|e| panic!("{e}"));
-    std::thread::sleep(Duration::from_millis(300));
-    assert!(watch.dead().is_empty(), "alive: {:?}", watch.dead());
-    let _ = child.kill();
-    let _ = child.wait();
+    // The first answer is from before any look: wait for one that began after the child was up.
+    let started = watch.dead().1;
     let t0 = Instant::now();
-    while !watch.dead().contains(&"child".to_string()) {
+    let dead = loop {
+        let (dead, at) = watch.dead();
+        if at > started {
+            break dead;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "no look finished");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(dead.is_empty(), "alive: {dead:?}");
+    let _ = child.0.kill();
+    let _ = child.0.wait();
+    let t0 = Instant::now();
+    while !watch.dead().0.contains(&"child".to_string()) {
         assert!(t0.elapsed() < Duration::from_secs(20), "never seen dead");
         std::thread::sleep(Duration::from_millis(20));
     }

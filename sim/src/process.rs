@@ -381,11 +381,17 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
     let peers = t.peer_watch()?;
     // On the wall clock the dead are looked for beside the cycles (a thousand take up to half a
     // second); in lockstep, when a barrier asks.
-    let check_alive: Box<dyn FnMut() -> Vec<usize>> = if realtime {
+    let check_alive: Box<dyn FnMut() -> (Vec<usize>, std::time::Instant)> = if realtime {
         let watch = peers.in_background(Duration::from_secs(1)).map_err(SimError::Thread)?;
-        Box::new(move || indices(watch.dead()))
+        Box::new(move || {
+            let (dead, at) = watch.dead();
+            (indices(dead), at)
+        })
     } else {
-        Box::new(move || indices(peers.dead()))
+        Box::new(move || {
+            let at = std::time::Instant::now();
+            (indices(peers.dead()), at)
+        })
     };
     let mut driver = LockstepDriver::new(
         t,

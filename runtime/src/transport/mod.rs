@@ -441,7 +441,7 @@ impl PeerWatch {
     /// a quarter of that, four looks' time (at most a fifth of a core). Listing a thousand
     /// participants' nodes takes 0.2–0.5 s here: on a cycle of the wall clock that made ticks late.
     pub fn in_background(self, every: Duration) -> std::io::Result<BackgroundPeerWatch> {
-        let latest = Arc::new(Mutex::new(Vec::new()));
+        let latest = Arc::new(Mutex::new((Vec::new(), std::time::Instant::now())));
         let stop = Arc::new(AtomicBool::new(false));
         let (l, s) = (latest.clone(), stop.clone());
         let thread = std::thread::Builder::new().name("peer-watch".into()).spawn(move || {
@@ -449,7 +449,7 @@ impl PeerWatch {
                 let began = std::time::Instant::now();
                 let dead = self.dead();
                 if let Ok(mut g) = l.lock() {
-                    *g = dead;
+                    *g = (dead, began);
                 }
                 std::thread::park_timeout(every.max(4 * began.elapsed()));
             }
@@ -464,15 +464,19 @@ impl PeerWatch {
 
 /// A `PeerWatch` on its own thread: `dead` answers at once, with its last look.
 pub struct BackgroundPeerWatch {
-    latest: Arc<Mutex<Vec<String>>>,
+    latest: Arc<Mutex<(Vec<String>, std::time::Instant)>>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl BackgroundPeerWatch {
-    /// Names (after the run prefix) of the participants whose process had died at the last look.
-    pub fn dead(&self) -> Vec<String> {
-        self.latest.lock().map(|g| g.clone()).unwrap_or_default()
+    /// Names (after the run prefix) of the participants whose process had died at the last look,
+    /// and when that look began (before the first: when the watch started, and none).
+    pub fn dead(&self) -> (Vec<String>, std::time::Instant) {
+        match self.latest.lock() {
+            Ok(g) => g.clone(),
+            Err(_) => (Vec::new(), std::time::Instant::now()),
+        }
     }
 }
 
