@@ -2,7 +2,8 @@
 //! and one alive is not. The test binary runs itself as the participant (the ignored
 //! `participant_child` test).
 
-use std::process::Command;
+mod common;
+
 use std::time::{Duration, Instant};
 
 use asn_runtime::prelude::*;
@@ -24,21 +25,7 @@ fn a_killed_participant_is_seen_dead_in_the_background() {
     let run = format!("asn-test/peer-watch-{}", std::process::id());
     let domain = Domain::current().unwrap_or_else(|e| panic!("{e}"));
     let me = Transport::new(&domain, &run, "watcher").unwrap_or_else(|e| panic!("{e}"));
-    let exe = std::env::current_exe().unwrap_or_else(|e| panic!("{e}"));
-    let mut child = Command::new(exe)
-        .args(["--ignored", "--exact", "participant_child", "--nocapture"])
-        .env(RUN_ENV, &run)
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("{e}"));
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap_or_else(|| panic!("no stdout")));
-    let mut line = String::new();
-    while !line.contains("READY") {
-        line.clear();
-        if std::io::BufRead::read_line(&mut out, &mut line).unwrap_or(0) == 0 {
-            panic!("the child ended before it was ready");
-        }
-    }
+    let child = common::child_when_ready("participant_child", &[(RUN_ENV, &run)]);
     // Killed whatever happens below.
     struct Reaper(std::process::Child);
     impl Drop for Reaper {

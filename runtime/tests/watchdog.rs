@@ -1,7 +1,8 @@
 //! A process asked to stop ends within the watchdog's grace even when its work never returns. The
 //! test binary runs itself as the child (the ignored `busy_child` test).
 
-use std::process::Command;
+mod common;
+
 use std::time::{Duration, Instant};
 
 use asn_runtime::watchdog::Watchdog;
@@ -21,21 +22,10 @@ fn busy_child() {
 
 #[test]
 fn stuck_work_ends_after_a_stop_request() {
-    let exe = std::env::current_exe().unwrap_or_else(|e| panic!("{e}"));
-    let mut child = Command::new(exe)
-        .args(["--ignored", "--exact", "busy_child", "--nocapture"])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("{e}"));
-    let mut out = std::io::BufReader::new(child.stdout.take().unwrap_or_else(|| panic!("no stdout")));
-    let mut line = String::new();
-    while !line.contains("READY") {
-        line.clear();
-        if std::io::BufRead::read_line(&mut out, &mut line).unwrap_or(0) == 0 {
-            panic!("the child ended before it was ready");
-        }
-    }
-    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let mut child = common::child_when_ready("busy_child", &[]);
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
     let t0 = Instant::now();
     let status = loop {
         if let Ok(Some(s)) = child.try_wait() {

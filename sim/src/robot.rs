@@ -256,7 +256,7 @@ pub(crate) fn within(dx: f64, dy: f64, r: f64) -> bool {
         if d2 > r2 * (1.0 + HYPOT_BAND) {
             return false;
         }
-        if d2 < r2 * (1.0 - HYPOT_BAND) && d2 > 1e-200 {
+        if d2 < r2 * (1.0 - HYPOT_BAND) {
             return true;
         }
     }

@@ -407,18 +407,10 @@ pub enum Notifier {
 }
 
 impl Notifier {
-    /// Wakes every listener; returns how many there are.
+    /// Wakes every listener with id 0; returns how many there are (listeners elsewhere are not
+    /// counted: 1).
     pub fn notify(&self) -> Result<usize, SendError> {
-        let err = |e| SendError::Send {
-            topic: "event".into(),
-            cause: format!("{e:?}"),
-        };
-        match self {
-            Notifier::Ipc(n) => n.notify().map_err(err),
-            Notifier::Local(n) => n.notify().map_err(err),
-            // Listeners elsewhere are not counted.
-            Notifier::Remote(n, name) => n.notify(name, 0).map(|()| 1),
-        }
+        self.notify_id(0)
     }
 
     /// Wakes every listener with `id` (below the event's `ids`); returns how many there are.
