@@ -113,17 +113,20 @@ fn ids_arrive_each_once(ta: &Transport, tb: &Transport, name: &str) {
     for id in [5, 11, 5, 0, 15] {
         n.notify_id(id).unwrap_or_else(|e| panic!("{e}"));
     }
-    let mut got = Vec::new();
+    // Over Zenoh the second 5 may come after the first was taken: ids are counted once each.
+    let mut got = std::collections::BTreeSet::new();
     let until = std::time::Instant::now() + Duration::from_secs(10);
     while got.len() < 4 && std::time::Instant::now() < until {
-        l.wait_ids(Duration::from_millis(100), |id| got.push(id))
-            .unwrap_or_else(|e| panic!("{e}"));
+        l.wait_ids(Duration::from_millis(100), |id| {
+            got.insert(id);
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
     }
-    l.try_wait_ids(|id| got.push(id)).unwrap_or_else(|e| panic!("{e}"));
-    // Over Zenoh the second 5 may come after the first was taken.
-    got.sort_unstable();
-    got.dedup();
-    assert_eq!(got, vec![0, 5, 11, 15], "{name}");
+    l.try_wait_ids(|id| {
+        got.insert(id);
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(got.into_iter().collect::<Vec<_>>(), vec![0, 5, 11, 15], "{name}");
     assert!(n.notify_id(16).is_err(), "an id out of range is refused");
 }
 
