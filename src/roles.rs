@@ -222,7 +222,7 @@ pub fn node(a: NodeArgs) -> Result<u8, Failure> {
     let scenario = scenario(&a.role)?;
     let participants = participants(&scenario.s, &a.role.participants);
     let o = asn_node::NodeOptions {
-        scenario,
+        scenario: std::rc::Rc::new(scenario),
         run_prefix: a.role.run.clone(),
         name: a.name.clone(),
         participants,

@@ -193,6 +193,9 @@ pub struct OutFolder {
 
 const LOCK_FILE: &str = ".asn-run.lock";
 
+/// The part of the period over which staggered nodes' slots are spread (see `launch`).
+const STAGGER_SPAN: f64 = 0.75;
+
 impl OutFolder {
     /// `--out DIR`, or a new `runs/<date-time>` (with a suffix when one of that second exists).
     pub fn take(given: Option<&Path>, default_stem: &str) -> Result<Self, UserError> {
@@ -509,9 +512,11 @@ pub fn launch(
         }
         args.extend(rt.to_args(i % cpus).into_iter().map(OsString::from));
         if stagger {
-            // Phases spread over 90% of the period: the load stays even while the simulator's own
-            // burst of work (all robots' scans, before the tick) holds one core.
-            let phase = (0.9 * s.period_s * 1e9 * i as f64 / s.robots.len() as f64) as u64;
+            // Phases spread over 75% of the period, counted from when the tick came: the rest is
+            // left to the jitter of the ticks (sent after the simulator's world stage, 0.15–0.6 s
+            // at 1000 robots). A slot later than the next tick is skipped, and over 90% of the
+            // period the last slots were.
+            let phase = (STAGGER_SPAN * s.period_s * 1e9 * i as f64 / s.robots.len() as f64) as u64;
             args.extend(["--phase-ns".into(), phase.to_string().into()]);
         }
         args.extend(zenoh_args(&r.name));

@@ -20,21 +20,21 @@ const TEAM_RADIO_SALT: u64 = 0x7EA4_7AB1_E000_0000;
 
 pub struct LinkOpener {
     transport: Rc<Transport>,
-    r: Resolved,
+    r: Rc<Resolved>,
     me: usize,
     prior: DensityGrid,
     rule: Rule,
 }
 
 impl LinkOpener {
-    pub fn new(transport: Rc<Transport>, r: &Resolved, me: usize, prior: &DensityGrid) -> Self {
+    pub fn new(transport: Rc<Transport>, r: &Rc<Resolved>, me: usize, prior: &DensityGrid) -> Self {
         let rule = match r.s.network.channel_rule {
             ChannelRule::Acknowledged => Rule::Acknowledged,
             ChannelRule::CommitOnSend => Rule::CommitOnSend,
         };
         Self {
             transport,
-            r: r.clone(),
+            r: Rc::clone(r),
             me,
             prior: prior.clone(),
             rule,

@@ -63,7 +63,8 @@ pub struct Resume {
 
 /// How a node process was asked to run.
 pub struct NodeOptions {
-    pub scenario: Resolved,
+    /// Shared with the link opener, which keeps it for the run: one copy of the team's config.
+    pub scenario: Rc<Resolved>,
     pub run_prefix: String,
     pub name: String,
     /// Lockstep followers in order: the nodes, then the monitor.
@@ -130,7 +131,7 @@ pub struct Resumed {
 /// With `followers` (the lockstep followers' names) the node follows the team's membership and
 /// re-forms its links when robots die.
 pub fn build(
-    r: &Resolved,
+    r: &Rc<Resolved>,
     robot: usize,
     t: &Rc<Transport>,
     followers: Option<&[String]>,
@@ -264,6 +265,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     let realtime = r.s.clock == ClockMode::Realtime;
     let mut clock = LockstepFollower::new(p.transport(), me as u32, o.participants.len(), realtime, p.stop())?;
     clock.phase_ns = o.phase_ns;
+    clock.connect_while_waiting(t.clone());
     p.lap("clock");
     let rt = asn_runtime::rt::apply(&o.rt)?;
     for w in &rt.warnings {

@@ -2,6 +2,7 @@
 //! `LockstepDriver` (tick k → every follower runs cycle k and reports done → tick k+1); the others
 //! follow with a `LockstepFollower`. `MockClock` hands out cycles at once, for unit tests.
 
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -273,6 +274,8 @@ pub struct LockstepFollower {
     /// Real time only: run each cycle this long after its tick, so that many followers do not all
     /// wake at once (staggered, `asn stress`'s default).
     pub phase_ns: u64,
+    /// Connected again each time ready is repeated (`connect_while_waiting`).
+    connect: Option<Rc<Transport>>,
 }
 
 impl LockstepFollower {
@@ -299,7 +302,15 @@ impl LockstepFollower {
             realtime,
             flags: 0,
             phase_ns: 0,
+            connect: None,
         })
+    }
+
+    /// Until the first tick, each time ready is repeated, connects `t`'s ports to the peers that
+    /// appeared meanwhile: the team's connections are made before the clock starts, not all at
+    /// once in its first cycle.
+    pub fn connect_while_waiting(&mut self, t: Rc<Transport>) {
+        self.connect = Some(t);
     }
 
     /// Staggered real time: sleep until this follower's slot after the tick expected next (the last
@@ -382,6 +393,9 @@ impl CycleClock for LockstepFollower {
             // Until the first tick, repeat READY: the driver's listener may not have existed when it
             // was first sent, and a notification reaches only the listeners that exist.
             if !woke && self.last_cycle.is_none() {
+                if let Some(t) = &self.connect {
+                    t.update_connections();
+                }
                 self.ready()?;
             }
         }
@@ -660,6 +674,13 @@ impl LockstepDriver {
             self.mark_dead(READY);
         }
         Ok(b)
+    }
+
+    /// Connects the tick event to every follower's listener now (its writers are connected by
+    /// `Transport::update_connections`), so that the first tick does not make a thousand
+    /// connections on the clock.
+    pub fn connect(&self) {
+        self.tick_event.update_connections();
     }
 
     /// Moves the wall-clock schedule to start at `start_ns` (once everyone is ready).

@@ -45,8 +45,18 @@ impl Default for LatencyHistogram {
 impl LatencyHistogram {
     /// An empty histogram, all its buckets allocated here so that recording never allocates.
     pub fn new() -> Self {
+        Self::with_floor_ns(1)
+    }
+
+    /// For stage and cycle times: steps of 512 ns below 1 ms, 3 significant digits above. Its
+    /// buckets take 70 KB against `new`'s 110 KB; a node keeps six of them.
+    pub fn for_cycles() -> Self {
+        Self::with_floor_ns(1000)
+    }
+
+    fn with_floor_ns(floor: u64) -> Self {
         // Bounds and precision fixed up front: every bucket exists, so `record` does not allocate.
-        let hist = match Histogram::new_with_bounds(1, MAX_NS, 3) {
+        let hist = match Histogram::new_with_bounds(floor, MAX_NS, 3) {
             Ok(h) => h,
             Err(_) => unreachable!("constant histogram bounds are valid"),
         };
@@ -190,5 +200,20 @@ mod tests {
         assert!(a.write_hgrm(&mut text).is_ok());
         let text = String::from_utf8(text).unwrap_or_default();
         assert!(text.contains("Percentile") && text.contains("#[Max"));
+    }
+
+    #[test]
+    fn cycle_histograms_keep_three_digits_above_a_millisecond_and_merge_into_fine_ones() {
+        let mut all = LatencyHistogram::new();
+        for ns in [3_000u64, 250_000, 1_000_000, 2_790_000, 40_000_000, 900_000_000] {
+            let mut c = LatencyHistogram::for_cycles();
+            c.record_ns(ns);
+            let got = c.summary().max_us * 1000.0;
+            let step = (ns as f64 * 1e-3).max(512.0);
+            assert!((got - ns as f64).abs() <= step, "{ns} ns read back as {got}");
+            all.merge(&c);
+        }
+        assert_eq!(all.len(), 6);
+        assert!(LatencyHistogram::for_cycles().hist.distinct_values() < all.hist.distinct_values());
     }
 }

@@ -34,6 +34,18 @@ pub struct RtReport {
 #[error("{0}")]
 pub struct RtError(String);
 
+/// Makes the calling thread a background one: SCHED_OTHER at nice 10, whatever policy it
+/// inherited, so that housekeeping yields to the cycles and still moves on a loaded machine.
+/// Lowering needs no privilege; a refusal leaves the thread as it was.
+pub fn as_background() {
+    let param = nix::libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscalls on the calling thread (0) with a valid parameter struct.
+    unsafe {
+        nix::libc::sched_setscheduler(0, nix::libc::SCHED_OTHER, &param);
+        nix::libc::setpriority(nix::libc::PRIO_PROCESS, 0, 10);
+    }
+}
+
 /// Applies `settings`: scheduling and pinning to the calling thread (threads it starts later
 /// inherit them), locked memory to the whole process. A setting that fails is a warning in the
 /// report, or with `required` the error.
@@ -100,4 +112,27 @@ pub fn apply(settings: &RtSettings) -> Result<RtReport, RtError> {
         }
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_background_thread_runs_under_sched_other_at_nice_10_or_lower() {
+        let got = std::thread::spawn(|| {
+            super::as_background();
+            // SAFETY: plain syscalls on the calling thread.
+            unsafe {
+                (
+                    nix::libc::sched_getscheduler(0),
+                    nix::libc::getpriority(nix::libc::PRIO_PROCESS, 0),
+                )
+            }
+        })
+        .join();
+        let Ok((policy, nice)) = got else {
+            panic!("the thread panicked")
+        };
+        assert_eq!(policy, nix::libc::SCHED_OTHER);
+        assert!(nice >= 10, "nice {nice}");
+    }
 }

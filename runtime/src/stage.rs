@@ -171,8 +171,8 @@ impl<Ctx> Executor<Ctx> {
         Self {
             slots: Vec::new(),
             period,
-            cycle_hist: LatencyHistogram::new(),
-            lateness_hist: LatencyHistogram::new(),
+            cycle_hist: LatencyHistogram::for_cycles(),
+            lateness_hist: LatencyHistogram::for_cycles(),
             cycles: 0,
             deadline_misses: 0,
             skipped_slots: 0,
@@ -187,7 +187,7 @@ impl<Ctx> Executor<Ctx> {
         self.slots.push(Slot {
             stage,
             budget,
-            hist: LatencyHistogram::new(),
+            hist: LatencyHistogram::for_cycles(),
             overruns: 0,
         });
     }

@@ -508,6 +508,10 @@ fn run_world(
         return Err(SimError::Interrupted);
     }
     p.transport().wait_matched(REMOTE_WAIT)?;
+    // Every node is up: the connections to them are made before the clock starts, not in the
+    // first cycle.
+    p.transport().update_connections();
+    driver.connect();
     let ready_monotonic_ns = monotonic_ns();
     driver.start_wall_clock_at(ready_monotonic_ns);
     let shm_mb = domain.shm_bytes() as f64 / 1e6;

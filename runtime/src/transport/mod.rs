@@ -178,6 +178,8 @@ pub struct Transport {
     remote: Option<remote::Remote>,
     /// The remote writers and notifiers, for `wait_matched`.
     remote_ports: std::sync::Mutex<Vec<(String, RemotePort)>>,
+    /// Every writer and reader opened here, for `update_connections`.
+    ports: std::cell::RefCell<Vec<std::rc::Weak<dyn ports::Connect>>>,
 }
 
 /// A writer or notifier over Zenoh, as `wait_matched` asks it.
@@ -210,6 +212,7 @@ impl Transport {
             config,
             remote: None,
             remote_ports: std::sync::Mutex::new(Vec::new()),
+            ports: std::cell::RefCell::new(Vec::new()),
         })
     }
 
@@ -286,26 +289,49 @@ impl Transport {
                 topic.name(),
                 Box::new(move || probe.upgrade().map(|p| remote::matched(&p))),
             );
-            return Ok(Writer::of(P::Remote(w), topic));
+            return Ok(Writer::of(std::rc::Rc::new(P::Remote(w)), topic));
         }
         let name = self.service_name(topic.name())?;
-        Ok(match &self.node {
-            AnyNode::Ipc(n) => Writer::of(P::Ipc(ports::publisher(n, &name, topic)?), topic),
-            AnyNode::Local(n) => Writer::of(P::Local(ports::publisher(n, &name, topic)?), topic),
-        })
+        let port = std::rc::Rc::new(match &self.node {
+            AnyNode::Ipc(n) => P::Ipc(ports::publisher(n, &name, topic)?),
+            AnyNode::Local(n) => P::Local(ports::publisher(n, &name, topic)?),
+        });
+        self.keep(&port);
+        Ok(Writer::of(port, topic))
+    }
+
+    fn keep<P: ports::Connect + 'static>(&self, port: &std::rc::Rc<P>) {
+        let weak = std::rc::Rc::downgrade(port);
+        self.ports.borrow_mut().push(weak);
+    }
+
+    /// Connects every writer and reader opened here to the peers that appeared since, as their
+    /// next send or receive would: a participant waiting for its first cycle calls it, so that a
+    /// thousand of them do not all make their connections in the first cycle (each makes files in
+    /// the one shared-memory directory, whose lock they then queue on). Drops the closed ones.
+    pub fn update_connections(&self) {
+        self.ports.borrow_mut().retain(|w| match w.upgrade() {
+            Some(p) => {
+                p.connect();
+                true
+            }
+            None => false,
+        });
     }
 
     /// A reader of `topic`.
     pub fn reader<E: Wire, H: Wire>(&self, topic: &Topic<E, H>) -> Result<Reader<E, H>, OpenError> {
         use ports::AnySubscriber as S;
         if let Some(r) = self.remote_for(topic.name()) {
-            return Ok(Reader::of(S::Remote(r.reader(topic)?), topic));
+            return Ok(Reader::of(std::rc::Rc::new(S::Remote(r.reader(topic)?)), topic));
         }
         let name = self.service_name(topic.name())?;
-        Ok(match &self.node {
-            AnyNode::Ipc(n) => Reader::of(S::Ipc(ports::subscriber(n, &name, topic)?), topic),
-            AnyNode::Local(n) => Reader::of(S::Local(ports::subscriber(n, &name, topic)?), topic),
-        })
+        let port = std::rc::Rc::new(match &self.node {
+            AnyNode::Ipc(n) => S::Ipc(ports::subscriber(n, &name, topic)?),
+            AnyNode::Local(n) => S::Local(ports::subscriber(n, &name, topic)?),
+        });
+        self.keep(&port);
+        Ok(Reader::of(port, topic))
     }
 
     /// A reader of `topic` that keeps to the lockstep rule (see `CycleReader`); the topic must say
@@ -437,21 +463,23 @@ impl PeerWatch {
         dead
     }
 
-    /// This watch looking on a thread of its own, every `every` or, when a look takes longer than
-    /// a quarter of that, four looks' time (at most a fifth of a core). Listing a thousand
-    /// participants' nodes takes 0.2–0.5 s here: on a cycle of the wall clock that made ticks late.
+    /// This watch looking on a thread of its own at nice 10, every `every` or, when a look takes
+    /// longer than a tenth of that, ten looks' time (at most a tenth of a core). Listing a thousand
+    /// participants' nodes takes 0.2–0.5 s here: on a cycle of the wall clock that made ticks late,
+    /// and looking every four looks' time took a quarter of a core from the nodes.
     pub fn in_background(self, every: Duration) -> std::io::Result<BackgroundPeerWatch> {
         let latest = Arc::new(Mutex::new((Vec::new(), std::time::Instant::now())));
         let stop = Arc::new(AtomicBool::new(false));
         let (l, s) = (latest.clone(), stop.clone());
         let thread = std::thread::Builder::new().name("peer-watch".into()).spawn(move || {
+            crate::rt::as_background();
             while !s.load(Ordering::Relaxed) {
                 let began = std::time::Instant::now();
                 let dead = self.dead();
                 if let Ok(mut g) = l.lock() {
                     *g = (dead, began);
                 }
-                std::thread::park_timeout(every.max(4 * began.elapsed()));
+                std::thread::park_timeout(every.max(10 * began.elapsed()));
             }
         })?;
         Ok(BackgroundPeerWatch {
@@ -487,5 +515,28 @@ impl Drop for BackgroundPeerWatch {
             t.thread().unpark();
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::topic::Topic;
+
+    #[test]
+    fn ports_are_kept_for_connecting_until_they_are_closed() {
+        let domain = Domain::current().unwrap_or_else(|e| panic!("{e}"));
+        let run = format!("asn-test/connect-{}", std::process::id());
+        let t = Transport::with_backend(&domain, &run, "p", Backend::Local).unwrap_or_else(|e| panic!("{e}"));
+        let topic = Topic::<u64>::single("values", crate::topic::Limits::one_to_one(4));
+        let w = t.writer(&topic).unwrap_or_else(|e| panic!("{e}"));
+        let r = t.reader(&topic).unwrap_or_else(|e| panic!("{e}"));
+        t.update_connections();
+        assert_eq!(t.ports.borrow().len(), 2);
+        drop(w);
+        t.update_connections();
+        assert_eq!(t.ports.borrow().len(), 1);
+        // The reader still works after being connected from the list.
+        assert!(r.receive().is_ok());
     }
 }

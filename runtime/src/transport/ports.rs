@@ -1,6 +1,7 @@
 //! The ports of a topic, over either iceoryx2 service type: writers write straight into a loaned
 //! shared-memory sample, readers read the sample in place.
 
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::ListenerWaitError;
@@ -126,15 +127,37 @@ macro_rules! each {
     };
 }
 
+/// A port that connects to the peers that appeared since it last looked (what its next send or
+/// receive would do first).
+pub(super) trait Connect {
+    /// True when it could look.
+    fn connect(&self) -> bool;
+}
+
+impl<E: Wire, H: Wire> Connect for AnyPublisher<E, H> {
+    fn connect(&self) -> bool {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        each!(self, AnyPublisher, p => p.update_connections().is_ok(), _r => true)
+    }
+}
+
+impl<E: Wire, H: Wire> Connect for AnySubscriber<E, H> {
+    fn connect(&self) -> bool {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        each!(self, AnySubscriber, p => p.update_connections().is_ok(), _r => true)
+    }
+}
+
 /// The writing end of a topic.
 pub struct Writer<E: Wire, H: Wire = ()> {
-    port: AnyPublisher<E, H>,
+    /// Shared with the transport's list of ports to connect (`Transport::update_connections`).
+    port: Rc<AnyPublisher<E, H>>,
     topic: String,
     max_len: usize,
 }
 
 impl<E: Wire, H: Wire> Writer<E, H> {
-    pub(super) fn of(port: AnyPublisher<E, H>, topic: &Topic<E, H>) -> Self {
+    pub(super) fn of(port: Rc<AnyPublisher<E, H>>, topic: &Topic<E, H>) -> Self {
         Self {
             port,
             topic: topic.name().to_string(),
@@ -171,7 +194,7 @@ impl<E: Wire, H: Wire> Writer<E, H> {
     /// over Zenoh, into the payload).
     pub fn publish(&self, header: H, elements: &[E]) -> Result<(), SendError> {
         self.fits(elements.len())?;
-        each!(&self.port, AnyPublisher, p => {
+        each!(&*self.port, AnyPublisher, p => {
             let sample = p.loan_slice_uninit(elements.len()).map_err(|e| self.loan_err(e))?;
             let mut sample = sample.write_from_slice(elements);
             *sample.user_header_mut() = header;
@@ -183,7 +206,7 @@ impl<E: Wire, H: Wire> Writer<E, H> {
     /// the sample is handed over).
     pub fn publish_stamped(&self, elements: &[E], header: impl FnOnce() -> H) -> Result<(), SendError> {
         self.fits(elements.len())?;
-        each!(&self.port, AnyPublisher, p => {
+        each!(&*self.port, AnyPublisher, p => {
             let sample = p.loan_slice_uninit(elements.len()).map_err(|e| self.loan_err(e))?;
             let mut sample = sample.write_from_slice(elements);
             *sample.user_header_mut() = header();
@@ -193,14 +216,13 @@ impl<E: Wire, H: Wire> Writer<E, H> {
 
     /// Connects to readers that appeared since the last send; true when it could look.
     pub fn update_connections(&self) -> bool {
-        use iceoryx2::port::update_connections::UpdateConnections;
-        each!(&self.port, AnyPublisher, p => p.update_connections().is_ok(), _r => true)
+        self.port.connect()
     }
 
     /// Whether a reader on another participant is connected: always, on iceoryx2 (its readers
     /// connect at the next send); over Zenoh, once a subscriber's declaration has come.
     pub fn matched(&self) -> bool {
-        match &self.port {
+        match &*self.port {
             AnyPublisher::Remote(r) => r.matched(),
             _ => true,
         }
@@ -208,13 +230,13 @@ impl<E: Wire, H: Wire> Writer<E, H> {
 
     /// Whether the topic goes over Zenoh.
     pub fn is_remote(&self) -> bool {
-        matches!(self.port, AnyPublisher::Remote(_))
+        matches!(*self.port, AnyPublisher::Remote(_))
     }
 
     /// Sends a sample of `len` elements that `fill` writes in place (after they are defaulted).
     pub fn publish_with(&self, len: usize, header: H, fill: impl FnOnce(&mut [E])) -> Result<(), SendError> {
         self.fits(len)?;
-        each!(&self.port, AnyPublisher, p => {
+        each!(&*self.port, AnyPublisher, p => {
             let mut sample = p.loan_slice(len).map_err(|e| self.loan_err(e))?;
             fill(sample.payload_mut());
             *sample.user_header_mut() = header;
@@ -263,12 +285,13 @@ impl<E: Wire, H: Wire> Received<E, H> {
 
 /// The reading end of a topic.
 pub struct Reader<E: Wire, H: Wire = ()> {
-    port: AnySubscriber<E, H>,
+    /// Shared with the transport's list of ports to connect.
+    port: Rc<AnySubscriber<E, H>>,
     topic: String,
 }
 
 impl<E: Wire, H: Wire> Reader<E, H> {
-    pub(super) fn of(port: AnySubscriber<E, H>, topic: &Topic<E, H>) -> Self {
+    pub(super) fn of(port: Rc<AnySubscriber<E, H>>, topic: &Topic<E, H>) -> Self {
         Self {
             port,
             topic: topic.name().to_string(),
@@ -281,7 +304,7 @@ impl<E: Wire, H: Wire> Reader<E, H> {
             topic: self.topic.clone(),
             cause: format!("{e:?}"),
         };
-        match &self.port {
+        match &*self.port {
             AnySubscriber::Ipc(s) => s.receive().map(|o| o.map(Received::Ipc)).map_err(err),
             AnySubscriber::Local(s) => s.receive().map(|o| o.map(Received::Local)).map_err(err),
             AnySubscriber::Remote(r) => Ok(r.try_receive().map(Received::Remote)),
@@ -292,7 +315,7 @@ impl<E: Wire, H: Wire> Reader<E, H> {
     /// most `timeout` or until a stop is asked for; true when one has. On iceoryx2 the lockstep
     /// barrier already ordered every send before the tick, so this returns true at once.
     pub fn wait_through(&self, cycle: u64, timeout: Duration) -> bool {
-        match &self.port {
+        match &*self.port {
             AnySubscriber::Remote(r) => r.wait_through(cycle, Instant::now() + timeout),
             _ => true,
         }
@@ -301,7 +324,7 @@ impl<E: Wire, H: Wire> Reader<E, H> {
     /// Over Zenoh: payloads dropped because they did not fit the topic, and samples dropped from a
     /// full queue (iceoryx2 reports neither: its samples are typed, its queue overflows quietly).
     pub fn losses(&self) -> (u64, u64) {
-        match &self.port {
+        match &*self.port {
             AnySubscriber::Remote(r) => r.losses(),
             _ => (0, 0),
         }
@@ -423,6 +446,17 @@ impl Notifier {
             Notifier::Ipc(n) => n.notify_with_custom_event_id(EventId::new(id)).map_err(err),
             Notifier::Local(n) => n.notify_with_custom_event_id(EventId::new(id)).map_err(err),
             Notifier::Remote(n, name) => n.notify(name, id).map(|()| 1),
+        }
+    }
+
+    /// Connects to listeners that appeared since the last notification (what the next one would
+    /// do first).
+    pub fn update_connections(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        match self {
+            Notifier::Ipc(n) => drop(n.update_connections()),
+            Notifier::Local(n) => drop(n.update_connections()),
+            Notifier::Remote(..) => {}
         }
     }
 
