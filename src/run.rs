@@ -512,7 +512,7 @@ pub fn launch(
         }
         args.extend(rt.to_args(i % cpus).into_iter().map(OsString::from));
         if stagger {
-            // Phases spread over 75% of the period, counted from when the tick came: the rest is
+            // Phases spread over 75% of the period, counted from when the tick was sent: the rest is
             // left to the jitter of the ticks (sent after the simulator's world stage, 0.15–0.6 s
             // at 1000 robots). A slot later than the next tick is skipped, and over 90% of the
             // period the last slots were.

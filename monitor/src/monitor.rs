@@ -590,6 +590,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
     }
     let realtime = s.clock == ClockMode::Realtime;
     let mut clock = LockstepFollower::new(t, me as u32, o.participants.len(), realtime, p.stop())?;
+    clock.connect_while_waiting(p.shared_transport());
     let mut m = Monitor {
         footprint: det.iter().map(|d| Footprint::new(d, &map)).collect(),
         central: prior.clone(),

@@ -8,7 +8,8 @@ use serde::{Deserialize, Serialize};
 
 const MAX_NS: u64 = 60_000_000_000;
 
-/// Durations from 1 ns to 60 s at 3 significant digits; values outside are clamped to that range.
+/// Durations up to 60 s at 3 significant digits, from 1 ns (`new`) or with steps of 512 ns below
+/// 1 ms (`for_cycles`); values outside are clamped to 1 ns – 60 s.
 #[derive(Debug, Clone)]
 pub struct LatencyHistogram {
     /// u32 counts: half the memory of u64, and 4 billion samples per bucket is over a century at 1 Hz.
@@ -48,8 +49,9 @@ impl LatencyHistogram {
         Self::with_floor_ns(1)
     }
 
-    /// For stage and cycle times: steps of 512 ns below 1 ms, 3 significant digits above. Its
-    /// buckets take 70 KB against `new`'s 110 KB; a node keeps six of them.
+    /// For stage, cycle and wake-up times: steps of 512 ns below 1 ms (a value under 512 ns reads
+    /// as 0.511 µs), 3 significant digits above. Its buckets take 70 KB against `new`'s 110 KB; a
+    /// node keeps six of them.
     pub fn for_cycles() -> Self {
         Self::with_floor_ns(1000)
     }

@@ -178,7 +178,7 @@ pub struct Transport {
     remote: Option<remote::Remote>,
     /// The remote writers and notifiers, for `wait_matched`.
     remote_ports: std::sync::Mutex<Vec<(String, RemotePort)>>,
-    /// Every writer and reader opened here, for `update_connections`.
+    /// Every iceoryx2 writer and reader opened here, for `update_connections`.
     ports: std::cell::RefCell<Vec<std::rc::Weak<dyn ports::Connect>>>,
 }
 
@@ -300,9 +300,13 @@ impl Transport {
         Ok(Writer::of(port, topic))
     }
 
+    /// Lists an iceoryx2 port for `update_connections` (Zenoh's connect by themselves), and forgets
+    /// the closed ones (links re-formed while the run goes on).
     fn keep<P: ports::Connect + 'static>(&self, port: &std::rc::Rc<P>) {
+        let mut ports = self.ports.borrow_mut();
+        ports.retain(|w| w.strong_count() > 0);
         let weak = std::rc::Rc::downgrade(port);
-        self.ports.borrow_mut().push(weak);
+        ports.push(weak);
     }
 
     /// Connects every writer and reader opened here to the peers that appeared since, as their
@@ -463,23 +467,29 @@ impl PeerWatch {
         dead
     }
 
-    /// This watch looking on a thread of its own at nice 10, every `every` or, when a look takes
-    /// longer than a tenth of that, ten looks' time (at most a tenth of a core). Listing a thousand
+    /// This watch looking on a thread of its own at nice 10, every `every` or, when a look costs
+    /// more than a tenth of that in CPU, ten looks' CPU time (at most a tenth of a core; CPU, not
+    /// wall time, so that waiting for a busy core does not stretch the pause). Listing a thousand
     /// participants' nodes takes 0.2–0.5 s here: on a cycle of the wall clock that made ticks late,
-    /// and looking every four looks' time took a quarter of a core from the nodes.
+    /// and looking every four looks' time took up to a fifth of a core from the nodes.
     pub fn in_background(self, every: Duration) -> std::io::Result<BackgroundPeerWatch> {
         let latest = Arc::new(Mutex::new((Vec::new(), std::time::Instant::now())));
         let stop = Arc::new(AtomicBool::new(false));
         let (l, s) = (latest.clone(), stop.clone());
         let thread = std::thread::Builder::new().name("peer-watch".into()).spawn(move || {
             crate::rt::as_background();
+            let cpu = || {
+                nix::time::clock_gettime(nix::time::ClockId::CLOCK_THREAD_CPUTIME_ID)
+                    .map(Duration::from)
+                    .unwrap_or_default()
+            };
             while !s.load(Ordering::Relaxed) {
-                let began = std::time::Instant::now();
+                let (began, cpu0) = (std::time::Instant::now(), cpu());
                 let dead = self.dead();
                 if let Ok(mut g) = l.lock() {
                     *g = (dead, began);
                 }
-                std::thread::park_timeout(every.max(10 * began.elapsed()));
+                std::thread::park_timeout(every.max(10 * cpu().saturating_sub(cpu0)));
             }
         })?;
         Ok(BackgroundPeerWatch {
