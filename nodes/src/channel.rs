@@ -116,4 +116,22 @@ mod tests {
         assert!(ch.receive(&mut node, &only3, &mut scratch).is_err());
         assert_eq!(node, before);
     }
+
+    #[test]
+    fn nearly_disjoint_estimates_are_refused_not_fused_into_infinities() {
+        let uniform = DensityGrid::from_weights(GEOM, vec![1.0; GEOM.len()]).unwrap_or_else(|e| panic!("{e}"));
+        let mut ch = Channel::new(0, 1, &uniform);
+        let mut scratch = uniform.clone();
+        // They share only cell 4, with 1e-22 each: the product, 1e-44 a cell, is an f32 subnormal.
+        let mut w = vec![0.0; GEOM.len()];
+        w[3] = 1.0;
+        w[4] = 1e-22;
+        let mut node = DensityGrid::from_weights(GEOM, w.clone()).unwrap_or_else(|e| panic!("{e}"));
+        w[3] = 0.0;
+        w[5] = 1.0;
+        let incoming = DensityGrid::from_weights(GEOM, w).unwrap_or_else(|e| panic!("{e}"));
+        let before = node.clone();
+        assert_eq!(ch.receive(&mut node, &incoming, &mut scratch), Err(GridError::NoMass));
+        assert_eq!(node, before);
+    }
 }

@@ -6,7 +6,8 @@ use asn_world::GridGeometry;
 /// Why a grid cannot stand for a pseudo-PDF.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum GridError {
-    /// No mass left: renormalising would divide by zero (and call the search complete).
+    /// No mass left, or less than an f32 cell holds: renormalising would divide by zero (and call
+    /// the search complete).
     #[error("the grid holds no mass")]
     NoMass,
     /// A cell (or the sum) is NaN or infinite.
@@ -138,15 +139,25 @@ impl DensityGrid {
     /// must never become "volume 0", which reads as P_k = 1, the search complete.
     pub fn renormalise(&mut self) -> Result<f64, GridError> {
         let s = sum_f64(&self.cells);
-        if !s.is_finite() {
+        let volume = self.volume * s;
+        if !s.is_finite() || !volume.is_finite() {
             return Err(GridError::NotFinite);
         }
-        if s <= 0.0 {
+        // Below f32's normal range the cells have lost their precision, and 1/s is no f32: scaled
+        // by it they became infinities and NaN (a fusion of two nearly disjoint estimates at 1000
+        // nodes). As good as no mass.
+        if s < f32::MIN_POSITIVE as f64 {
             return Err(GridError::NoMass);
         }
         let inv = (1.0 / s) as f32;
-        self.cells.iter_mut().for_each(|v| *v *= inv);
-        self.volume *= s;
+        if inv.is_normal() {
+            self.cells.iter_mut().for_each(|v| *v *= inv);
+        } else {
+            // A sum beyond 1 / f32::MIN_POSITIVE (a division by a nearly empty common estimate).
+            let inv = 1.0 / s;
+            self.cells.iter_mut().for_each(|v| *v = (*v as f64 * inv) as f32);
+        }
+        self.volume = volume;
         Ok(s)
     }
 
@@ -289,6 +300,21 @@ mod tests {
             DensityGrid::from_weights(geom(4), vec![0.0; 4]).err(),
             Some(GridError::NoMass)
         );
+    }
+
+    #[test]
+    fn a_sum_below_the_range_of_f32_is_no_mass_and_one_above_it_is_scaled_in_f64() {
+        // Cells that underflowed to subnormals: 1/s is no f32, and scaled by it they were inf and NaN.
+        let mut g = DensityGrid::from_parts(geom(4), vec![4e-44, 0.0, 1e-44, 0.0], 0.5);
+        assert_eq!(g.renormalise(), Err(GridError::NoMass));
+        assert_eq!(g.volume(), 0.5);
+        let mut g = DensityGrid::from_parts(geom(4), vec![3e38, 3e38, 1.0, 0.0], 1e-40);
+        assert!(g.renormalise().is_ok());
+        assert!(g.cells().iter().all(|v| v.is_finite()), "{:?}", g.cells());
+        assert!((sum_f64(g.cells()) - 1.0).abs() < 1e-6);
+        // A volume that would overflow is refused.
+        let mut g = DensityGrid::from_parts(geom(4), vec![3e38, 3e38, 1.0, 0.0], 1e300);
+        assert_eq!(g.renormalise(), Err(GridError::NotFinite));
     }
 
     #[test]

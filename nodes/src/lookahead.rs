@@ -32,13 +32,16 @@ impl Default for LookaheadConfig {
 pub struct Lookahead {
     pub config: LookaheadConfig,
     geom: GridGeometry,
-    passable: Vec<bool>,
+    /// The passable cells with a border of closed cells, row length `width + 2`: the distance field's
+    /// neighbours need no bounds checks.
+    open: Vec<bool>,
     integral: Vec<f64>,
-    /// Geodesic distance to the target in chamfer units (2 per straight cell, 3 per diagonal).
+    /// Geodesic distance to the target in chamfer units (2 per straight cell, 3 per diagonal), on
+    /// the padded grid; closed cells hold 0 so that no path improves them, and read as none.
     dist: Vec<u32>,
-    /// Dial's buckets as stacks: any order within a bucket is fine (all entries share one distance),
-    /// and a stack only ever touches as much memory as its deepest frontier.
-    buckets: [Vec<usize>; 4],
+    /// Dial's buckets as stacks of padded indices: any order within a bucket is fine (all entries
+    /// share one distance), and a stack only ever touches as much memory as its deepest frontier.
+    buckets: [Vec<u32>; 4],
     pub target: Option<usize>,
     pub target_mass: f64,
     /// Where the nearest teammates were last heard of; empty without a team table.
@@ -55,14 +58,18 @@ pub(crate) const LOYALTY: f64 = 1.2;
 impl Lookahead {
     /// `passable`: cells a robot centre may cross (obstacles grown by the robot radius).
     pub fn new(config: LookaheadConfig, geom: GridGeometry, passable: Vec<bool>) -> Self {
-        let n = geom.len();
+        let (pw, ph) = (geom.width + 2, geom.height + 2);
+        let mut open = vec![false; pw * ph];
+        for (i, &p) in passable.iter().enumerate() {
+            open[(i / geom.width + 1) * pw + i % geom.width + 1] = p;
+        }
         Self {
             config,
             geom,
-            passable,
+            open,
             integral: vec![0.0; (geom.width + 1) * (geom.height + 1)],
-            dist: vec![FAR; n],
-            buckets: std::array::from_fn(|_| Vec::with_capacity(n)),
+            dist: vec![FAR; pw * ph],
+            buckets: std::array::from_fn(|_| Vec::with_capacity(geom.len())),
             target: None,
             target_mass: 0.0,
             others: Vec::with_capacity(crate::team::NEAREST),
@@ -109,7 +116,7 @@ impl Lookahead {
         // Candidate targets every other cell: the boxes are tens of cells wide, so nothing is missed.
         for r in (0..h).step_by(2) {
             for c in (0..w).step_by(2) {
-                if !self.passable[r * w + c] {
+                if !self.open[(r + 1) * (w + 2) + c + 1] {
                     continue;
                 }
                 let loyalty = if self.target == Some(r * w + c) { LOYALTY } else { 1.0 };
@@ -149,13 +156,30 @@ impl Lookahead {
         }
     }
 
-    /// Dial's algorithm with chamfer costs 2/3 over passable cells; never allocates.
+    /// Dial's algorithm with chamfer costs 2/3 over passable cells; never allocates. `target` is a
+    /// passable cell of the unpadded grid.
     fn distance_field(&mut self, target: usize) {
-        let (w, h) = (self.geom.width as i64, self.geom.height as i64);
-        self.dist.iter_mut().for_each(|d| *d = FAR);
+        let pw = self.geom.width + 2;
+        for (d, &o) in self.dist.iter_mut().zip(&self.open) {
+            *d = if o { FAR } else { 0 };
+        }
         self.buckets.iter_mut().for_each(|b| b.clear());
-        self.dist[target] = 0;
-        self.buckets[0].push(target);
+        let start = (target / self.geom.width + 1) * pw + target % self.geom.width + 1;
+        self.dist[start] = 0;
+        self.buckets[0].push(start as u32);
+        let steps: [(isize, u32); 8] = {
+            let w = pw as isize;
+            [
+                (1, 2),
+                (-1, 2),
+                (w, 2),
+                (-w, 2),
+                (w + 1, 3),
+                (w - 1, 3),
+                (1 - w, 3),
+                (-1 - w, 3),
+            ]
+        };
         let mut current = 0u32;
         let mut empty_rounds = 0;
         while empty_rounds < 4 {
@@ -166,29 +190,19 @@ impl Lookahead {
                 continue;
             };
             empty_rounds = 0;
+            let i = i as usize;
             if self.dist[i] != current {
                 continue;
             }
-            let (c, r) = ((i as i64) % w, (i as i64) / w);
-            for (dc, dr, cost) in [
-                (1, 0, 2),
-                (-1, 0, 2),
-                (0, 1, 2),
-                (0, -1, 2),
-                (1, 1, 3),
-                (1, -1, 3),
-                (-1, 1, 3),
-                (-1, -1, 3),
-            ] {
-                let (nc, nr) = (c + dc, r + dr);
-                if nc < 0 || nr < 0 || nc >= w || nr >= h {
-                    continue;
-                }
-                let j = (nr * w + nc) as usize;
+            // Every popped cell is open, so the closed border keeps its neighbours in the grid.
+            for (step, cost) in steps {
+                let j = i.wrapping_add_signed(step);
                 let nd = current + cost;
-                if self.passable[j] && nd < self.dist[j] {
-                    self.dist[j] = nd;
-                    self.buckets[(nd % 4) as usize].push(j);
+                if let Some(d) = self.dist.get_mut(j)
+                    && nd < *d
+                {
+                    *d = nd;
+                    self.buckets[(nd % 4) as usize].push(j as u32);
                 }
             }
         }
@@ -216,8 +230,9 @@ impl Lookahead {
             (0, 1, (1.0 - tx) * ty),
             (1, 1, tx * ty),
         ] {
-            let d = self.dist[(r + dr) * g.width + c + dc];
-            if d != FAR {
+            let p = (r + dr + 1) * (g.width + 2) + c + dc + 1;
+            let d = self.dist[p];
+            if self.open[p] && d != FAR {
                 acc += wgt * d as f64;
                 wsum += wgt;
             }
@@ -254,6 +269,60 @@ mod tests {
             la,
             DensityGrid::from_weights(geom, weights).unwrap_or_else(|e| panic!("{e}")),
         )
+    }
+
+    /// Dijkstra with bounds checks on the unpadded grid: the field the padded Dial's must equal.
+    fn reference_field(w: usize, h: usize, passable: &[bool], target: usize) -> Vec<u32> {
+        use std::cmp::Reverse;
+        let mut dist = vec![FAR; w * h];
+        let mut heap = std::collections::BinaryHeap::from([Reverse((0u32, target))]);
+        dist[target] = 0;
+        while let Some(Reverse((d, i))) = heap.pop() {
+            if d > dist[i] {
+                continue;
+            }
+            let (c, r) = ((i % w) as i64, (i / w) as i64);
+            for dr in -1..=1i64 {
+                for dc in -1..=1i64 {
+                    let (nc, nr) = (c + dc, r + dr);
+                    if (dc, dr) == (0, 0) || nc < 0 || nr < 0 || nc >= w as i64 || nr >= h as i64 {
+                        continue;
+                    }
+                    let j = (nr * w as i64 + nc) as usize;
+                    let nd = d + if dc != 0 && dr != 0 { 3 } else { 2 };
+                    if passable[j] && nd < dist[j] {
+                        dist[j] = nd;
+                        heap.push(Reverse((nd, j)));
+                    }
+                }
+            }
+        }
+        dist
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn the_distance_field_is_the_exact_chamfer_distance(
+            w in 1usize..24,
+            h in 1usize..24,
+            seed in proptest::collection::vec(0u8..10, 576),
+            pick in 0usize..576,
+        ) {
+            // About a third of the cells closed; the target is the first open cell from `pick` on.
+            let passable: Vec<bool> = (0..w * h).map(|i| seed[i] >= 3).collect();
+            let Some(target) = (0..w * h).map(|k| (pick + k) % (w * h)).find(|&i| passable[i]) else {
+                return Ok(());
+            };
+            let geom = GridGeometry { width: w, height: h, resolution_m: 0.1, origin_m: [0.0, 0.0] };
+            let mut la = Lookahead::new(LookaheadConfig::default(), geom, passable.clone());
+            la.distance_field(target);
+            let want = reference_field(w, h, &passable, target);
+            for (i, &want) in want.iter().enumerate() {
+                let p = (i / w + 1) * (w + 2) + i % w + 1;
+                let got = if la.open[p] { la.dist[p] } else { FAR };
+                proptest::prop_assert_eq!(got, want, "cell {} of {}x{}", i, w, h);
+            }
+        }
     }
 
     fn target_x(la: &Lookahead) -> f64 {
