@@ -465,6 +465,8 @@ pub struct LockstepDriver {
     last_check: Instant,
     stop: Stop,
     period_ns: u64,
+    /// When the last tick was sent: on the wall clock the stop waits one period from it.
+    last_sent_ns: u64,
     cycles: u64,
     next: u64,
     /// On the wall clock: ticks at deadlines, no waiting.
@@ -563,6 +565,7 @@ impl LockstepDriver {
             last_check: Instant::now(),
             stop,
             period_ns: period.as_nanos() as u64,
+            last_sent_ns: 0,
             cycles,
             next: 0,
             wall: wall_start_ns.map(|s| WallClock::new(s, period, Some(cycles), stop)),
@@ -699,6 +702,17 @@ impl LockstepDriver {
         self.ticks.send(msg)?;
         self.tick_event.notify()?;
         Ok(())
+    }
+
+    /// On the wall clock, after the last cycle: one period from the last tick, the latest a staggered
+    /// follower's last slot can be, before the stop. Told at once, the followers that ran early
+    /// exited while the late ones still ran their last cycle (0.5–0.9 s cycles at 1000 nodes).
+    fn wait_out_last_period(&self) {
+        let due = self.last_sent_ns.saturating_add(self.period_ns);
+        // In slices, so a stop is seen within a tenth of a second.
+        while monotonic_ns() < due && !self.stop.requested() {
+            sleep_until_ns(due.min(monotonic_ns() + 100_000_000));
+        }
     }
 
     /// Tells every follower to stop after the cycle it is on.
@@ -852,6 +866,8 @@ impl CycleClock for LockstepDriver {
             let w = wall.next_cycle()?;
             if w.is_none() && self.stop.requested() {
                 self.stopped = true;
+            } else if w.is_none() {
+                self.wait_out_last_period();
             }
             if let Some(w) = w {
                 self.next = w.info.cycle + 1;
@@ -907,10 +923,11 @@ impl CycleClock for LockstepDriver {
 
     fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), ClockError> {
         self.publish_members(info.cycle)?;
+        self.last_sent_ns = monotonic_ns();
         self.publish(TickMsg {
             cycle: info.cycle,
             stamp_ns: info.stamp_ns,
-            sent_ns: monotonic_ns(),
+            sent_ns: self.last_sent_ns,
             stop: 0,
             _pad: 0,
         })

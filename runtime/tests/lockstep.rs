@@ -103,3 +103,44 @@ fn a_follower_passed_over_is_late_and_its_stale_report_is_not_taken_for_a_later_
     assert_eq!(d.passed_over, 6);
     assert_eq!(state(1), FollowerState::Alive as u8);
 }
+
+#[test]
+fn on_the_wall_clock_the_stop_comes_one_period_after_the_last_tick() {
+    let run = format!("asn-test/lockstep-end-{}", std::process::id());
+    let (td, ta) = (transport(&run, "sim"), transport(&run, "a"));
+    let stop = Stop::detached();
+    let period = Duration::from_millis(150);
+    let mut d = LockstepDriver::new(
+        &td,
+        1,
+        period,
+        2,
+        Some(asn_runtime::clock::monotonic_ns()),
+        Box::new(|| (Vec::new(), Instant::now())),
+        stop,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let mut a = LockstepFollower::new(&ta, 0, 1, true, stop).unwrap_or_else(|e| panic!("{e}"));
+    a.ready().unwrap_or_else(|e| panic!("{e}"));
+    d.wait_ready().unwrap_or_else(|e| panic!("{e}"));
+    let mut last_tick = Instant::now();
+    for k in 0..2 {
+        assert_eq!(next(&mut d), k);
+        // Taken before the tick is sent: the wait counts from later than this.
+        last_tick = Instant::now();
+        done(&mut d, k);
+        assert_eq!(next(&mut a), k);
+        done(&mut a, k);
+    }
+    assert!(
+        d.next_cycle().unwrap_or_else(|e| panic!("{e}")).is_none(),
+        "two cycles, then the end"
+    );
+    d.stop_followers().unwrap_or_else(|e| panic!("{e}"));
+    let waited = last_tick.elapsed();
+    assert!(waited >= period, "the stop came {waited:?} after the last tick");
+    assert!(
+        a.next_cycle().unwrap_or_else(|e| panic!("{e}")).is_none(),
+        "the follower stops"
+    );
+}
