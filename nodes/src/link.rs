@@ -104,6 +104,9 @@ pub struct Link {
     last_sent: Option<Message>,
     /// The grid of the last message sent (kept and predicted), until it is known to have arrived.
     pending: Option<DensityGrid>,
+    /// The common estimate an answer replaced, reused for the next grid kept: no allocation a send.
+    #[serde(skip)]
+    spare: Option<DensityGrid>,
     sent_at: u64,
     retry_after: u64,
     /// The common estimate is not known yet (a new link): grids only, the first fused conservatively.
@@ -126,6 +129,7 @@ impl Link {
             holds_turn: me < peer,
             last_sent: None,
             pending: None,
+            spare: None,
             sent_at: 0,
             retry_after: retry_after.max(1),
             opening: false,
@@ -231,17 +235,32 @@ impl Link {
                 got: message.number,
             });
         }
-        // The peer answered: what we sent arrived, and is common now.
-        let answered = self.pending.take().map(|p| self.channel.common = p).is_some();
-        let receipt = match message.kind {
-            Kind::Pass => Receipt::Passed,
-            Kind::Grid => {
-                self.fuse(node, incoming.ok_or(LinkError::NoGrid)?, scratch)?;
-                Receipt::Fused
+        // The peer answered: what we sent arrived, and is common now; `replaced` holds the old one.
+        let replaced = self.pending.take().map(|mut p| {
+            std::mem::swap(&mut self.channel.common, &mut p);
+            p
+        });
+        let fused = match message.kind {
+            Kind::Pass => Ok(Receipt::Passed),
+            Kind::Grid => incoming
+                .ok_or(LinkError::NoGrid)
+                .and_then(|g| self.fuse(node, g, scratch))
+                .map(|()| Receipt::Fused),
+        };
+        let receipt = match fused {
+            Ok(r) => r,
+            Err(e) => {
+                // Dropped as if it never came: our grid is still in flight, the common one as it was.
+                if let Some(mut old) = replaced {
+                    std::mem::swap(&mut self.channel.common, &mut old);
+                    self.pending = Some(old);
+                }
+                return Err(e);
             }
         };
-        if answered {
+        if replaced.is_some() {
             self.opening = false;
+            self.spare = replaced;
         }
         self.next += 1;
         self.holds_turn = true;
@@ -299,7 +318,15 @@ impl Link {
                     Rule::CommitOnSend => self.channel.sent(g),
                     Rule::Acknowledged => match &mut self.pending {
                         Some(p) => p.copy_from(g),
-                        None => self.pending = Some(g.clone()),
+                        None => {
+                            self.pending = Some(match self.spare.take() {
+                                Some(mut p) if p.geom == g.geom => {
+                                    p.copy_from(g);
+                                    p
+                                }
+                                _ => g.clone(),
+                            })
+                        }
                     },
                 }
             }
@@ -387,6 +414,42 @@ mod tests {
                 .is_some_and(|o| o.message.number == 3)
         );
         let _ = &mut node_a;
+    }
+
+    #[test]
+    fn an_answer_whose_fusion_is_refused_leaves_the_link_as_it_was() {
+        let prior = grid(&[1.0; 8]);
+        let (mut a, mut b) = (
+            Link::new(0, 1, &prior, Rule::Acknowledged, 3),
+            Link::new(1, 0, &prior, Rule::Acknowledged, 3),
+        );
+        let mut node_a = grid(&[1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
+        let (mut node_b, mut scratch) = (prior.clone(), prior.clone());
+        let out = a.outgoing(&node_a, -1e-6, 0, true).unwrap_or_else(|| panic!("a sends"));
+        a.sent(out, Some(&node_a), 0);
+        let r = b.receive(out.message, &mut node_b, Some(&node_a), &mut scratch);
+        assert_eq!(r, Ok(Receipt::Fused));
+        // b answers with a grid holding mass only where a holds none: a cannot fuse it.
+        node_b = grid(&[0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]);
+        let answer = b
+            .outgoing(&node_b, -1e-6, 1, true)
+            .unwrap_or_else(|| panic!("b answers"));
+        assert_eq!(answer.message.kind, Kind::Grid);
+        b.sent(answer, Some(&node_b), 1);
+        let before = node_a.clone();
+        let r = a.receive(answer.message, &mut node_a, Some(&node_b), &mut scratch);
+        assert!(matches!(r, Err(LinkError::Fusion(_))), "{r:?}");
+        assert_eq!(node_a, before);
+        assert_eq!(a.pending(), Some(&before), "a's grid is still in flight");
+        assert_eq!(a.channel.common, prior, "the common estimate is as it was");
+        // The same message again, with a grid a can fuse, is taken in its turn.
+        let r = a.receive(answer.message, &mut node_a, Some(&prior), &mut scratch);
+        assert_eq!(r, Ok(Receipt::Fused));
+        assert_eq!(a.pending(), None);
+        // The next grid a keeps reuses the common estimate the answer replaced.
+        let out = a.outgoing(&node_a, 1.0, 2, true).unwrap_or_else(|| panic!("a sends"));
+        a.sent(out, Some(&node_a), 2);
+        assert_eq!(a.pending(), Some(&node_a));
     }
 
     #[test]
