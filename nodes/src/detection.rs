@@ -289,8 +289,20 @@ impl Footprint {
         if seen.is_nan() || seen <= 0.0 {
             return Err(GridError::NoMass);
         }
-        let q = grid.volume();
+        // The cells' sum as `renormalise` will take it, looked at before they change: below twice
+        // f32's smallest normal it would refuse them with the grid already cut to the window.
         let w = grid.geom.width;
+        let kept: f64 = (0..self.rows)
+            .map(|wr| {
+                let row = &grid.cells()[(self.row0 + wr) * w + self.col0..][..self.cols];
+                let pd = &self.values[wr * self.cols..(wr + 1) * self.cols];
+                row.iter().zip(pd).map(|(&f, &p)| (f * p) as f64).sum::<f64>()
+            })
+            .sum();
+        if kept.is_nan() || kept < 2.0 * f32::MIN_POSITIVE as f64 {
+            return Err(GridError::NoMass);
+        }
+        let q = grid.volume();
         let (rows, cols, row0, col0) = (self.rows, self.cols, self.row0, self.col0);
         let cells = grid.cells_mut();
         for (i, f) in cells.iter_mut().enumerate() {
@@ -374,5 +386,34 @@ mod tests {
         assert!(at(3.3, 3.0) > 0.8);
         assert_eq!(at(3.7, 3.0), 0.0, "behind the wall");
         assert_eq!(at(2.5, 3.0), 0.0, "behind the sensor");
+    }
+
+    #[test]
+    fn a_detection_where_the_estimate_holds_almost_no_mass_leaves_it_as_it_was() {
+        let n = 60;
+        let geom = GridGeometry {
+            width: n,
+            height: n,
+            resolution_m: 0.1,
+            origin_m: [0.0, 0.0],
+        };
+        let map = FilterMap::from_mask(geom, vec![false; n * n]);
+        let m = DetectionModel::default();
+        let mut fp = Footprint::new(&m, &map);
+        fp.compute(&m, &map, &Pose2::new(3.0, 3.0, 0.0));
+        // The mass far away in a corner; where the robot looks, f32 subnormals (1e-43 a cell).
+        let mut cells = vec![1e-43f32; n * n];
+        cells[0] = 1.0;
+        let mut grid = DensityGrid::from_parts(geom, cells, 0.5);
+        let before = grid.clone();
+        assert!(fp.expected_detection(&grid) > 0.0, "some mass is seen");
+        assert_eq!(fp.apply_detection(&mut grid), Err(GridError::NoMass));
+        assert!(grid == before, "the grid was changed");
+        // With mass in view the same look is fused.
+        let mut cells = vec![1e-3f32; n * n];
+        cells[0] = 1.0;
+        let mut grid = DensityGrid::from_parts(geom, cells, 0.5);
+        assert_eq!(fp.apply_detection(&mut grid), Ok(()));
+        assert_eq!(grid.volume(), 0.5);
     }
 }

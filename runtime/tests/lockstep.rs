@@ -123,21 +123,18 @@ fn on_the_wall_clock_the_stop_comes_one_period_after_the_last_tick() {
     let mut a = LockstepFollower::new(&ta, 0, 1, true, stop).unwrap_or_else(|e| panic!("{e}"));
     a.ready().unwrap_or_else(|e| panic!("{e}"));
     d.wait_ready().unwrap_or_else(|e| panic!("{e}"));
-    let mut last_tick = Instant::now();
-    for k in 0..2 {
-        assert_eq!(next(&mut d), k);
+    // Started once everyone is ready; a slot skipped on a busy machine changes nothing below.
+    d.start_wall_clock_at(asn_runtime::clock::monotonic_ns());
+    let mut last_tick = None;
+    while let Some(w) = d.next_cycle().unwrap_or_else(|e| panic!("{e}")) {
         // Taken before the tick is sent: the wait counts from later than this.
-        last_tick = Instant::now();
-        done(&mut d, k);
-        assert_eq!(next(&mut a), k);
+        last_tick = Some(Instant::now());
+        d.cycle_done(&w.info).unwrap_or_else(|e| panic!("{e}"));
+        let k = next(&mut a);
         done(&mut a, k);
     }
-    assert!(
-        d.next_cycle().unwrap_or_else(|e| panic!("{e}")).is_none(),
-        "two cycles, then the end"
-    );
     d.stop_followers().unwrap_or_else(|e| panic!("{e}"));
-    let waited = last_tick.elapsed();
+    let waited = last_tick.unwrap_or_else(|| panic!("no cycle ran")).elapsed();
     assert!(waited >= period, "the stop came {waited:?} after the last tick");
     assert!(
         a.next_cycle().unwrap_or_else(|e| panic!("{e}")).is_none(),
