@@ -33,7 +33,7 @@ pub struct Lookahead {
     pub config: LookaheadConfig,
     geom: GridGeometry,
     /// The passable cells with a border of closed cells, row length `width + 2`: the distance field's
-    /// neighbours need no bounds checks.
+    /// neighbours need no edge tests.
     open: Vec<bool>,
     integral: Vec<f64>,
     /// Geodesic distance to the target in chamfer units (2 per straight cell, 3 per diagonal), on
