@@ -282,13 +282,9 @@ impl Footprint {
     }
 
     /// Detection: the normalised posterior f ∝ f p(D|x); zero outside the window. Q is kept. A
-    /// detection where the estimate holds no mass at all cannot be fused: the grid is left as it was
-    /// and the error says so.
+    /// detection where the estimate holds no mass in view (or less than f32 can renormalise) cannot
+    /// be fused: the grid is left as it was and the error says so.
     pub fn apply_detection(&self, grid: &mut DensityGrid) -> Result<(), GridError> {
-        let seen = self.expected_detection(grid);
-        if seen.is_nan() || seen <= 0.0 {
-            return Err(GridError::NoMass);
-        }
         // The cells' sum as `renormalise` will take it, looked at before they change: below twice
         // f32's smallest normal it would refuse them with the grid already cut to the window.
         let w = grid.geom.width;
@@ -299,10 +295,10 @@ impl Footprint {
                 row.iter().zip(pd).map(|(&f, &p)| (f * p) as f64).sum::<f64>()
             })
             .sum();
-        if kept.is_nan() || kept < 2.0 * f32::MIN_POSITIVE as f64 {
+        let volume = grid.volume();
+        if volume.is_nan() || volume <= 0.0 || kept.is_nan() || kept < 2.0 * f32::MIN_POSITIVE as f64 {
             return Err(GridError::NoMass);
         }
-        let q = grid.volume();
         let (rows, cols, row0, col0) = (self.rows, self.cols, self.row0, self.col0);
         let cells = grid.cells_mut();
         for (i, f) in cells.iter_mut().enumerate() {
@@ -315,7 +311,7 @@ impl Footprint {
             };
         }
         grid.renormalise()?;
-        grid.set_volume(q);
+        grid.set_volume(volume);
         Ok(())
     }
 }

@@ -443,13 +443,15 @@ mod tests {
         assert_eq!(a.pending(), Some(&before), "a's grid is still in flight");
         assert_eq!(a.channel.common, prior, "the common estimate is as it was");
         // The same message again, with a grid a can fuse, is taken in its turn.
+        let replaced = a.channel.common.cells().as_ptr();
         let r = a.receive(answer.message, &mut node_a, Some(&prior), &mut scratch);
         assert_eq!(r, Ok(Receipt::Fused));
         assert_eq!(a.pending(), None);
-        // The next grid a keeps reuses the common estimate the answer replaced.
+        // The next grid a keeps is written into the common estimate the answer replaced.
         let out = a.outgoing(&node_a, 1.0, 2, true).unwrap_or_else(|| panic!("a sends"));
         a.sent(out, Some(&node_a), 2);
         assert_eq!(a.pending(), Some(&node_a));
+        assert_eq!(a.pending().map(|p| p.cells().as_ptr()), Some(replaced), "no new grid");
     }
 
     #[test]

@@ -35,6 +35,13 @@ fn sleep_until_ns(t_ns: u64) -> bool {
     clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts).is_ok()
 }
 
+/// Sleeps until `t_ns` in slices of a tenth of a second, so that a stop is seen within one.
+fn sleep_until_ns_or_stop(t_ns: u64, stop: &Stop) {
+    while monotonic_ns() < t_ns && !stop.requested() {
+        sleep_until_ns(t_ns.min(monotonic_ns() + 100_000_000));
+    }
+}
+
 /// A clock failed: its messages could not be read or sent.
 #[derive(Debug, thiserror::Error)]
 pub enum ClockError {
@@ -708,11 +715,7 @@ impl LockstepDriver {
     /// follower's last slot can be, before the stop. Told at once, the followers that ran early
     /// exited while the late ones still ran their last cycle (0.5–0.9 s cycles at 1000 nodes).
     fn wait_out_last_period(&self) {
-        let due = self.last_sent_ns.saturating_add(self.period_ns);
-        // In slices, so a stop is seen within a tenth of a second.
-        while monotonic_ns() < due && !self.stop.requested() {
-            sleep_until_ns(due.min(monotonic_ns() + 100_000_000));
-        }
+        sleep_until_ns_or_stop(self.last_sent_ns.saturating_add(self.period_ns), &self.stop);
     }
 
     /// Tells every follower to stop after the cycle it is on.
@@ -900,10 +903,7 @@ impl CycleClock for LockstepDriver {
             // instead of sprinting to catch up.
             let step = u64::try_from(pace.as_nanos()).unwrap_or(u64::MAX);
             let due = self.paced_from.map_or(0, |last| last.saturating_add(step));
-            // In slices, so a stop is seen within a tenth of a second.
-            while monotonic_ns() < due && !self.stop.requested() {
-                sleep_until_ns(due.min(monotonic_ns() + 100_000_000));
-            }
+            sleep_until_ns_or_stop(due, &self.stop);
             self.paced_from = Some(monotonic_ns());
         }
         if self.stop.requested() {
