@@ -4,13 +4,13 @@
 use std::hint::black_box;
 use std::path::Path;
 
-use asn_nodes::channel::Channel;
-use asn_nodes::detection::{DetectionModel, Footprint};
-use asn_nodes::filter_map::FilterMap;
-use asn_nodes::grid::{DensityGrid, hellinger};
-use asn_nodes::lookahead::LookaheadConfig;
-use asn_nodes::motion::{MotionModel, RandomWalk, TabulatedMotion};
-use asn_nodes::planner::{HeadingPlanner, PlatformModel};
+use asn_search::channel::Channel;
+use asn_search::detection::{DetectionModel, Footprint};
+use asn_search::filter_map::FilterMap;
+use asn_search::grid::{DensityGrid, hellinger};
+use asn_search::lookahead::LookaheadConfig;
+use asn_search::motion::{MotionModel, RandomWalk, TabulatedMotion};
+use asn_search::planner::{HeadingPlanner, PlatformModel};
 use asn_world::{OccupancyMap, Pose2};
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -91,7 +91,7 @@ fn core(c: &mut Criterion) {
     let acfr = asn_world::acfr::draw();
     bench_map(c, "acfr 0.1 m", &acfr, 0.1, Pose2::new(8.0, 7.0, 0.3));
     bench_map(c, "acfr 0.05 m", &acfr, 0.05, Pose2::new(8.0, 7.0, 0.3));
-    let depot = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/maps/depot.yaml");
+    let depot = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maps/depot.yaml");
     match OccupancyMap::load(&depot) {
         Ok(m) => bench_map(c, "depot 0.1 m", &m, 0.1, Pose2::new(15.0, 7.0, 0.0)),
         Err(e) => eprintln!("depot map not benchmarked: {e}"),
@@ -101,7 +101,7 @@ fn core(c: &mut Criterion) {
 /// One cycle's team-table work at a node with three neighbours in a 1000-robot team: merge three
 /// tables, then find the nearest teammates.
 fn team(c: &mut Criterion) {
-    use asn_nodes::team::{NEAREST, Team};
+    use asn_search::team::{NEAREST, Team};
     let n = 1000;
     let tables: Vec<Vec<asn_world::msg::TeamEntry>> = (1..=3)
         .map(|k| {

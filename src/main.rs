@@ -2,17 +2,10 @@
 //! process per robot and a monitor, all over iceoryx2 shared memory.
 
 mod bench;
-mod bench_all;
-mod bench_load;
-mod bench_sweep;
 mod eval;
-mod hosts;
-mod needs;
-mod overrides;
-mod report;
-mod roles;
-mod run;
-mod stress;
+mod launch;
+
+use launch::{roles, run, stress};
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -44,8 +37,8 @@ const OWN_CRATES: [&str; 8] = [
     "asn_ros2",
     "asn_runtime",
     "asn_world",
-    "asn_nodes",
-    "asn_node",
+    "asn_search",
+    "asn_onboard",
     "asn_sim",
     "asn_monitor",
 ];
@@ -106,7 +99,7 @@ enum Command {
     },
     /// The receiving process of `asn bench transport`.
     #[command(hide = true)]
-    BenchPeer(bench::PeerArgs),
+    BenchPeer(bench::transport::PeerArgs),
     /// One CPU-bound worker of `asn bench load`'s hog, where stress-ng is not to be had.
     #[command(hide = true)]
     BenchHog,
@@ -226,8 +219,8 @@ fn main() -> ExitCode {
         } => roles::driver(a),
         Command::Map { name, out, office } => write_map(&name, &out, &office),
         Command::Bench { what } => bench::run(what),
-        Command::BenchPeer(a) => bench::peer(a),
-        Command::BenchHog => bench_load::hog(),
+        Command::BenchPeer(a) => bench::transport::peer(a),
+        Command::BenchHog => bench::load::hog(),
     };
     match result {
         Ok(code) => ExitCode::from(code),

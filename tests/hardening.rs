@@ -255,7 +255,7 @@ fn out_of_range_numbers_are_refused_before_anything_starts() {
     png.extend(chunk(b"IEND", &[]));
     std::fs::write(&huge_png, &png).unwrap_or_else(|e| panic!("{e}"));
     let depot = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/maps/depot.yaml")
+        .join("configs/maps/depot.yaml")
         .to_string_lossy()
         .to_string();
     type Edit = Box<dyn Fn(String) -> String>;

@@ -1,7 +1,7 @@
 //! The leg detector on simulated scans: a person near a robot is seen; robots, walls and furniture
 //! are never taken for legs.
 
-use asn_nodes::legs::{LegDetector, LegDetectorConfig};
+use asn_search::legs::{LegDetector, LegDetectorConfig};
 use asn_sim::laser::{Circle, LaserSpec, scan};
 use asn_sim::person::{Motion, Person, body_fits};
 use asn_world::Pose2;

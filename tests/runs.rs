@@ -368,14 +368,7 @@ fn bad_scenarios_name_the_field() {
 
 #[test]
 fn the_depot_map_with_five_robots_runs_to_completion() {
-    let depot = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/maps/depot.yaml");
-    if !depot.exists() {
-        eprintln!(
-            "NOT RUN: {} is absent (a clone outside this repository's CI)",
-            depot.display()
-        );
-        return;
-    }
+    let depot = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maps/depot.yaml");
     let dir = out_dir("depot");
     run(
         &[

@@ -15,9 +15,9 @@ pub use monitor::{MonitorOptions, MonitorReport, run};
 #[derive(Debug, thiserror::Error)]
 pub enum MonitorError {
     #[error(transparent)]
-    Setup(#[from] asn_nodes::setup::SetupError),
+    Setup(#[from] asn_search::setup::SetupError),
     #[error(transparent)]
-    Motion(#[from] asn_nodes::motion::MotionError),
+    Motion(#[from] asn_search::motion::MotionError),
     #[error(transparent)]
     Start(#[from] asn_runtime::participant::StartError),
     #[error(transparent)]
@@ -31,7 +31,7 @@ pub enum MonitorError {
     #[error(transparent)]
     Output(#[from] asn_runtime::output::OutputError),
     #[error("centralized filter: {0}")]
-    Central(asn_nodes::grid::GridError),
+    Central(asn_search::grid::GridError),
     #[error("`monitor` is not among the run's participants")]
     NotAParticipant,
     #[error("a picture: {0}")]

@@ -3,19 +3,19 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use asn_nodes::detection::{DetectionModel, Footprint};
-use asn_nodes::filter_map::FilterMap;
-use asn_nodes::grid::{DensityGrid, check_cells, hellinger};
-use asn_nodes::motion::{MotionModel, MotionScratch, RandomWalk, TabulatedMotion};
-use asn_nodes::setup;
 use asn_runtime::clock::Membership;
 use asn_runtime::output::RowFile;
 use asn_runtime::participant::RunError;
 use asn_runtime::prelude::*;
+use asn_search::detection::{DetectionModel, Footprint};
+use asn_search::filter_map::FilterMap;
+use asn_search::grid::{DensityGrid, check_cells, hellinger};
+use asn_search::motion::{MotionModel, MotionScratch, RandomWalk, TabulatedMotion};
+use asn_search::setup::{self, SetupError};
+use asn_wire::topics;
 use asn_world::Pose2;
 use asn_world::msg::{GridHeader, ObservationMsg, ScanHeader};
 use asn_world::scenario::{ClockMode, Resolved};
-use asn_world::topics;
 use serde::{Deserialize, Serialize};
 
 use crate::MonitorError;
@@ -447,7 +447,7 @@ impl Monitor {
                 },
             )?;
             // The team's sensors (one picture per distinct model, the first robot's name on it).
-            let mut drawn: Vec<&asn_nodes::detection::DetectionModel> = Vec::new();
+            let mut drawn: Vec<&asn_search::detection::DetectionModel> = Vec::new();
             for (i, d) in self.det.iter().enumerate() {
                 if drawn.contains(&d) {
                     continue;
@@ -521,14 +521,16 @@ const REMOTE_WAIT: std::time::Duration = std::time::Duration::from_secs(60);
 /// end), and writes `monitor.json`.
 pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorError> {
     let remote = asn_runtime::transport::RemoteConfig {
-        placement: asn_world::hosts::placement(&o.scenario, asn_world::hosts::MONITOR),
+        placement: asn_wire::hosts::placement(&o.scenario, asn_wire::hosts::MONITOR),
         ..o.remote.clone()
     };
-    let mut p = Participant::start_with(domain, &o.run_prefix, asn_world::hosts::MONITOR, &remote)?;
+    let mut p = Participant::start_with(domain, &o.run_prefix, asn_wire::hosts::MONITOR, &remote)?;
     let r = o.scenario;
     let s = &r.s;
-    let (_, map) = setup::maps(s)?;
-    let prior = setup::prior(s, &map)?;
+    let occupancy = asn_world::OccupancyMap::load(&s.map).map_err(SetupError::from)?;
+    let map = setup::filter_map(s, &occupancy)?;
+    let image = asn_world::prior_image::of_scenario(s).map_err(SetupError::from)?;
+    let prior = setup::prior(s, &map, image.as_ref())?;
     let det = (0..s.robots.len())
         .map(|i| setup::detection_model(s, i))
         .collect::<Result<Vec<_>, _>>()?;

@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use asn_nodes::filter_map::FilterMap;
-use asn_nodes::grid::DensityGrid;
+use asn_search::filter_map::FilterMap;
+use asn_search::grid::DensityGrid;
 use plotters::prelude::*;
 
 use crate::MonitorError;
@@ -421,7 +421,7 @@ pub fn bands(
 
 /// The detection model's p(D) over range, straight ahead and at two bearings past the full cone
 /// (the paper's Fig. 3).
-pub fn detection_model(path: &Path, m: &asn_nodes::detection::DetectionModel) -> Result<(), MonitorError> {
+pub fn detection_model(path: &Path, m: &asn_search::detection::DetectionModel) -> Result<(), MonitorError> {
     let past = |k: f64| m.bearing_full_rad + k * (m.bearing_max_rad - m.bearing_full_rad);
     let bearings = [0.0, past(0.5), past(0.85)];
     let names: Vec<String> = bearings

@@ -8,8 +8,8 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use asn_nodes::filter_map::FilterMap;
-use asn_nodes::grid::DensityGrid;
+use asn_search::filter_map::FilterMap;
+use asn_search::grid::DensityGrid;
 use asn_world::msg::ObservationMsg;
 use asn_world::{GridGeometry, Pose2};
 use foxglove::bytes::Bytes;

@@ -10,10 +10,10 @@ use asn_runtime::clock::{WallClock, monotonic_ns};
 use asn_runtime::participant::{ParticipantReport, RunError, StartError};
 use asn_runtime::prelude::*;
 use asn_runtime::transport::{OpenError, PeerWatch};
+use asn_wire::topics;
 use asn_world::driver::{CmdVelType, DriverConfig, Ros2Driver};
 use asn_world::msg::{CmdMsg, PoseMsg, ScanHeader};
 use asn_world::scenario::Resolved;
-use asn_world::topics;
 use serde::{Deserialize, Serialize};
 
 use crate::dds::{DdsError, RosNode, types};

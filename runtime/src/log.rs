@@ -90,7 +90,10 @@ mod tests {
 
     #[test]
     fn the_default_filter_keeps_other_crates_at_warnings_until_trace() {
-        assert_eq!(default_filter(0, &["asn", "asn_node"]), "warn,asn=info,asn_node=info");
+        assert_eq!(
+            default_filter(0, &["asn", "asn_onboard"]),
+            "warn,asn=info,asn_onboard=info"
+        );
         assert_eq!(default_filter(-1, &["asn"]), "warn,asn=warn");
         assert_eq!(default_filter(1, &["asn"]), "warn,asn=debug");
         assert_eq!(default_filter(2, &["asn"]), "info,asn=trace");

@@ -11,10 +11,9 @@ use asn_runtime::output::{OutputError, RowFile};
 use asn_runtime::participant::{ParticipantReport, RunError, StartError};
 use asn_runtime::prelude::*;
 use asn_runtime::transport::{OpenError, RemoteConfig};
+use asn_wire::topics;
 use asn_world::msg::{CmdMsg, PoseMsg, ScanHeader};
-use asn_world::prior_image::{PriorImage, PriorImageError};
 use asn_world::scenario::{ClockMode, PriorKind, Resolved, Scenario};
-use asn_world::topics;
 use rand::Rng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
@@ -95,10 +94,8 @@ pub struct RejoinEntry {
 /// Draws a person start from the scenario's prior (rejection sampling over free space).
 pub fn prior_sampler(s: &Scenario) -> impl FnOnce(&mut StdRng, &asn_world::OccupancyMap) -> Option<[f64; 2]> + '_ {
     move |rng, map| {
-        let image = match (&s.prior.kind, &s.prior.image) {
-            (PriorKind::Image, Some(p)) => PriorImage::load(p).ok(),
-            _ => None,
-        };
+        // A prior image that does not load was refused when the run was checked.
+        let image = asn_world::prior_image::of_scenario(s).ok().flatten();
         for _ in 0..100_000 {
             let (x, y) = match s.prior.kind {
                 PriorKind::Gaussians if !s.prior.components.is_empty() => {
@@ -135,14 +132,6 @@ pub fn prior_sampler(s: &Scenario) -> impl FnOnce(&mut StdRng, &asn_world::Occup
             }
         }
         None
-    }
-}
-
-/// Checks a scenario's prior image loads (the sampler above skips one that does not).
-pub fn check_prior_image(s: &Scenario) -> Result<(), PriorImageError> {
-    match (&s.prior.kind, &s.prior.image) {
-        (PriorKind::Image, Some(p)) => PriorImage::load(p).map(|_| ()),
-        _ => Ok(()),
     }
 }
 
@@ -337,11 +326,11 @@ const REMOTE_WAIT: Duration = Duration::from_secs(60);
 /// Runs the simulator until its last cycle or a stop, and writes `sim.json` (also when it failed).
 pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
     let remote = RemoteConfig {
-        placement: asn_world::hosts::placement(&o.scenario, asn_world::hosts::SIM),
+        placement: asn_wire::hosts::placement(&o.scenario, asn_wire::hosts::SIM),
         ..o.remote.clone()
     };
-    let mut p = Participant::start_with(domain, &o.run_prefix, asn_world::hosts::SIM, &remote)?;
-    if asn_world::hosts::spans_hosts(&o.scenario) {
+    let mut p = Participant::start_with(domain, &o.run_prefix, asn_wire::hosts::SIM, &remote)?;
+    if asn_wire::hosts::spans_hosts(&o.scenario) {
         p.survey_host();
     }
     // Before the world is made, so the threads that cast its scans inherit the policy.

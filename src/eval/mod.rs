@@ -42,7 +42,7 @@ pub struct EvalArgs {
     #[arg(long, value_delimiter = ',')]
     pub times: Vec<f64>,
     /// The person's model in every run, in place of the scenarios' (none, random_walk, wanderer).
-    #[arg(long, value_parser = crate::overrides::PERSON_MODELS)]
+    #[arg(long, value_parser = crate::launch::overrides::PERSON_MODELS)]
     pub person: Option<String>,
 }
 
@@ -108,7 +108,7 @@ fn labels(scenarios: &[PathBuf]) -> Vec<String> {
 pub fn run(a: EvalArgs) -> Result<u8, Failure> {
     let seeds = parse_seeds(&a.seeds)?;
     // Every scenario is checked before anything runs: a typo must not cost an hour of runs.
-    let overrides = crate::overrides::Overrides {
+    let overrides = crate::launch::overrides::Overrides {
         robots: a.robots,
         duration_s: a.duration,
         person: a.person.clone(),
@@ -116,7 +116,7 @@ pub fn run(a: EvalArgs) -> Result<u8, Failure> {
     };
     let mut durations = Vec::new();
     for p in &a.scenarios {
-        let s = crate::run::resolve(p, &overrides)?;
+        let s = crate::launch::run::resolve(p, &overrides)?;
         if s.clock != asn_world::scenario::ClockMode::Lockstep {
             return Err(UserError(format!(
                 "{}: asn eval runs lockstep scenarios only (clock = \"lockstep\")",
@@ -146,6 +146,20 @@ pub fn run(a: EvalArgs) -> Result<u8, Failure> {
         }
     }
     std::fs::create_dir_all(a.out.join("logs")).map_err(|e| crate::fail(format!("{}: {e}", a.out.display())))?;
+    // A folder resumed must hold runs of this layout: mixing two would put unlike figures in a row.
+    for done in jobs.iter().map(|j| j.dir.join("summary.json")).filter(|p| p.exists()) {
+        let found = asn_report::schema_version_of(&done);
+        if found != Some(u64::from(asn_report::SCHEMA_VERSION)) {
+            return Err(UserError(format!(
+                "{}: cannot resume: {} was written by another asn (schema_version {}; this one writes {}); give a new --out",
+                a.out.display(),
+                done.display(),
+                found.map_or("absent".into(), |v| v.to_string()),
+                asn_report::SCHEMA_VERSION
+            ))
+            .into());
+        }
+    }
     let todo: Vec<&Job> = jobs.iter().filter(|j| !j.dir.join("summary.json").exists()).collect();
     outln!(
         "asn eval: {} scenario(s) x {} seed(s) = {} runs, {} already done; {} at once; writing to {}",

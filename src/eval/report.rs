@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
+use asn_report::Summary;
 use serde_json::Value;
 
 use super::Job;
@@ -13,13 +14,18 @@ use crate::Failure;
 /// One finished run: its summary, and P_k over time (the mean over its nodes).
 struct RunResult<'a> {
     job: &'a Job,
-    summary: Value,
+    summary: Summary,
     pk: Vec<(f64, f64)>,
 }
 
-fn read_run(job: &Job) -> Option<RunResult<'_>> {
-    let summary: Value = serde_json::from_str(&std::fs::read_to_string(job.dir.join("summary.json")).ok()?).ok()?;
-    let text = std::fs::read_to_string(job.dir.join("pk.csv")).unwrap_or_default();
+/// A run's results; None when it wrote no summary (it failed, and its log says why). A summary
+/// that is there but not one this asn reads stops the evaluation: a figure must not be guessed.
+fn read_run(job: &Job) -> Result<Option<RunResult<'_>>, Failure> {
+    let Some(summary) = asn_report::read::<Summary>(&job.dir.join("summary.json")).map_err(crate::input)? else {
+        return Ok(None);
+    };
+    let pk_csv = job.dir.join("pk.csv");
+    let text = std::fs::read_to_string(&pk_csv).map_err(|e| crate::fail(format!("{}: {e}", pk_csv.display())))?;
     let mut by_t: BTreeMap<u64, (f64, usize)> = BTreeMap::new();
     for line in text.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
@@ -36,7 +42,7 @@ fn read_run(job: &Job) -> Option<RunResult<'_>> {
         .into_iter()
         .map(|(t, (s, n))| (t as f64 / 1000.0, s / n as f64))
         .collect();
-    Some(RunResult { job, summary, pk })
+    Ok(Some(RunResult { job, summary, pk }))
 }
 
 /// Every leaf of a JSON value under a dotted name; arrays stay JSON text.
@@ -77,7 +83,7 @@ fn csv(runs: &[RunResult]) -> String {
         .iter()
         .map(|r| {
             let mut m = BTreeMap::new();
-            flatten("", &r.summary, &mut m);
+            flatten("", &serde_json::to_value(&r.summary).unwrap_or(Value::Null), &mut m);
             m
         })
         .collect();
@@ -101,9 +107,20 @@ fn csv(runs: &[RunResult]) -> String {
     text
 }
 
-fn f(v: &Value, key: &str) -> Option<f64> {
-    v.get(key).and_then(Value::as_f64)
+/// Whether a cell's runs all end alike: the same final P_k and the same detection, to the bit. Then
+/// the seeds did not vary what they should (robots' starts, the person), and no difference between
+/// cells can be told from noise.
+fn alike(runs: &[&RunResult]) -> bool {
+    runs.len() > 1
+        && runs.windows(2).all(|w| {
+            let (a, b) = (&w[0].summary, &w[1].summary);
+            a.pk_final.map(f64::to_bits) == b.pk_final.map(f64::to_bits)
+                && a.detection_time_s.map(f64::to_bits) == b.detection_time_s.map(f64::to_bits)
+        })
 }
+
+/// What eval.md and the terminal say of a cell whose runs do not differ.
+pub const ALIKE_WARNING: &str = "the runs of this cell do not differ";
 
 /// P_k at `t`: the last value at or before it.
 fn pk_at(pk: &[(f64, f64)], t: f64) -> Option<f64> {
@@ -126,7 +143,10 @@ pub fn write(
     durations: &[f64],
     times: &[f64],
 ) -> Result<(), Failure> {
-    let runs: Vec<RunResult> = jobs.iter().filter_map(read_run).collect();
+    let mut runs: Vec<RunResult> = Vec::new();
+    for job in jobs {
+        runs.extend(read_run(job)?);
+    }
     asn_runtime::output::write_atomic(&out.join("eval.csv"), csv(&runs).as_bytes())?;
     fn of<'a, 'b>(runs: &'a [RunResult<'b>], label: &'a str) -> impl Iterator<Item = &'a RunResult<'b>> {
         runs.iter().filter(move |r| r.job.label == label)
@@ -154,7 +174,7 @@ pub fn write(
     let mut curves = Vec::new();
     let mut kms = Vec::new();
     for (label, &horizon) in labels.iter().zip(durations) {
-        let pks: Vec<f64> = of(&runs, label).filter_map(|r| f(&r.summary, "pk_final")).collect();
+        let pks: Vec<f64> = of(&runs, label).filter_map(|r| r.summary.pk_final).collect();
         let (m, h) = stats::mean_ci(&pks);
         let lo = pks.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = pks.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -166,21 +186,13 @@ pub fn write(
             })
             .collect();
         let ttd: Vec<Option<f64>> = of(&runs, label)
-            .map(|r| {
-                let detected = r.summary.get("detected").and_then(Value::as_bool).unwrap_or(false);
-                detected.then(|| f(&r.summary, "detection_time_s")).flatten()
-            })
+            .map(|r| r.summary.detected.then_some(r.summary.detection_time_s).flatten())
             .collect();
         let km = KaplanMeier::new(&ttd, horizon);
         let coll: Vec<f64> = of(&runs, label)
             .filter_map(|r| {
-                let c = r.summary.get("collisions")?;
-                Some(
-                    ["robot_robot", "robot_wall", "robot_person"]
-                        .iter()
-                        .filter_map(|k| f(c, k))
-                        .sum(),
-                )
+                let c = r.summary.collisions.as_ref()?;
+                Some((c.robot_robot + c.robot_wall + c.robot_person) as f64)
             })
             .collect();
         let _ = writeln!(
@@ -201,6 +213,22 @@ pub fn write(
         curves.push(band(of(&runs, label).map(|r| r.pk.as_slice()).collect()));
         kms.push(km);
     }
+    let alike_cells: Vec<&String> = labels
+        .iter()
+        .filter(|l| alike(&of(&runs, l).collect::<Vec<_>>()))
+        .collect();
+    for label in &alike_cells {
+        let line = format!(
+            "`{label}`: {ALIKE_WARNING} (every seed gave the same final P_k and detection): the seeds \
+             varied nothing that matters; `--robots N` places the robots from the seed, and a person \
+             with no fixed start starts where the seed draws it"
+        );
+        asn_runtime::errln!("warning: {}", line.replace('`', ""));
+        let _ = writeln!(
+            md,
+            "\n**Warning**: {line}. No difference to this cell is called larger than its noise."
+        );
+    }
     if let Some(base) = labels.first()
         && labels.len() > 1
     {
@@ -216,7 +244,7 @@ pub fn write(
         let _ = writeln!(md, "|---|---|---|---|---|");
         let by_seed = |label: &str| -> BTreeMap<u64, f64> {
             of(&runs, label)
-                .filter_map(|r| Some((r.job.seed, f(&r.summary, "pk_final")?)))
+                .filter_map(|r| Some((r.job.seed, r.summary.pk_final?)))
                 .collect()
         };
         let a = by_seed(base);
@@ -224,7 +252,13 @@ pub fn write(
             let b = by_seed(label);
             let (xs, ys): (Vec<f64>, Vec<f64>) = a.iter().filter_map(|(s, x)| Some((*x, *b.get(s)?))).unzip();
             let (d, lo, hi) = stats::paired_bootstrap(&xs, &ys);
-            let verdict = if lo > 0.0 || hi < 0.0 { "yes" } else { "no" };
+            let verdict = if alike_cells.contains(&base) || alike_cells.contains(&label) {
+                "not told: a cell's runs do not differ"
+            } else if lo > 0.0 || hi < 0.0 {
+                "yes"
+            } else {
+                "no"
+            };
             let _ = writeln!(
                 md,
                 "| {label} | {} | {} | [{}, {}] | {verdict} |",

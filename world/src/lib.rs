@@ -6,7 +6,6 @@ pub mod drawing;
 pub mod driver;
 pub mod failures;
 pub mod files;
-pub mod hosts;
 pub mod map;
 pub mod msg;
 pub mod network;
@@ -16,7 +15,6 @@ pub mod prior_image;
 pub mod raycast;
 pub mod scenario;
 pub mod splitmix;
-pub mod topics;
 pub mod tree;
 
 pub use map::{Cell, MapError, OccupancyMap};

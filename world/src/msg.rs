@@ -1,7 +1,8 @@
 //! Message layouts that travel through iceoryx2 shared memory: `#[repr(C)]`, fixed size, no pointers.
 //! Grids and scans are `[f32]` slices whose header is one of these.
 
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Header of a density grid (`[f32]` cells, row-major, row 0 at the bottom).
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]

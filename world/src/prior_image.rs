@@ -54,3 +54,12 @@ impl PriorImage {
         self.pixels.get_pixel(px, py).0[0]
     }
 }
+
+/// The scenario's prior image, when its prior is one (`[prior] kind = "image"` with `image`):
+/// read once by whoever starts a participant, and handed to what builds the prior.
+pub fn of_scenario(s: &crate::scenario::Scenario) -> Result<Option<PriorImage>, PriorImageError> {
+    match (&s.prior.kind, &s.prior.image) {
+        (crate::scenario::PriorKind::Image, Some(p)) => PriorImage::load(p).map(Some),
+        _ => Ok(None),
+    }
+}

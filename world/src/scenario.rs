@@ -219,7 +219,7 @@ fn one_step() -> usize {
     1
 }
 
-/// The longest tour `mode = "regions"` plans (`asn_nodes::regions::MAX_TOUR`).
+/// The longest tour `mode = "regions"` plans (`asn_search::regions::MAX_TOUR`).
 pub const MAX_TOUR_REGIONS: usize = 3;
 
 fn one_region() -> usize {

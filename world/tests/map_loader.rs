@@ -51,14 +51,7 @@ fn small_map_rows_thresholds_and_ascii_pgm() {
 
 #[test]
 fn depot_map_loads_with_ros_meaning() {
-    let yaml = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps/depot.yaml");
-    if !yaml.exists() {
-        eprintln!(
-            "NOT RUN: {} is absent (a clone outside this repository's CI); the depot map test did not run",
-            yaml.display()
-        );
-        return;
-    }
+    let yaml = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/maps/depot.yaml");
     let m = OccupancyMap::load(&yaml).unwrap_or_else(|e| panic!("{e}"));
     // Count from the raw bytes with Nav2's rule (inclusive, in float), independently of the loader.
     let bytes = std::fs::read(yaml.with_file_name("depot.pgm")).unwrap_or_else(|e| panic!("{e}"));

@@ -271,17 +271,10 @@ fn the_depot_and_the_checked_in_maps_keep_their_cells() {
     let cases = [
         ("../configs/maps/acfr.yaml", (320, 280, 75578, 14022, 0)),
         ("../configs/maps/office-60x40.yaml", (600, 400, 224894, 15106, 0)),
-        ("../../shared/maps/depot.yaml", (604, 307, 179481, 5947, 0)),
+        ("../configs/maps/depot.yaml", (604, 307, 179481, 5947, 0)),
     ];
     for (path, counts) in cases {
         let yaml = root.join(path);
-        if !yaml.exists() && path.contains("shared") {
-            eprintln!(
-                "NOT RUN: {} is absent (a clone outside this repository's CI)",
-                yaml.display()
-            );
-            continue;
-        }
         let (m, warnings) = OccupancyMap::load_with_warnings(&yaml).unwrap_or_else(|e| panic!("{e}"));
         let got = (
             m.width,

@@ -1,0 +1,261 @@
+//! The child processes of a run, as thin commands: simulator, node and monitor. Each is a library's
+//! participant (`asn-sim`, `asn-onboard`, `asn-monitor`); this only parses its flags.
+
+use std::path::{Path, PathBuf};
+
+use asn_runtime::Domain;
+use asn_world::scenario::{Resolved, Scenario};
+use clap::Args;
+
+use crate::Failure;
+
+#[derive(Args, Clone)]
+pub struct RoleArgs {
+    /// The scenario as run (the run folder's config.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Service-name prefix shared by the processes of one run.
+    #[arg(long)]
+    pub run: String,
+    /// The run folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Lockstep followers in participant order (default: every robot, then `monitor`).
+    #[arg(long, value_delimiter = ',')]
+    pub participants: Option<Vec<String>>,
+    /// Zenoh endpoint to listen on for the topics that leave this host, e.g. tcp/192.168.1.10:7447.
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint of a participant to connect to (repeat for each), e.g. tcp/192.168.1.11:7447.
+    #[arg(long)]
+    pub connect: Vec<String>,
+}
+
+impl RoleArgs {
+    /// The Zenoh endpoints given; the placement is filled from the scenario by the participant.
+    fn remote(&self) -> asn_runtime::transport::RemoteConfig {
+        asn_runtime::transport::RemoteConfig {
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            ..Default::default()
+        }
+    }
+}
+
+/// Real-time settings of the node processes.
+#[derive(Args, Clone, Default)]
+pub struct RtArgs {
+    /// Run the cycle thread under SCHED_FIFO at this priority (1–99).
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub fifo_priority: Option<i32>,
+    /// Pin each node to one CPU (node i on CPU i mod the CPU count).
+    #[arg(long)]
+    pub pin: bool,
+    /// Lock the node's memory (mlockall), after checking the memlock limit.
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// A real-time setting that cannot be applied is an error instead of a warning.
+    #[arg(long)]
+    pub rt: bool,
+    /// The CPU to pin to (set by `asn run --pin`).
+    #[arg(long, hide = true)]
+    pub cpu: Option<usize>,
+}
+
+impl RtArgs {
+    pub fn to_args(&self, cpu: usize) -> Vec<String> {
+        let mut v = Vec::new();
+        if let Some(p) = self.fifo_priority {
+            v.extend(["--fifo-priority".to_string(), p.to_string()]);
+        }
+        if self.pin {
+            v.extend(["--cpu".to_string(), cpu.to_string()]);
+        }
+        if self.lock_memory {
+            v.push("--lock-memory".into());
+        }
+        if self.rt {
+            v.push("--rt".into());
+        }
+        v
+    }
+
+    pub fn settings(&self) -> asn_runtime::rt::RtSettings {
+        asn_runtime::rt::RtSettings {
+            fifo_priority: self.fifo_priority,
+            cpu: self.cpu,
+            lock_memory: self.lock_memory,
+            required: self.rt,
+        }
+    }
+}
+
+#[derive(Args, Clone)]
+pub struct NodeArgs {
+    #[command(flatten)]
+    pub rt: RtArgs,
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// The robot this node runs on.
+    #[arg(long)]
+    pub name: String,
+    /// Publish observations and estimates for the monitor.
+    #[arg(long)]
+    pub monitor: bool,
+    /// Real time only: run each cycle this many nanoseconds after its tick.
+    #[arg(long, default_value_t = 0)]
+    pub phase_ns: u64,
+}
+
+pub fn participants(s: &Scenario, given: &Option<Vec<String>>) -> Vec<String> {
+    given.clone().unwrap_or_else(|| {
+        s.robots
+            .iter()
+            .map(|r| r.name.clone())
+            .chain(["monitor".to_string()])
+            .collect()
+    })
+}
+
+/// Writes a report whole (a temporary file, then a rename): a reader never sees half a file.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Failure> {
+    let text = serde_json::to_string_pretty(value)?;
+    asn_runtime::output::write_atomic(path, text.as_bytes())?;
+    Ok(())
+}
+
+/// The scenario a child was given: the launcher checked it, so a failure here is the run's.
+fn scenario(a: &RoleArgs) -> Result<Resolved, Failure> {
+    Ok(Resolved::load(&a.config)?)
+}
+
+/// A child stopped by a signal says so (130, 143): its launcher, or whoever sent it, sees that it
+/// did not finish the run, even though it wrote its report.
+fn finished() -> Result<u8, Failure> {
+    Ok(asn_runtime::signals::stop_exit_code().unwrap_or(0) as u8)
+}
+
+/// `asn sim`: the role's flags and the real-time settings of its cycle (the clock of the run).
+#[derive(Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    #[command(flatten)]
+    pub rt: RtArgs,
+    #[command(flatten)]
+    pub ros2: Ros2SimArgs,
+}
+
+/// The simulated robots as ROS 2 robots.
+#[derive(Args, Clone, Default)]
+pub struct Ros2SimArgs {
+    /// Also publish every simulated robot's scan (/<robot>/scan) and pose (/<robot>/amcl_pose) over
+    /// ROS 2, and let a Twist on /<robot>/cmd_vel drive it while fresh.
+    #[arg(long)]
+    pub ros2: bool,
+    /// The DDS domain (ROS_DOMAIN_ID) of --ros2.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=asn_world::driver::MAX_DOMAIN_ID as i64))]
+    pub ros2_domain: u16,
+}
+
+impl Ros2SimArgs {
+    pub fn to_args(&self) -> Vec<String> {
+        if self.ros2 {
+            vec!["--ros2".into(), "--ros2-domain".into(), self.ros2_domain.to_string()]
+        } else {
+            Vec::new()
+        }
+    }
+}
+
+/// `asn driver ros2`: the driver of one real robot.
+#[derive(Args)]
+pub struct DriverArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// The robot it drives (its `[[robots]]` entry has `driver = { kind = "ros2", … }`).
+    #[arg(long)]
+    pub name: String,
+}
+
+pub fn driver(a: DriverArgs) -> Result<u8, Failure> {
+    let o = asn_ros2::driver::DriverOptions {
+        scenario: scenario(&a.role)?,
+        run_prefix: a.role.run,
+        robot: a.name,
+        out: a.role.out,
+    };
+    asn_ros2::driver::run(o, &Domain::current()?)?;
+    finished()
+}
+
+pub fn sim(s: SimArgs) -> Result<u8, Failure> {
+    let rt = s.rt.settings();
+    let a = s.role.clone();
+    let scenario = scenario(&a)?;
+    let participants = participants(&scenario.s, &a.participants);
+    let remote = a.remote();
+    let mirror: Option<Box<dyn asn_sim::process::Mirror>> = if s.ros2.ros2 {
+        let sc = &scenario.s;
+        let names: Vec<String> = asn_sim::world::simulated(sc)
+            .map(|i| sc.robots[i].name.clone())
+            .collect();
+        let bridge = asn_ros2::sim_bridge::SimBridge::new(s.ros2.ros2_domain, &names, &sc.laser, sc.period_s)?;
+        Some(Box::new(bridge))
+    } else {
+        None
+    };
+    let o = asn_sim::process::SimOptions {
+        scenario,
+        run_prefix: a.run,
+        participants,
+        remote,
+        out: a.out,
+        rt,
+        mirror,
+    };
+    asn_sim::process::run(o, &Domain::current()?)?;
+    finished()
+}
+
+pub fn node(a: NodeArgs) -> Result<u8, Failure> {
+    let scenario = scenario(&a.role)?;
+    let participants = participants(&scenario.s, &a.role.participants);
+    let o = asn_onboard::NodeOptions {
+        scenario: std::rc::Rc::new(scenario),
+        run_prefix: a.role.run.clone(),
+        name: a.name.clone(),
+        participants,
+        monitor: a.monitor,
+        phase_ns: a.phase_ns,
+        rt: a.rt.settings(),
+        out: a.role.out.clone(),
+        remote: a.role.remote(),
+    };
+    match asn_onboard::run(o, &Domain::current()?) {
+        // Not a failure of the run: the crash it follows was its failure.
+        Err(e @ asn_onboard::NodeError::LostState) => {
+            tracing::error!("{e}");
+            Ok(3)
+        }
+        r => {
+            r?;
+            finished()
+        }
+    }
+}
+
+pub fn monitor(a: RoleArgs) -> Result<u8, Failure> {
+    let scenario = scenario(&a)?;
+    let participants = participants(&scenario.s, &a.participants);
+    let remote = a.remote();
+    let o = asn_monitor::MonitorOptions {
+        scenario,
+        run_prefix: a.run,
+        participants,
+        remote,
+        out: a.out,
+    };
+    asn_monitor::run(o, &Domain::current()?)?;
+    finished()
+}

@@ -1,0 +1,125 @@
+//! Where a run's participants run, and so which of their topics cross hosts (over Zenoh) and which
+//! stay in one host's shared memory (iceoryx2). Every participant works this out from the same
+//! scenario, so both ends of a topic agree on what carries it.
+
+use asn_runtime::clock::Control;
+use asn_runtime::transport::Placement;
+
+use crate::topics;
+use asn_world::scenario::{Hosts, Resolved};
+
+/// The simulator's participant name (it plays the robots, and drives lockstep).
+pub const SIM: &str = "sim";
+/// The monitor's participant name.
+pub const MONITOR: &str = "monitor";
+
+/// The host of a participant: 0 for the simulator and the monitor; with `Hosts::PerRobot`, robot i
+/// on host i + 1.
+pub fn host_of(r: &Resolved, participant: &str) -> usize {
+    match (r.s.network.hosts, r.net.robot_index(participant)) {
+        (Hosts::PerRobot, Some(i)) => i + 1,
+        _ => 0,
+    }
+}
+
+/// Whether any participant runs on another host than the simulator.
+pub fn spans_hosts(r: &Resolved) -> bool {
+    r.s.network.hosts == Hosts::PerRobot && !r.s.robots.is_empty()
+}
+
+/// The names of the topics and events of `participant` that go over Zenoh.
+pub fn remote_names(r: &Resolved, participant: &str) -> Vec<String> {
+    let s = &r.s;
+    let mut names = Vec::new();
+    if spans_hosts(r) {
+        let c = Control::new(1);
+        for n in [
+            c.tick.name(),
+            c.tick_event.name(),
+            c.done_event.name(),
+            c.members.name(),
+        ] {
+            names.push(n.to_string());
+        }
+    }
+    let robot_services = |names: &mut Vec<String>, robot: &str| {
+        names.push(topics::scan(robot, 1).name().to_string());
+        names.push(topics::pose(robot).name().to_string());
+        names.push(topics::cmd(robot).name().to_string());
+        names.push(topics::observation(robot).name().to_string());
+        names.push(topics::estimate(robot, 1).name().to_string());
+    };
+    match r.net.robot_index(participant) {
+        Some(i) => {
+            let me = &s.robots[i].name;
+            if host_of(r, me) != 0 {
+                robot_services(&mut names, me);
+            }
+            if s.network.links_remote() {
+                for &j in r.net.neighbours(i) {
+                    let peer = &s.robots[j].name;
+                    for (a, b) in [(me, peer), (peer, me)] {
+                        names.push(topics::link(a, b, 1).name().to_string());
+                        names.push(topics::team(a, b, 1).name().to_string());
+                    }
+                }
+            }
+        }
+        None => {
+            for robot in s.robots.iter().map(|x| &x.name) {
+                if host_of(r, robot) != host_of(r, participant) {
+                    robot_services(&mut names, robot);
+                }
+            }
+        }
+    }
+    names
+}
+
+/// The placement of `participant`'s topics.
+pub fn placement(r: &Resolved, participant: &str) -> Placement {
+    let p = Placement::remote(remote_names(r, participant));
+    // A tree re-formed after a robot died links robots that were not neighbours before.
+    match (r.s.network.links_remote(), r.net.robot_index(participant)) {
+        (true, Some(_)) => p.with_prefix("link/").with_prefix("team/"),
+        _ => p,
+    }
+}
+
+/// The participants `participant` exchanges anything with over Zenoh: the other robots (when links
+/// go over Zenoh), and across hosts the simulator and the monitor.
+pub fn remote_peers(r: &Resolved, participant: &str, monitor: bool) -> Vec<String> {
+    let s = &r.s;
+    let mut peers = Vec::new();
+    let spans = spans_hosts(r);
+    match r.net.robot_index(participant) {
+        Some(i) => {
+            if spans {
+                peers.push(SIM.to_string());
+                if monitor {
+                    peers.push(MONITOR.to_string());
+                }
+            }
+            // Every other robot, as on a radio all are in range of: a tree re-formed after a
+            // robot died links robots that were not neighbours before.
+            if s.network.links_remote() {
+                peers.extend(
+                    s.robots
+                        .iter()
+                        .enumerate()
+                        .filter(|&(j, _)| j != i)
+                        .map(|(_, x)| x.name.clone()),
+                );
+            }
+        }
+        None if spans => {
+            peers.extend(s.robots.iter().map(|x| x.name.clone()));
+            let other = if participant == SIM { MONITOR } else { SIM };
+            if monitor {
+                peers.push(other.to_string());
+            }
+        }
+        None => {}
+    }
+    peers
+}
