@@ -18,7 +18,7 @@ use clap::{Parser, Subcommand};
     name = "asn",
     version,
     about = "Decentralized coordinated search over iceoryx2 shared memory",
-    after_help = "Plumbing, started by `asn run` and usable by hand: `asn sim`, `asn node`, `asn monitor` (each has --help)."
+    after_help = "Every field of a scenario, its range and its default: configs/README.md.\nPlumbing, started by `asn run` and usable by hand: `asn sim`, `asn node`, `asn monitor` (each has --help)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -72,10 +72,17 @@ pub fn quiet() -> bool {
 #[derive(Subcommand)]
 enum Command {
     /// Run a search scenario: simulator, one node process per robot, a monitor.
+    #[command(after_help = SCENARIO_HELP)]
     Run(run::RunArgs),
+    /// Check a scenario, with the flags of `asn run`, without running it: the same errors and exit
+    /// code as `asn run`, and nothing started or written.
+    #[command(after_help = SCENARIO_HELP)]
+    Check(run::RunArgs),
     /// Stress test: N node processes at a fixed rate on the wall clock; writes stress.json.
+    #[command(after_help = SCENARIO_HELP)]
     Stress(stress::StressArgs),
     /// Compare planners: scenarios x seeds in parallel, resumable; writes eval.md, eval.csv, pictures.
+    #[command(after_help = SCENARIO_HELP)]
     Eval(eval::EvalArgs),
     /// The simulator alone, for nodes started by hand (`asn node`) on another terminal.
     #[command(hide = true)]
@@ -109,8 +116,11 @@ enum Command {
         /// Which map: `acfr` or `office`.
         name: String,
         /// The map's YAML; its PGM is written beside it.
-        #[arg(long, default_value = "configs/maps/acfr.yaml", value_name = "FILE.yaml")]
+        #[arg(long, value_name = "FILE.yaml")]
         out: PathBuf,
+        /// Replace the YAML and PGM if they are there (never without it).
+        #[arg(long)]
+        force: bool,
         #[command(flatten)]
         office: OfficeArgs,
     },
@@ -121,6 +131,9 @@ enum DriverCommand {
     /// A ROS 2 robot: LaserScan and PoseWithCovarianceStamped in, Twist or TwistStamped out (DDS).
     Ros2(roles::DriverArgs),
 }
+
+/// Where every command that takes a scenario sends its reader.
+const SCENARIO_HELP: &str = "SCENARIO is a TOML file; every field, its range and its default: configs/README.md.";
 
 /// The size of a generated office floor (`asn map office`).
 #[derive(clap::Args)]
@@ -209,6 +222,7 @@ fn main() -> ExitCode {
     asn_runtime::log::init_with(verbosity, (!child).then_some("asn"), &OWN_CRATES, &QUIETER);
     let result = match cli.command {
         Command::Run(a) => run::run(a),
+        Command::Check(a) => run::check(a),
         Command::Stress(a) => stress::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Sim(a) => roles::sim(a),
@@ -217,7 +231,12 @@ fn main() -> ExitCode {
         Command::Driver {
             what: DriverCommand::Ros2(a),
         } => roles::driver(a),
-        Command::Map { name, out, office } => write_map(&name, &out, &office),
+        Command::Map {
+            name,
+            out,
+            force,
+            office,
+        } => write_map(&name, &out, force, &office),
         Command::Bench { what } => bench::run(what),
         Command::BenchPeer(a) => bench::transport::peer(a),
         Command::BenchHog => bench::load::hog(),
@@ -231,7 +250,19 @@ fn main() -> ExitCode {
     }
 }
 
-fn write_map(name: &str, out: &std::path::Path, o: &OfficeArgs) -> Result<u8, Failure> {
+fn write_map(name: &str, out: &std::path::Path, force: bool, o: &OfficeArgs) -> Result<u8, Failure> {
+    if out.extension().is_none_or(|e| e != "yaml") {
+        return Err(UserError(format!("--out {}: expected a file name ending in .yaml", out.display())).into());
+    }
+    let pgm = out.with_extension("pgm");
+    if !force && let Some(there) = [out, pgm.as_path()].into_iter().find(|p| p.exists()) {
+        return Err(UserError(format!(
+            "--out {}: {} is already there; choose another --out, or add --force to replace it",
+            out.display(),
+            there.display()
+        ))
+        .into());
+    }
     let map = match name {
         "acfr" => asn_world::acfr::draw(),
         "office" => asn_world::office::generate(&asn_world::office::OfficeSpec {

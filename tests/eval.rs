@@ -80,12 +80,9 @@ fn two_planners_over_three_seeds_give_a_row_per_run_a_table_and_pictures() {
     );
     // Each row is its run's summary.
     for (label, seed, p) in &rows {
-        let s: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.join(format!("runs/{label}/seed-{seed}/summary.json"))).unwrap_or_default(),
-        )
-        .unwrap_or_default();
-        assert_eq!(s["pk_final"].as_f64(), Some(*p), "{label} {seed}");
-        assert_eq!(s["seed"].as_u64(), Some(*seed));
+        let s = common::summary(&dir.join(format!("runs/{label}/seed-{seed}")));
+        assert_eq!(s.pk_final, Some(*p), "{label} {seed}");
+        assert_eq!(s.seed, *seed);
     }
 
     let md = std::fs::read_to_string(dir.join("eval.md")).unwrap_or_default();
@@ -102,6 +99,8 @@ fn two_planners_over_three_seeds_give_a_row_per_run_a_table_and_pictures() {
     }
     assert!(md.contains("P_k at 10 s") && md.contains("P_k at 30 s"), "{md}");
     assert!(md.contains("Kaplan–Meier") && md.contains("bootstrap"), "{md}");
+    // Placed from the seed, the runs differ: no warning.
+    assert!(!md.contains("do not differ"), "{md}");
     let paired_table = md.split("difference in final P_k").nth(1).unwrap_or_default();
     let paired = paired_table
         .lines()
@@ -125,6 +124,61 @@ fn two_planners_over_three_seeds_give_a_row_per_run_a_table_and_pictures() {
     );
     assert!(!text.contains("[eval] 1/"), "{text}");
     assert_eq!(std::fs::read_to_string(dir.join("eval.csv")).unwrap_or_default(), csv);
+
+    // A run written by another layout of the reports is not mixed in: the resume is refused.
+    let one = dir.join("runs/acfr/seed-2/summary.json");
+    let text = std::fs::read_to_string(&one).unwrap_or_default();
+    let older = text.replacen(
+        &format!("\"schema_version\": {}", asn_report::SCHEMA_VERSION),
+        "\"schema_version\": 0",
+        1,
+    );
+    assert_ne!(older, text, "no schema_version in {}", one.display());
+    std::fs::write(&one, older).unwrap_or_else(|e| panic!("{e}"));
+    let refused = eval(&dir);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("schema_version 0") && err.contains("seed-2"), "{err}");
+    assert_no_children_left(&dir);
+}
+
+#[test]
+fn a_cell_whose_runs_do_not_differ_is_said_so_and_no_difference_is_called_significant() {
+    // No --robots and the paper's fixed person: the seed changes nothing that shows in P_k.
+    let dir = out_dir("eval-alike");
+    let out = asn()
+        .arg("eval")
+        .args([
+            "configs/acfr.toml",
+            "configs/acfr-one-step.toml",
+            "--seeds",
+            "1-3",
+            "--duration",
+            "8",
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{err}");
+    let md = std::fs::read_to_string(dir.join("eval.md")).unwrap_or_default();
+    let pks = |label: &str| -> Vec<Option<f64>> {
+        (1..=3)
+            .map(|seed| common::summary(&dir.join(format!("runs/{label}/seed-{seed}"))).pk_final)
+            .collect()
+    };
+    let (a, b) = (pks("acfr"), pks("acfr-one-step"));
+    assert!(
+        a.windows(2).all(|w| w[0] == w[1]) && b.windows(2).all(|w| w[0] == w[1]),
+        "{a:?} {b:?}"
+    );
+    assert!(err.contains("the runs of this cell do not differ"), "{err}");
+    assert!(md.contains("the runs of this cell do not differ"), "{md}");
+    let paired = md.split("difference in final P_k").nth(1).unwrap_or_default();
+    assert!(!paired.contains("| yes |"), "{md}");
+    assert!(paired.contains("not told"), "{md}");
     assert_no_children_left(&dir);
 }
 

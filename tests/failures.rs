@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 mod common;
-use common::{asn, assert_no_children_left, out_dir, run, signal, summary, wait_for_roles, wait_or_kill};
+use common::{as_json, asn, assert_no_children_left, out_dir, run, signal, summary, wait_for_roles, wait_or_kill};
 
 /// As in `tests/links.rs`: how far a node's P_k may rise above the centralized filter's.
 const EPSILON: f64 = 0.003;
@@ -44,13 +44,6 @@ fn spread(v: &BTreeMap<String, f64>) -> f64 {
     hi - lo
 }
 
-fn per_node(s: &serde_json::Value) -> BTreeMap<String, f64> {
-    s["pk_final_per_node"]
-        .as_object()
-        .map(|m| m.iter().filter_map(|(k, v)| Some((k.clone(), v.as_f64()?))).collect())
-        .unwrap_or_default()
-}
-
 #[test]
 fn a_hub_lost_for_good_leaves_a_team_that_re_forms_and_never_counts_twice() {
     let dir = out_dir("hub-lost");
@@ -60,16 +53,16 @@ fn a_hub_lost_for_good_leaves_a_team_that_re_forms_and_never_counts_twice() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("hornet crashed as the scenario asked"), "{text}");
     let s = summary(&dir);
-    let f = &s["faults"];
-    assert_eq!(f["died_s"]["hornet"].as_f64(), Some(29.0), "{f}");
-    assert_eq!(f["tree_changes"].as_u64(), Some(1), "{f}");
-    assert!(f["conservative_fusions"].as_u64().unwrap_or(0) >= 1, "{f}");
-    assert_eq!(s["missing_reports"], serde_json::json!(["hornet"]));
-    let survivors = per_node(&s);
+    let f = &s.faults;
+    assert_eq!(f.died_s.get("hornet").copied(), Some(29.0), "{f:?}");
+    assert_eq!(f.tree_changes, 1, "{f:?}");
+    assert!(f.conservative_fusions >= 1, "{f:?}");
+    assert_eq!(s.missing_reports, ["hornet"]);
+    let survivors = s.pk_final_per_node.clone();
     assert_eq!(survivors.keys().collect::<Vec<_>>(), ["dragonfly", "mozzy"]);
     // Every survivor at every cycle stays at or below the centralized filter of all observations
     // (the dead hub's included), up to ε.
-    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    let over = s.node_over_central_max.unwrap_or(f64::INFINITY);
     assert!(over <= EPSILON, "a survivor rose {over} above the centralized filter");
     // The tree re-forms 5 s after the death; within 10 cycles of it the survivors agree within 0.02,
     // and at the end within 0.01.
@@ -81,23 +74,20 @@ fn a_hub_lost_for_good_leaves_a_team_that_re_forms_and_never_counts_twice() {
         "no agreement within 10 cycles of the re-formed tree: {:?}",
         pk.range(reform..reform + 11).collect::<Vec<_>>()
     );
-    assert!(s["pk_spread"].as_f64().unwrap_or(1.0) < 0.01, "{}", s["pk_spread"]);
+    assert!(s.pk_spread < 0.01, "{}", s.pk_spread);
 
     // The same run, never re-formed (a grace period longer than the run): the survivors stay cut
     // off from each other, and search far worse.
     let alone_dir = out_dir("hub-lost-alone");
     let alone = hub_lost(&alone_dir, "grace_s = 3600");
     run(&[&alone.to_string_lossy()], &alone_dir);
-    let (with, without) = (
-        s["pk_final"].as_f64().unwrap_or(0.0),
-        summary(&alone_dir)["pk_final"].as_f64().unwrap_or(1.0),
-    );
+    let (with, without) = (s.pk_final.unwrap_or(0.0), summary(&alone_dir).pk_final.unwrap_or(1.0));
     assert!(with > without + 0.2, "re-formed {with} against cut off {without}");
 
     // Deterministic: the same seed, the same figures.
     let again_dir = out_dir("hub-lost-again");
     run(&[&scenario], &again_dir);
-    assert_eq!(per_node(&summary(&again_dir)), survivors);
+    assert_eq!(summary(&again_dir).pk_final_per_node, survivors);
     for d in [&dir, &alone_dir, &again_dir] {
         assert_no_children_left(d);
     }
@@ -116,9 +106,9 @@ fn a_hub_lost_across_hosts_gives_the_shared_memory_results() {
     let far = out_dir("hub-lost-far");
     run(&[&base[..], remote].concat(), &far);
     let (a, b) = (summary(&dir), summary(&far));
-    assert_eq!(per_node(&a), per_node(&b), "{remote:?}");
-    assert_eq!(a["faults"], b["faults"]);
-    assert_eq!(b["links"]["frames_late"].as_u64(), Some(0));
+    assert_eq!(a.pk_final_per_node, b.pk_final_per_node, "{remote:?}");
+    assert_eq!(as_json(&a.faults), as_json(&b.faults));
+    assert_eq!(b.links.frames_late, 0);
     for d in [&dir, &far] {
         assert_no_children_left(d);
     }
@@ -162,16 +152,12 @@ fn a_hung_node_is_passed_over_with_a_lockstep_timeout_and_rejoins() {
     assert_eq!(status.code(), Some(0));
     let s = summary(&dir);
     // The team went on without it for a while (0.5 s a cycle), then it caught up and rejoined.
-    let passed = s["faults"]["passed_over"].as_u64().unwrap_or(0);
+    let passed = s.faults.passed_over;
     assert!(passed >= 5, "passed over {passed} node-cycles");
-    assert!(
-        s["deadline_misses"].as_u64().unwrap_or(0) >= 5,
-        "{}",
-        s["deadline_misses"]
-    );
-    assert_eq!(per_node(&s).len(), 3);
-    assert!(s["pk_spread"].as_f64().unwrap_or(1.0) < 0.01, "{}", s["pk_spread"]);
-    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert!(s.deadline_misses >= 5, "{}", s.deadline_misses);
+    assert_eq!(s.pk_final_per_node.len(), 3);
+    assert!(s.pk_spread < 0.01, "{}", s.pk_spread);
+    let over = s.node_over_central_max.unwrap_or(f64::INFINITY);
     assert!(over <= EPSILON, "a node rose {over} above the centralized filter");
     assert_no_children_left(&dir);
 }
@@ -196,32 +182,30 @@ fn a_crashed_hub_restarts_from_its_checkpoint_and_rejoins_without_counting_twice
         "{text}"
     );
     let s = summary(&dir);
-    let f = &s["faults"];
-    assert_eq!(f["restarts"]["hornet"].as_u64(), Some(1), "{f}");
+    let f = &s.faults;
+    assert_eq!(f.restarts.get("hornet").copied(), Some(1), "{f:?}");
     // Killed at the start of cycle 29, back for cycle 30: the barrier waited for it.
-    let missed = f["rejoins"][0]["cycles_missed"].as_u64().unwrap_or(u64::MAX);
-    assert!(missed <= 3, "{f}");
-    assert_eq!(f["died_s"], serde_json::json!({}), "{f}");
-    assert_eq!(f["tree_changes"].as_u64(), Some(0), "the tree is kept: {f}");
-    assert_eq!(f["conservative_fusions"].as_u64(), Some(0), "{f}");
-    assert_eq!(s["deadline_misses"].as_u64(), Some(0));
-    assert_eq!(s["bad_messages"].as_u64(), Some(0));
-    assert_eq!(per_node(&s).len(), 3, "every node wrote its report");
+    let missed = f.rejoins.first().map_or(u64::MAX, |r| r.cycles_missed);
+    assert!(missed <= 3, "{f:?}");
+    assert!(f.died_s.is_empty(), "{f:?}");
+    assert_eq!(f.tree_changes, 0, "the tree is kept: {f:?}");
+    assert_eq!(f.conservative_fusions, 0, "{f:?}");
+    assert_eq!(s.deadline_misses, 0);
+    assert_eq!(s.bad_messages, 0);
+    assert_eq!(s.pk_final_per_node.len(), 3, "every node wrote its report");
     // Resynchronised through the acknowledgements: nobody ever rises above the centralized filter
     // of all observations (double counting would), and the team agrees again.
-    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    let over = s.node_over_central_max.unwrap_or(f64::INFINITY);
     assert!(over <= EPSILON, "a node rose {over} above the centralized filter");
     let pk = pk_by_time(&dir);
     let agreed = (30..=45).find(|t| pk.get(t).is_some_and(|v| v.len() == 3 && spread(v) <= 0.02));
     assert!(agreed.is_some(), "{:?}", pk.range(29..46).collect::<Vec<_>>());
-    let hornet: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("nodes/hornet.json")).unwrap_or_default())
-            .unwrap_or_default();
+    let hornet = common::node(&dir, "hornet");
     assert_eq!(
-        hornet["resumed"]["checkpoint_cycle"].as_u64(),
+        hornet.resumed.and_then(|r| r.checkpoint_cycle),
         Some(28),
-        "{}",
-        hornet["resumed"]
+        "{:?}",
+        hornet.resumed
     );
     assert!(dir.join("checkpoints/hornet.ckpt").exists());
 
@@ -260,20 +244,18 @@ fn on_the_wall_clock_a_node_killed_at_any_moment_is_back_within_three_cycles() {
     let status = wait_or_kill(&mut child, std::time::Duration::from_secs(120));
     assert_eq!(status.code(), Some(0));
     let s = summary(&dir);
-    let f = &s["faults"];
-    assert_eq!(f["restarts"]["hornet"].as_u64(), Some(1), "{f}");
-    let missed = f["rejoins"][0]["cycles_missed"].as_u64().unwrap_or(u64::MAX);
-    assert!(missed <= 3, "back after {missed} cycles: {f}");
+    let f = &s.faults;
+    assert_eq!(f.restarts.get("hornet").copied(), Some(1), "{f:?}");
+    let missed = f.rejoins.first().map_or(u64::MAX, |r| r.cycles_missed);
+    assert!(missed <= 3, "back after {missed} cycles: {f:?}");
     // Its neighbours kept their rate.
-    let latency: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("latency.json")).unwrap_or_default())
-            .unwrap_or_default();
+    let latency = common::latency(&dir);
     for n in ["mozzy", "dragonfly"] {
-        let m = &latency["nodes"][n]["deadline_misses"];
-        assert_eq!(m.as_u64(), Some(0), "{n}: {m}");
+        let m = latency.nodes.get(n).map(|l| l.deadline_misses);
+        assert_eq!(m, Some(0), "{n}: {m:?}");
     }
-    assert_eq!(f["tree_changes"].as_u64(), Some(0), "{f}");
-    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    assert_eq!(f.tree_changes, 0, "{f:?}");
+    let over = s.node_over_central_max.unwrap_or(f64::INFINITY);
     assert!(over <= EPSILON, "a node rose {over} above the centralized filter");
     assert_no_children_left(&dir);
 }
@@ -302,12 +284,12 @@ fn when_the_monitor_dies_the_search_goes_on_and_the_outputs_say_what_is_missing(
     // The monitor is not restarted (it keeps no checkpoint): a crash, reported as one.
     assert_eq!(status.code(), Some(3));
     let s = summary(&dir);
-    assert_eq!(s["cycles"].as_u64(), Some(400), "the search ran to its end");
-    assert_eq!(s["missing_reports"], serde_json::json!(["monitor"]));
-    assert_eq!(per_node(&s).len(), 3);
-    assert_eq!(s["crashed"], serde_json::json!(["monitor"]));
+    assert_eq!(s.cycles, 400, "the search ran to its end");
+    assert_eq!(s.missing_reports, ["monitor"]);
+    assert_eq!(s.pk_final_per_node.len(), 3);
+    assert_eq!(s.crashed, ["monitor"]);
     // Hornet still crashed at 29 s and came back, the monitor gone or not.
-    assert_eq!(s["faults"]["restarts"]["hornet"].as_u64(), Some(1));
+    assert_eq!(s.faults.restarts.get("hornet").copied(), Some(1));
     assert_no_children_left(&dir);
 }
 
@@ -332,16 +314,16 @@ fn a_node_restarted_without_its_state_is_given_up_and_the_team_re_forms() {
     assert_eq!(out.status.code(), Some(3), "{text}");
     assert!(text.contains("the others ran all 60 cycles"), "{text}");
     let s = summary(&dir);
-    let f = &s["faults"];
-    assert_eq!(f["died_s"]["hornet"].as_f64(), Some(29.0), "{f}");
-    assert_eq!(f["tree_changes"].as_u64(), Some(1), "{f}");
-    assert!(f["restarts"]["hornet"].as_u64().unwrap_or(0) >= 1, "{f}");
-    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    let f = &s.faults;
+    assert_eq!(f.died_s.get("hornet").copied(), Some(29.0), "{f:?}");
+    assert_eq!(f.tree_changes, 1, "{f:?}");
+    assert!(f.restarts.get("hornet").copied().unwrap_or(0) >= 1, "{f:?}");
+    let over = s.node_over_central_max.unwrap_or(f64::INFINITY);
     assert!(over <= EPSILON, "a survivor rose {over} above the centralized filter");
-    assert_eq!(per_node(&s).keys().collect::<Vec<_>>(), ["dragonfly", "mozzy"]);
+    assert_eq!(s.pk_final_per_node.keys().collect::<Vec<_>>(), ["dragonfly", "mozzy"]);
     let again = out_dir("restart-no-state-again");
     run_it(&again);
-    assert_eq!(per_node(&summary(&again)), per_node(&s));
+    assert_eq!(summary(&again).pk_final_per_node, s.pk_final_per_node);
     for d in [&dir, &again] {
         assert_no_children_left(d);
     }
@@ -362,9 +344,9 @@ fn a_restart_across_hosts_gives_the_shared_memory_results() {
     let csv = |d: &Path| std::fs::read_to_string(d.join("pk.csv")).unwrap_or_default();
     assert_eq!(csv(&dir), csv(&far), "{remote:?}");
     let (a, b) = (summary(&dir), summary(&far));
-    assert_eq!(a["faults"], b["faults"]);
-    assert_eq!(b["faults"]["restarts"]["hornet"].as_u64(), Some(1));
-    assert_eq!(b["links"]["frames_late"].as_u64(), Some(0));
+    assert_eq!(as_json(&a.faults), as_json(&b.faults));
+    assert_eq!(b.faults.restarts.get("hornet").copied(), Some(1));
+    assert_eq!(b.links.frames_late, 0);
     for d in [&dir, &far] {
         assert_no_children_left(d);
     }

@@ -6,20 +6,13 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use serde_json::Value;
-
 mod common;
 use common::{
-    asn, assert_no_children_left, out_dir, processes_of_run, run, scenario_in, signal, state_of, summary,
-    wait_for_roles, wait_or_kill,
+    asn, assert_no_children_left, is_root, needs, out_dir, processes_of_run, run, scenario_in, signal, state_of,
+    summary, wait_for_roles, wait_or_kill,
 };
 
 const LIMIT: Duration = Duration::from_secs(180);
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
 
 fn spawn_run(args: &[&str], dir: &Path) -> std::process::Child {
     asn()
@@ -61,15 +54,14 @@ fn paused_processes_are_waited_for_and_the_results_do_not_change() {
     assert_eq!(status.code(), Some(0), "a paused process ended the run");
     run(&args, &quiet);
     let (a, b) = (summary(&paused), summary(&quiet));
-    assert_eq!(a["cycles"], 1500);
-    for key in [
-        "pk_final_per_node",
-        "messages_sent",
-        "collisions",
-        "affinity_to_central_min",
-    ] {
-        assert_eq!(a[key], b[key], "{key}");
-    }
+    assert_eq!(a.cycles, 1500);
+    assert_eq!(a.pk_final_per_node, b.pk_final_per_node, "pk_final_per_node");
+    assert_eq!(a.messages_sent, b.messages_sent, "messages_sent");
+    assert_eq!(a.collisions, b.collisions, "collisions");
+    assert_eq!(
+        a.affinity_to_central_min, b.affinity_to_central_min,
+        "affinity_to_central_min"
+    );
     assert_no_children_left(&paused);
 }
 
@@ -94,7 +86,7 @@ fn ctrl_z_stops_the_whole_run_and_fg_continues_it() {
     signal(child.id() as i32, "CONT");
     let status = wait_or_kill(&mut child, LIMIT);
     assert_eq!(status.code(), Some(0));
-    assert_eq!(summary(&dir)["cycles"], 1500);
+    assert_eq!(summary(&dir).cycles, 1500);
     assert_no_children_left(&dir);
 }
 
@@ -118,12 +110,12 @@ fn a_node_stopped_on_the_wall_clock_counts_the_cycles_it_missed() {
     signal(mozzy, "CONT");
     let status = wait_or_kill(&mut child, LIMIT);
     assert_eq!(status.code(), Some(0), "a stalled node ended the run");
-    let node = json(&out.join("nodes/mozzy.json"));
-    let ex = &node["participant"]["executor"];
-    let missed = ex["missed_cycles"].as_u64().unwrap_or(0);
-    assert!(missed >= 3, "1.2 s stopped at 5 Hz, yet {missed} missed cycles: {ex}");
+    let node = common::node(&out, "mozzy");
+    let ex = &node.participant.executor;
+    let missed = ex.missed_cycles;
+    assert!(missed >= 3, "1.2 s stopped at 5 Hz, yet {missed} missed cycles: {ex:?}");
     let s = summary(&out);
-    assert!(s["deadline_misses"].as_u64().unwrap_or(0) >= missed, "{s}");
+    assert!(s.deadline_misses >= missed, "{s:?}");
     assert_no_children_left(&out);
 }
 
@@ -138,10 +130,10 @@ fn ctrl_c_and_sigterm_in_lockstep_leave_a_summary_of_the_cycles_run() {
         let status = wait_or_kill(&mut child, LIMIT);
         assert_eq!(status.code(), Some(code), "SIG{sig}");
         let s = summary(&dir);
-        let cycles = s["cycles"].as_u64().unwrap_or(0);
-        assert!(cycles > 50, "SIG{sig}: the summary says {cycles} cycles: {s}");
-        assert_eq!(s["interrupted"], true);
-        assert_eq!(json(&dir.join("sim.json"))["stopped"], true);
+        let cycles = s.cycles;
+        assert!(cycles > 50, "SIG{sig}: the summary says {cycles} cycles: {s:?}");
+        assert!(s.interrupted);
+        assert!(common::sim(&dir).stopped);
         let rows = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
         assert!(rows.lines().count() as u64 > 3 * (cycles - 2), "pk.csv is short");
         assert_no_children_left(&dir);
@@ -166,8 +158,8 @@ fn two_runs_never_share_an_output_folder() {
     // The first run's figures are its own seed's, not the other's.
     run(&args, &reference);
     let (a, b) = (summary(&dir), summary(&reference));
-    assert_eq!(a["seed"], 3);
-    assert_eq!(a["pk_final_per_node"], b["pk_final_per_node"]);
+    assert_eq!(a.seed, 3);
+    assert_eq!(a.pk_final_per_node, b.pk_final_per_node);
     // A finished folder is refused as well.
     let again = asn()
         .args(["run", "configs/acfr.toml", "--duration", "5", "--out"])
@@ -202,7 +194,7 @@ fn runs_started_in_the_same_second_get_their_own_folders() {
         .unwrap_or_default();
     assert_eq!(folders.len(), 2, "{folders:?}");
     for f in folders {
-        assert_eq!(summary(&f)["cycles"], 3);
+        assert_eq!(summary(&f).cycles, 3);
     }
 }
 
@@ -545,14 +537,12 @@ fn a_poisoned_grid_is_counted_and_dropped_never_fused() {
     assert_eq!(status.code(), Some(0), "a poisoned grid crashed the run");
     assert!(poisoned > 0, "no grid sample of hornet was found to poison");
     let s = summary(&dir);
-    assert!(s["bad_messages"].as_u64().unwrap_or(0) > 0, "nothing was rejected: {s}");
+    assert!(s.bad_messages > 0, "nothing was rejected: {s:?}");
     // No node can know more than the centralized filter of every observation (NaN spread as
     // "P_k = 1" did).
-    let monitor = json(&dir.join("monitor.json"));
-    let central = monitor["pk_central_final"].as_f64().unwrap_or(f64::NAN);
+    let central = common::monitor(&dir).pk_central_final;
     assert!(central.is_finite() && central < 0.999, "central P_k {central}");
-    for (name, pk) in s["pk_final_per_node"].as_object().into_iter().flatten() {
-        let pk = pk.as_f64().unwrap_or(f64::NAN);
+    for (name, &pk) in &s.pk_final_per_node {
         assert!(
             pk.is_finite() && pk <= central + 1e-3,
             "{name}: P_k {pk} after poisoned grids, central {central}"
@@ -574,14 +564,13 @@ fn a_killed_simulator_leaves_the_figures_of_those_that_reported() {
     let status = wait_or_kill(&mut child, LIMIT);
     assert_eq!(status.code(), Some(3));
     let s = summary(&dir);
-    assert!(s["cycles"].as_u64().unwrap_or(0) > 50, "{s}");
-    assert_eq!(s["collisions"], Value::Null, "unknown without the simulator: {s}");
-    assert_eq!(s["missing_reports"], serde_json::json!(["sim"]));
-    assert!(s["pk_final"].as_f64().is_some_and(|p| p > 0.0));
+    assert!(s.cycles > 50, "{s:?}");
+    assert!(s.collisions.is_none(), "unknown without the simulator: {s:?}");
+    assert_eq!(s.missing_reports, ["sim"]);
+    assert!(s.pk_final.is_some_and(|p| p > 0.0));
     // Every node told its robot to stand still, wrote its report and ended.
     for n in ["hornet", "mozzy", "dragonfly"] {
-        let r = json(&dir.join(format!("nodes/{n}.json")));
-        assert_eq!(r["robot_stopped"], Value::Bool(true), "{n}");
+        assert!(common::node(&dir, n).robot_stopped, "{n}");
     }
     let rows = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
     assert!(rows.lines().count() > 100 && rows.ends_with('\n'));
@@ -600,7 +589,7 @@ fn a_killed_monitor_leaves_every_row_it_wrote() {
     let rows = std::fs::read_to_string(dir.join("pk.csv")).unwrap_or_default();
     assert!(rows.lines().count() > 100, "pk.csv has {} lines", rows.lines().count());
     assert!(rows.ends_with('\n') && rows.lines().skip(1).all(|l| l.split(',').count() == 5));
-    assert_eq!(summary(&dir)["missing_reports"], serde_json::json!(["monitor"]));
+    assert_eq!(summary(&dir).missing_reports, ["monitor"]);
     assert_no_children_left(&dir);
 }
 
@@ -613,14 +602,9 @@ impl Drop for SmallDisk {
     }
 }
 
-fn is_root() -> bool {
-    nix::unistd::geteuid().is_root()
-}
-
 #[test]
 fn a_full_disk_ends_the_run_in_one_line_and_leaves_only_whole_files() {
-    if !is_root() {
-        eprintln!("skipped: mounting a small disk needs root");
+    if !needs("root", is_root(), "it mounts a small disk; run the tests as root") {
         return;
     }
     let dir = out_dir("full-disk");
@@ -671,8 +655,9 @@ fn a_full_disk_ends_the_run_in_one_line_and_leaves_only_whole_files() {
         let name = f.to_string_lossy().to_string();
         assert!(!name.contains(".partial"), "a temporary file is left: {name}");
         match f.extension().and_then(|e| e.to_str()) {
+            // Raw: any JSON file left must be whole JSON, whatever it reports.
             Some("json") => {
-                let _ = json(f);
+                let _ = common::raw_json(f);
             }
             Some("png") => assert!(image_is_whole(f), "{name} is not a whole PNG"),
             Some("csv") => {
@@ -698,8 +683,11 @@ fn image_is_whole(path: &Path) -> bool {
 
 #[test]
 fn another_local_user_can_neither_block_nor_corrupt_asn() {
-    if !is_root() {
-        eprintln!("skipped: acting as a second user needs root");
+    if !needs(
+        "root",
+        is_root(),
+        "it acts as a second local user; run the tests as root",
+    ) {
         return;
     }
     // Its own domain, so that the new prefix this test forces does not meet other tests' runs.
@@ -766,7 +754,7 @@ fn another_local_user_can_neither_block_nor_corrupt_asn() {
         .trim()
         .to_string();
     assert_ne!(fresh, prefix);
-    assert_eq!(summary(&dir.join("after"))["cycles"], 5);
+    assert_eq!(summary(&dir.join("after")).cycles, 5);
     // A management segment of ours that is damaged (here: by us) is made anew, not a dead end.
     let segment = std::fs::read_dir("/dev/shm")
         .into_iter()
@@ -824,8 +812,11 @@ fn a_killed_launcher_leaves_no_process_behind_and_the_next_run_cleans_up() {
 
 #[test]
 fn a_run_past_the_process_limit_is_refused_in_one_line() {
-    if !is_root() {
-        eprintln!("skipped: running as another user with a process limit needs root");
+    if !needs(
+        "root",
+        is_root(),
+        "it runs as another user with a process limit; run the tests as root",
+    ) {
         return;
     }
     let dir = out_dir("nproc");
@@ -870,10 +861,7 @@ fn a_child_asked_to_stop_by_someone_else_ends_the_run_as_a_crash() {
         let status = wait_or_kill(&mut child, LIMIT);
         assert_eq!(status.code(), Some(3), "{role}");
         let s = summary(&dir);
-        assert!(
-            s["crashed"].as_array().is_some_and(|c| c.iter().any(|n| n == role)),
-            "{role}: {s}"
-        );
+        assert!(s.crashed.iter().any(|n| n == role), "{role}: {s:?}");
         assert_no_children_left(&dir);
     }
 }

@@ -4,23 +4,13 @@
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 
-use serde_json::Value;
-
 mod common;
-use common::{asn, assert_no_children_left, out_dir, run, summary};
+use common::{asn, assert_no_children_left, is_root, out_dir, run, summary};
 
 /// ε: how far the hub's P_k may rise above the centralized filter's at a cycle. Prediction does not
 /// commute with the channel division, so a fused estimate can be a little ahead of the central one
 /// after a long gap; over 20 placements x 231 cycles at 30% loss the most measured was 0.0026.
 const EPSILON: f64 = 0.003;
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_default()).unwrap_or(Value::Null)
-}
-
-fn is_root() -> bool {
-    nix::unistd::geteuid().is_root()
-}
 
 /// The paper's scenario with extra `[network]` lines, written next to the run.
 fn scenario_with(dir: &Path, network: &str) -> PathBuf {
@@ -70,22 +60,16 @@ fn raw_grids_over_zenoh_and_across_hosts_give_the_shared_memory_results() {
         let run_of = |n: &str| n.rsplit('/').next().unwrap_or_default().to_string();
         // Names are `asn/<run>/<participant>`: only this run's are reported.
         for robot in ["hornet", "mozzy", "dragonfly"] {
-            let seen = json(&hosts.join("nodes").join(format!("{robot}.json")))["participant"]["host_nodes"].clone();
+            let seen = common::node(&hosts, robot).participant.host_nodes;
             let seen: Vec<String> = seen
-                .as_array()
-                .unwrap_or_else(|| panic!("{robot} did not survey its host: {seen}"))
+                .unwrap_or_else(|| panic!("{robot} did not survey its host"))
                 .iter()
-                .filter_map(|v| v.as_str().map(run_of))
+                .map(|n| run_of(n.as_str()))
                 .collect();
             assert_eq!(seen, vec![robot.to_string()], "{robot}'s host");
         }
-        let sim = json(&hosts.join("sim.json"))["participant"]["host_nodes"].clone();
-        let sim: Vec<String> = sim
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(|v| v.as_str().map(run_of))
-            .collect();
+        let sim = common::sim(&hosts).participant.host_nodes;
+        let sim: Vec<String> = sim.iter().flatten().map(|n| run_of(n.as_str())).collect();
         assert_eq!(
             sim,
             vec!["monitor".to_string(), "sim".to_string()],
@@ -100,16 +84,11 @@ fn raw_grids_over_zenoh_and_across_hosts_give_the_shared_memory_results() {
     assert!(truth.lines().count() > 60);
     for r in &runs {
         let s = summary(r);
-        assert_eq!(s["links"]["transport"], "zenoh", "{}", r.display());
-        assert_eq!(
-            s["pk_final_per_node"],
-            reference["pk_final_per_node"],
-            "{}",
-            r.display()
-        );
-        assert_eq!(s["messages_sent"], reference["messages_sent"]);
-        assert_eq!(s["links"]["frames_late"], 0);
-        assert_eq!(s["bad_messages"], 0);
+        assert_eq!(s.links.transport, "zenoh", "{}", r.display());
+        assert_eq!(s.pk_final_per_node, reference.pk_final_per_node, "{}", r.display());
+        assert_eq!(s.messages_sent, reference.messages_sent);
+        assert_eq!(s.links.frames_late, 0);
+        assert_eq!(s.bad_messages, 0);
         let t = std::fs::read_to_string(r.join("ground_truth.csv")).unwrap_or_default();
         assert!(t == truth, "{}: the robots moved differently", r.display());
         assert_no_children_left(r);
@@ -124,13 +103,13 @@ fn a_lossy_radio_keeps_the_hub_under_the_centralized_filter_and_the_team_agrees_
     let out = dir.join("run");
     run(&[cfg.to_str().unwrap_or_default(), "--transport", "zenoh"], &out);
     let s = summary(&out);
-    assert_eq!(s["cycles"], 231);
-    let radio = &s["links"]["traffic"]["radio"];
-    assert!(radio["dropped"].as_u64().unwrap_or(0) > 30, "the radio lost {radio}");
-    assert!(s["links"]["traffic"]["sent_again"].as_u64().unwrap_or(0) > 0);
-    assert_eq!(s["links"]["encoding"], "quantised");
-    assert!(s["links"]["bytes_per_grid"].as_f64().unwrap_or(0.0) < 20_000.0);
-    let central = s["pk_central_final"].as_f64().unwrap_or(f64::NAN);
+    assert_eq!(s.cycles, 231);
+    let radio = &s.links.traffic.radio;
+    assert!(radio.dropped > 30, "the radio lost {radio:?}");
+    assert!(s.links.traffic.sent_again > 0);
+    assert_eq!(s.links.encoding, "quantised");
+    assert!(s.links.bytes_per_grid < 20_000.0);
+    let central = s.pk_central_final.unwrap_or(f64::NAN);
     assert!(central > 0.5, "pk_central_final {central}");
     let rows = pk_rows(&out);
     let hub: Vec<_> = rows.iter().filter(|r| r.1 == "hornet").collect();
@@ -141,12 +120,8 @@ fn a_lossy_radio_keeps_the_hub_under_the_centralized_filter_and_the_team_agrees_
             "at {t} s the hub's P_k {pk} is above the centralized {pc} + ε"
         );
     }
-    assert!(
-        s["pk_spread"].as_f64().unwrap_or(1.0) < 0.01,
-        "spread {}",
-        s["pk_spread"]
-    );
-    assert_eq!(s["bad_messages"], 0);
+    assert!(s.pk_spread < 0.01, "spread {}", s.pk_spread);
+    assert_eq!(s.bad_messages, 0);
     assert_no_children_left(&out);
 }
 
@@ -171,7 +146,7 @@ fn commit_on_send_loses_information_that_the_acknowledged_channel_keeps() {
             &out,
         );
         let s = summary(&out);
-        s["pk_central_final"].as_f64().unwrap_or(f64::NAN) - s["pk_final"].as_f64().unwrap_or(f64::NAN)
+        s.pk_central_final.unwrap_or(f64::NAN) - s.pk_final.unwrap_or(f64::NAN)
     };
     for seed in 1..=3 {
         let (ack, cos) = (gap("acknowledged", seed), gap("commit-on-send", seed));
@@ -205,16 +180,16 @@ fn a_slow_radio_delays_and_a_busy_link_refuses() {
     // The protocol keeps one message in flight a link and waits for its answer, so it never
     // offers a grid to a busy link.
     let s = radio_of("acknowledged");
-    let radio = &s["links"]["traffic"]["radio"];
-    assert!(radio["delayed"].as_u64().unwrap_or(0) > 0, "{radio}");
-    assert_eq!(radio["refused"], 0, "{radio}");
-    let hub_over = s["hub_over_central_max"].as_f64().unwrap_or(f64::NAN);
+    let radio = &s.links.traffic.radio;
+    assert!(radio.delayed > 0, "{radio:?}");
+    assert_eq!(radio.refused, 0, "{radio:?}");
+    let hub_over = s.hub_over_central_max.unwrap_or(f64::NAN);
     assert!(hub_over <= EPSILON, "hub above central by {hub_over}");
-    assert_eq!(s["bad_messages"], 0);
+    assert_eq!(s.bad_messages, 0);
     // The paper's rule sends on every turn: a grid offered while the last is on the air is refused.
     let s = radio_of("commit-on-send");
-    let radio = &s["links"]["traffic"]["radio"];
-    assert!(radio["refused"].as_u64().unwrap_or(0) > 0, "{radio}");
+    let radio = &s.links.traffic.radio;
+    assert!(radio.refused > 0, "{radio:?}");
 }
 
 #[test]

@@ -66,6 +66,7 @@ fn a_client_subscribes_to_a_live_run_and_receives_its_poses() {
     while poses.len() < 3 && t0.elapsed() < Duration::from_secs(30) {
         match ws.read().unwrap_or_else(|e| panic!("{e}")) {
             Message::Text(text) => {
+                // Untyped: the Foxglove WebSocket protocol's messages, no report of asn's.
                 let v: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}"));
                 match v["op"].as_str() {
                     Some("serverInfo") => server_info = true,

@@ -38,7 +38,7 @@ fn a_recorded_run_is_an_indexed_protobuf_mcap_with_every_cycle_of_every_robot() 
         &dir,
     );
     let s = summary(&dir);
-    assert_eq!(s["cycles"], 12);
+    assert_eq!(s.cycles, 12);
     let bytes = std::fs::read(dir.join("run.mcap")).unwrap_or_else(|e| panic!("run.mcap: {e}"));
     // Indexed: a summary with a chunk index per cycle at least (a chunk is closed every cycle) and
     // the channels' message counts. An unchunked file has no chunk index.
@@ -147,11 +147,12 @@ fn a_recorded_run_is_an_indexed_protobuf_mcap_with_every_cycle_of_every_robot() 
     assert_eq!(radio.map(|r| r.lines.len()), Some(2));
     let status: NodeStatus =
         prost::Message::decode(last["/dragonfly/status"].as_slice()).unwrap_or_else(|e| panic!("{e}"));
-    let pk = s["pk_final_per_node"]["dragonfly"].as_f64().unwrap_or(f64::NAN);
+    let pk = s.pk_final_per_node.get("dragonfly").copied().unwrap_or(f64::NAN);
     assert!((status.pk - pk).abs() < 1e-9, "{} against {pk}", status.pk);
     assert!(status.affinity_to_channel_min <= 0.0);
     assert!(!status.detected);
-    // The layout in docs/ shows only channels the recording has.
+    // The layout in docs/ shows only channels the recording has. Untyped: Foxglove's layout file, no
+    // report of asn's.
     let layout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/foxglove-layout.json");
     let layout: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&layout).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));

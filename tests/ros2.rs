@@ -9,43 +9,63 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use asn_ros2::driver::DriverReport;
 use common::*;
 use serde_json::Value;
 
 /// The peer's Python: `ASN_ROS2_PYTHON`, else a virtual environment under the target folder, made
-/// once by `tests/ros2/setup-peer.sh` (which `.ci/run` also calls).
-fn peer_python() -> PathBuf {
-    static PYTHON: OnceLock<PathBuf> = OnceLock::new();
-    PYTHON
-        .get_or_init(|| {
-            if let Some(p) = std::env::var_os("ASN_ROS2_PYTHON") {
-                return PathBuf::from(p);
+/// once by `tests/ros2/setup-peer.sh` (which `.ci/run` also calls); None, after one line saying what
+/// is missing and how to get it, when the peer cannot run here (under CI that line is a failure).
+fn peer_python() -> Option<PathBuf> {
+    static PYTHON: OnceLock<Result<PathBuf, (&'static str, String)>> = OnceLock::new();
+    let found = PYTHON.get_or_init(|| {
+        let root = (
+            "root",
+            "DDS discovery runs in a network namespace of the test's own; run the tests as root".into(),
+        );
+        if !is_root() {
+            return Err(root);
+        }
+        for tool in ["unshare", "ip"] {
+            if Command::new(tool).arg("-V").output().is_err() {
+                return Err(("`unshare` and `ip`", "apt-get install util-linux iproute2".into()));
             }
-            let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-peer");
-            let setup = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2/setup-peer.sh");
-            let out = Command::new(&setup)
-                .arg(&venv)
-                .output()
-                .unwrap_or_else(|e| panic!("{e}"));
-            assert!(
-                out.status.success(),
-                "the ROS 2 test peer needs python3 with venv and the package registry (cyclonedds): {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-            venv.join("bin/python")
-        })
-        .clone()
+        }
+        if let Some(p) = std::env::var_os("ASN_ROS2_PYTHON") {
+            return Ok(PathBuf::from(p));
+        }
+        let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-peer");
+        let setup = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2/setup-peer.sh");
+        let how = format!(
+            "python3 with venv (apt-get install python3-venv) and the package `cyclonedds` from PyPI: \
+             tests/ros2/setup-peer.sh {} makes it",
+            venv.display()
+        );
+        match Command::new(&setup).arg(&venv).output() {
+            Ok(out) if out.status.success() => Ok(venv.join("bin/python")),
+            _ => Err(("Cyclone DDS for Python (the ROS 2 peer)", how)),
+        }
+    });
+    match found {
+        Ok(p) => Some(p.clone()),
+        Err((what, how)) => {
+            needs(what, false, how);
+            None
+        }
+    }
 }
 
 /// Runs the peer (`role`, its flags) in a new network namespace with only loopback up, and the asn
-/// command `asn` beside it; returns what the peer saw.
-fn peer(role: &[&str], asn: &[&str]) -> Value {
+/// command `asn` beside it; returns what the peer saw. Untyped: the Python peer's own JSON, no
+/// report of asn's.
+fn peer(role: &[&str], asn: &[&str]) -> Option<Value> {
+    let python = peer_python()?;
     let setup = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
     let cyclone = "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name=\"lo\" multicast=\"true\"/></Interfaces></General></Domain></CycloneDDS>";
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = Command::new("unshare")
         .args(["--net", "sh", "-c", setup, "sh"])
-        .arg(peer_python())
+        .arg(python)
         .arg(root.join("tests/ros2/peer.py"))
         .args(role)
         .arg("--")
@@ -63,12 +83,12 @@ fn peer(role: &[&str], asn: &[&str]) -> Value {
             String::from_utf8_lossy(&out.stderr)
         )
     });
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}"))
+    Some(serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}")))
 }
 
-fn json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"))
+/// `drivers/<robot>.json` of the run in `dir`.
+fn driver(dir: &Path, robot: &str) -> DriverReport {
+    report(&dir.join("drivers").join(format!("{robot}.json")))
 }
 
 /// The twists the peer received: (seconds since it started, linear.x, angular.z).
@@ -113,7 +133,9 @@ fn a_real_robot_on_ros2_searches_with_two_simulated_teammates() {
     let out = dir.join("run");
     let (s, o) = (scenario.display().to_string(), out.display().to_string());
     let role: Vec<&str> = ROBOT.iter().copied().chain(["--out", &o]).collect();
-    let seen = peer(&role, &["run", &s, "--out", &o]);
+    let Some(seen) = peer(&role, &["run", &s, "--out", &o]) else {
+        return;
+    };
     assert_eq!(seen["asn_exit"], 0, "{seen}");
     let tw = twists(&seen);
     let moving: Vec<_> = tw.iter().filter(|t| t.1 != 0.0).collect();
@@ -136,33 +158,38 @@ fn a_real_robot_on_ros2_searches_with_two_simulated_teammates() {
     let end = &seen["end_pose"];
     let moved = (end[0].as_f64().unwrap_or(5.0) - 5.0).hypot(end[1].as_f64().unwrap_or(7.0) - 7.0);
     assert!(moved > 0.5, "the real robot moved {moved} m");
-    let d = json(&out.join("drivers/mozzy.json"));
-    assert!(d["scans"]["forwarded"].as_u64().unwrap_or(0) >= 180, "{d}");
-    assert!(d["poses"]["forwarded"].as_u64().unwrap_or(0) >= 180, "{d}");
-    for k in ["stale", "wrong_frame", "bad"] {
-        assert_eq!(d["scans"][k], 0, "{d}");
-        assert_eq!(d["poses"][k], 0, "{d}");
+    let d = driver(&out, "mozzy");
+    assert!(d.scans.forwarded >= 180, "{d:?}");
+    assert!(d.poses.forwarded >= 180, "{d:?}");
+    for (k, scans, poses) in [
+        ("stale", d.scans.stale, d.poses.stale),
+        ("wrong_frame", d.scans.wrong_frame, d.poses.wrong_frame),
+        ("bad", d.scans.bad, d.poses.bad),
+    ] {
+        assert_eq!(scans, 0, "scans {k}: {d:?}");
+        assert_eq!(poses, 0, "poses {k}: {d:?}");
     }
-    for k in ["safety_stops", "twists_failed", "commands_bad", "commands_stale"] {
-        assert_eq!(d[k], 0, "{k}: {d}");
+    for (k, n) in [
+        ("safety_stops", d.safety_stops),
+        ("twists_failed", d.twists_failed),
+        ("commands_bad", d.commands_bad),
+        ("commands_stale", d.commands_stale),
+    ] {
+        assert_eq!(n, 0, "{k}: {d:?}");
     }
     // The node may command before DDS has matched the peer: held until the sensors come.
-    assert!(d["sensor_stops"].as_u64().unwrap_or(99) <= 10, "{d}");
+    assert!(d.sensor_stops <= 10, "{d:?}");
     // The real robot's node fuses with its teammates: all nodes agree at the end.
     let pk: Vec<f64> = ["hornet", "mozzy", "dragonfly"]
         .iter()
-        .map(|n| {
-            json(&out.join(format!("nodes/{n}.json")))["pk_final"]
-                .as_f64()
-                .unwrap_or(-1.0)
-        })
+        .map(|n| node(&out, n).pk_final)
         .collect();
     let spread = pk.iter().cloned().fold(f64::MIN, f64::max) - pk.iter().cloned().fold(f64::MAX, f64::min);
     assert!(pk.iter().all(|p| *p > 0.0), "{pk:?}");
     eprintln!("nodes' P_k at the end: {pk:?}");
     assert!(spread <= 0.02, "nodes' P_k {pk:?}");
-    let m = json(&out.join("nodes/mozzy.json"));
-    assert_eq!(m["bad_messages"], 0, "{m}");
+    let m = node(&out, "mozzy");
+    assert_eq!(m.bad_messages, 0, "{m:?}");
     // The simulator played only the two others.
     let truth = std::fs::read_to_string(out.join("ground_truth.csv")).unwrap_or_default();
     assert!(
@@ -186,7 +213,9 @@ fn the_driver_stops_the_robot_when_its_sensors_or_its_node_fail() {
         .chain(["--out", &o, "--mute-sensors-at", "4", "--unmute-sensors-at", "6"])
         .chain(["--stop-node-at", "8", "--cont-node-at", "11.5", "--kill-node-at", "15"])
         .collect();
-    let seen = peer(&role, &["run", &s, "--out", &o]);
+    let Some(seen) = peer(&role, &["run", &s, "--out", &o]) else {
+        return;
+    };
     let ev = &seen["events"];
     for e in ["mute", "unmute", "stop", "cont", "kill"] {
         assert_eq!(ev[e][1], 1, "{e}: {seen}");
@@ -230,10 +259,10 @@ fn the_driver_stops_the_robot_when_its_sensors_or_its_node_fail() {
         "moving after the node died"
     );
     assert!(after.len() >= 30, "zero kept coming: {} twists", after.len());
-    let d = json(&out.join("drivers/mozzy.json"));
-    assert_eq!(d["node_deaths"], 1, "{d}");
-    assert!(d["safety_stops"].as_u64().unwrap_or(0) >= 2, "{d}");
-    assert!(d["sensor_stops"].as_u64().unwrap_or(0) >= 1, "{d}");
+    let d = driver(&out, "mozzy");
+    assert_eq!(d.node_deaths, 1, "{d:?}");
+    assert!(d.safety_stops >= 2, "{d:?}");
+    assert!(d.sensor_stops >= 1, "{d:?}");
     assert_no_children_left(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -242,7 +271,7 @@ fn the_driver_stops_the_robot_when_its_sensors_or_its_node_fail() {
 fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
     let dir = out_dir("ros2-sim");
     let o = dir.join("run").display().to_string();
-    let seen = peer(
+    let Some(seen) = peer(
         &["watch", "--robots", "hornet", "mozzy", "dragonfly"],
         &[
             "run",
@@ -254,7 +283,9 @@ fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
             "--out",
             &o,
         ],
-    );
+    ) else {
+        return;
+    };
     assert_eq!(seen["asn_exit"], 0, "{seen}");
     for r in ["hornet", "mozzy", "dragonfly"] {
         let v = &seen["robots"][r];

@@ -5,10 +5,18 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use serde_json::Value;
+use asn_report::TransportReport;
+use asn_sim::robot::Contacts;
 
 mod common;
 use common::{asn, assert_no_children_left, kill_node_of_run, out_dir, run, summary};
+
+/// No contact of any kind.
+const NO_CONTACTS: Contacts = Contacts {
+    robot_robot: 0,
+    robot_wall: 0,
+    robot_person: 0,
+};
 
 #[test]
 fn short_paper_scenario_writes_every_output() {
@@ -16,7 +24,8 @@ fn short_paper_scenario_writes_every_output() {
     let out = run(&["configs/acfr.toml", "--duration", "45"], &dir);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("outputs in"), "{text}");
-    let s = summary(&dir);
+    // Raw: the file's own keys, nulls included (a typed read takes a missing Option for None).
+    let raw = common::raw_json(&dir.join("summary.json"));
     for key in [
         "scenario",
         "seed",
@@ -37,24 +46,27 @@ fn short_paper_scenario_writes_every_output() {
         "cycle_ms",
         "stage_ms",
     ] {
-        assert!(s.get(key).is_some(), "summary.json lacks {key}");
+        assert!(raw.get(key).is_some(), "summary.json lacks {key}");
     }
-    assert_eq!(s["cycles"], 45);
-    assert_eq!(s["robots"], 3);
+    let s = summary(&dir);
+    assert_eq!(s.schema_version, asn_report::SCHEMA_VERSION);
+    assert_eq!(s.cycles, 45);
+    assert_eq!(s.robots, 3);
     // The star's 4 directed links carry a table of 3 entries (16 bytes each, header 16) every cycle.
-    assert_eq!(s["team_messages_sent"], 45 * 4);
-    assert_eq!(s["team_bytes_sent"], 45 * 4 * (3 * 16 + 16));
-    assert_eq!(
-        s["collisions"],
-        serde_json::json!({"robot_robot": 0, "robot_wall": 0, "robot_person": 0})
-    );
-    assert_eq!(s["detected"], false, "no person in the paper's scenario");
-    let pk = s["pk_final"].as_f64().unwrap_or(-1.0);
+    assert_eq!(s.team_messages_sent, 45 * 4);
+    assert_eq!(s.team_bytes_sent, 45 * 4 * (3 * 16 + 16));
+    assert_eq!(s.collisions, Some(NO_CONTACTS));
+    assert!(!s.detected, "no person in the paper's scenario");
+    let pk = s.pk_final.unwrap_or(-1.0);
     assert!(pk > 0.1 && pk < 1.0, "P_k {pk}");
-    assert!(s["pk_spread"].as_f64().unwrap_or(1.0) < 0.05);
-    assert!(s["affinity_to_central_min"].as_f64().unwrap_or(f64::NAN) <= 0.0);
+    assert!(s.pk_spread < 0.05);
+    assert!(
+        s.affinity_to_central_min.is_some_and(|a| a <= 0.0),
+        "{:?}",
+        s.affinity_to_central_min
+    );
     for stage in ["sensing", "fusion", "communication", "planning"] {
-        assert!(s["stage_ms"][stage]["p99"].as_f64().is_some(), "stage {stage}");
+        assert!(s.stage_ms.contains_key(stage), "stage {stage}");
     }
     for f in [
         "pk.csv",
@@ -73,11 +85,9 @@ fn short_paper_scenario_writes_every_output() {
     assert_eq!(pk_rows.lines().count(), 1 + 45 * 3);
     // The team table crossed the star both ways: every node heard of both others, and no table was bad.
     for name in ["hornet", "mozzy", "dragonfly"] {
-        let n: Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("nodes/{name}.json"))).unwrap_or_default())
-                .unwrap_or(Value::Null);
-        assert_eq!(n["teammates_known"], 2, "{name}");
-        assert_eq!(n["bad_messages"], 0, "{name}");
+        let n = common::node(&dir, name);
+        assert_eq!(n.teammates_known, 2, "{name}");
+        assert_eq!(n.bad_messages, 0, "{name}");
     }
     assert!(
         std::fs::read_to_string(dir.join("latency.hgrm"))
@@ -93,19 +103,39 @@ fn same_seed_same_results() {
     run(&["configs/acfr.toml", "--duration", "40", "--seed", "9"], &a);
     run(&["configs/acfr.toml", "--duration", "40", "--seed", "9"], &b);
     let (sa, sb) = (summary(&a), summary(&b));
-    for key in [
-        "pk_final",
-        "pk_final_per_node",
-        "pk_spread",
-        "affinity_to_central_min",
-        "detected",
-        "cycles",
-        "collisions",
-        "messages_sent",
-        "bytes_sent",
-    ] {
-        assert_eq!(sa[key], sb[key], "{key} differs between two runs with one seed");
-    }
+    assert_eq!(
+        sa.pk_final, sb.pk_final,
+        "pk_final differs between two runs with one seed"
+    );
+    assert_eq!(
+        sa.pk_final_per_node, sb.pk_final_per_node,
+        "pk_final_per_node differs between two runs with one seed"
+    );
+    assert_eq!(
+        sa.pk_spread, sb.pk_spread,
+        "pk_spread differs between two runs with one seed"
+    );
+    assert_eq!(
+        sa.affinity_to_central_min, sb.affinity_to_central_min,
+        "affinity_to_central_min differs between two runs with one seed"
+    );
+    assert_eq!(
+        sa.detected, sb.detected,
+        "detected differs between two runs with one seed"
+    );
+    assert_eq!(sa.cycles, sb.cycles, "cycles differs between two runs with one seed");
+    assert_eq!(
+        sa.collisions, sb.collisions,
+        "collisions differs between two runs with one seed"
+    );
+    assert_eq!(
+        sa.messages_sent, sb.messages_sent,
+        "messages_sent differs between two runs with one seed"
+    );
+    assert_eq!(
+        sa.bytes_sent, sb.bytes_sent,
+        "bytes_sent differs between two runs with one seed"
+    );
     let ta = std::fs::read_to_string(a.join("ground_truth.csv")).unwrap_or_default();
     let tb = std::fs::read_to_string(b.join("ground_truth.csv")).unwrap_or_default();
     assert_eq!(ta, tb, "trajectories differ");
@@ -127,8 +157,8 @@ fn a_person_near_a_robot_is_found_within_a_few_cycles() {
     let out = dir.join("run");
     run(&[scenario.to_str().unwrap_or(""), "--duration", "10"], &out);
     let s = summary(&out);
-    assert_eq!(s["detected"], true, "{s}");
-    assert!(s["detection_time_s"].as_f64().unwrap_or(99.0) <= 4.0, "{s}");
+    assert!(s.detected, "{s:?}");
+    assert!(s.detection_time_s.unwrap_or(99.0) <= 4.0, "{s:?}");
 }
 
 #[test]
@@ -196,10 +226,7 @@ fn a_crashed_node_stops_the_run_with_its_own_exit_code() {
     assert_eq!(code, 3);
     assert_no_children_left(&dir);
     let s = summary(&dir);
-    assert!(
-        s["crashed"].as_array().is_some_and(|a| a.iter().any(|n| n == "mozzy")),
-        "{s}"
-    );
+    assert!(s.crashed.iter().any(|n| n == "mozzy"), "{s:?}");
     assert!(
         dir.join("monitor.json").exists(),
         "the monitor finished although a node crashed"
@@ -281,17 +308,9 @@ fn a_radio_outage_splits_the_estimates_and_they_rejoin_when_it_ends() {
     );
     // Back on the air, the channel filters bring both sides together again, without counting twice.
     let s = summary(&out);
-    assert!(
-        s["pk_spread"].as_f64().unwrap_or(1.0) < 0.01,
-        "spread {}",
-        s["pk_spread"]
-    );
-    let monitor: Value = serde_json::from_str(&std::fs::read_to_string(out.join("monitor.json")).unwrap_or_default())
-        .unwrap_or(Value::Null);
-    let (hub, central) = (
-        s["pk_final"].as_f64().unwrap_or(f64::NAN),
-        monitor["pk_central_final"].as_f64().unwrap_or(f64::NAN),
-    );
+    assert!(s.pk_spread < 0.01, "spread {}", s.pk_spread);
+    let monitor = common::monitor(&out);
+    let (hub, central) = (s.pk_final.unwrap_or(f64::NAN), monitor.pk_central_final);
     assert!(
         hub <= central + 1e-3 && central - hub < 0.03,
         "hub {hub}, central {central}"
@@ -320,7 +339,7 @@ fn every_scenario_in_configs_runs() {
     for name in names {
         let dir = out_dir(&format!("configs-{name}"));
         run(&[&format!("configs/{name}"), "--duration", "3"], &dir);
-        assert_eq!(summary(&dir)["cycles"], 3, "{name}");
+        assert_eq!(summary(&dir).cycles, 3, "{name}");
         assert_no_children_left(&dir);
     }
 }
@@ -383,17 +402,14 @@ fn the_depot_map_with_five_robots_runs_to_completion() {
         &dir,
     );
     let s = summary(&dir);
-    assert_eq!(s["robots"], 5);
-    assert_eq!(s["cycles"], 60);
-    assert_eq!(
-        s["collisions"],
-        serde_json::json!({"robot_robot": 0, "robot_wall": 0, "robot_person": 0})
-    );
-    assert_eq!(
-        s["detected"], false,
+    assert_eq!(s.robots, 5);
+    assert_eq!(s.cycles, 60);
+    assert_eq!(s.collisions, Some(NO_CONTACTS));
+    assert!(
+        !s.detected,
         "no person on the depot map: a detection is a false positive"
     );
-    let pk = s["pk_final"].as_f64().unwrap_or(-1.0);
+    let pk = s.pk_final.unwrap_or(-1.0);
     assert!(pk > 0.05 && pk < 1.0, "P_k {pk}");
     assert_no_children_left(&dir);
 }
@@ -419,37 +435,45 @@ fn the_transport_benchmark_reports_every_figure() {
         .output()
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap_or_default()).unwrap_or(Value::Null);
-    assert_eq!(v["payload_bytes"], 89600);
-    for kind in ["asn", "iceoryx2", "tcp"] {
-        for mode in ["polled", "woken"] {
-            for f in ["p50_us", "p99_us", "p999_us", "max_us"] {
-                assert!(
-                    v[kind][mode][f].as_f64().is_some_and(|x| x > 0.0),
-                    "{kind}.{mode}.{f} in {v}"
-                );
+    let v: TransportReport = common::report(&file);
+    assert_eq!(v.payload_bytes, 89600);
+    for (kind, row) in [("asn", v.asn), ("iceoryx2", v.iceoryx2), ("tcp", v.tcp)] {
+        let row = row.unwrap_or_else(|| panic!("no {kind} in {v:?}"));
+        for (mode, l) in [("polled", row.polled), ("woken", row.woken)] {
+            for (f, x) in [
+                ("p50_us", l.p50_us),
+                ("p99_us", l.p99_us),
+                ("p999_us", l.p999_us),
+                ("max_us", l.max_us),
+            ] {
+                assert!(x > 0.0, "{kind}.{mode}.{f} in {v:?}");
             }
         }
-        assert!(
-            v[kind]["cpu_us_per_grid"].as_f64().is_some_and(|x| x > 0.0),
-            "{kind} cpu"
-        );
+        assert!(row.cpu_us_per_grid > 0.0, "{kind} cpu");
     }
-    assert!(v["wakeup_lateness"]["100hz"]["p99_us"].as_f64().is_some());
+    assert!(v.wakeup_lateness.hz100.p99_us.is_finite());
     // The sweep: one entry a size, both latencies for every transport, the memory bound, a picture.
-    let sweep = v["payload_sweep"].as_array().cloned().unwrap_or_default();
-    let sizes: Vec<_> = sweep.iter().map(|e| e["payload_bytes"].as_u64()).collect();
-    assert_eq!(sizes, [Some(4096), Some(1 << 20)], "{v}");
-    for e in &sweep {
-        for kind in ["asn", "iceoryx2", "zenoh", "tcp"] {
-            for mode in ["polled", "woken"] {
-                let t = e[kind][mode]["p50_us"].as_f64().unwrap_or(-1.0);
-                let end = e[kind][format!("{mode}_end_to_end")]["p50_us"].as_f64().unwrap_or(-1.0);
+    let sweep = v.payload_sweep.as_deref().unwrap_or_default();
+    let sizes: Vec<usize> = sweep.iter().map(|e| e.payload_bytes).collect();
+    assert_eq!(sizes, [4096, 1 << 20], "{v:?}");
+    for e in sweep {
+        for (kind, row) in [
+            ("asn", e.asn),
+            ("iceoryx2", e.iceoryx2),
+            ("zenoh", e.zenoh),
+            ("tcp", e.tcp),
+        ] {
+            let row = row.unwrap_or_else(|| panic!("no {kind} in {e:?}"));
+            for (mode, l, l_end) in [
+                ("polled", row.polled, row.polled_end_to_end),
+                ("woken", row.woken, row.woken_end_to_end),
+            ] {
+                let (t, end) = (l.p50_us, l_end.p50_us);
                 // Each grid's end-to-end span holds its transport-only one.
-                assert!(t > 0.0 && end >= t, "{kind}.{mode}: {t} then {end} in {e}");
+                assert!(t > 0.0 && end >= t, "{kind}.{mode}: {t} then {end} in {e:?}");
             }
         }
-        assert!(e["memory"]["write_us"].as_f64().is_some_and(|x| x > 0.0), "{e}");
+        assert!(e.memory.write_us > 0.0, "{e:?}");
     }
     let png = std::fs::read(dir.join("transport-payload.png")).unwrap_or_default();
     assert!(png.starts_with(b"\x89PNG"), "no sweep picture");
@@ -468,7 +492,7 @@ fn realtime_runs_on_the_wall_clock() {
     let t0 = std::time::Instant::now();
     run(&["configs/acfr.toml", "--realtime", "--duration", "3"], &dir);
     let s = summary(&dir);
-    assert_eq!(s["cycles"], 3);
+    assert_eq!(s.cycles, 3);
     // Three 1 Hz ticks: the first at once, the last two seconds later.
     assert!(t0.elapsed() >= Duration::from_millis(1900), "{:?}", t0.elapsed());
     assert_no_children_left(&dir);
@@ -483,8 +507,8 @@ fn a_small_stress_run_reports_every_field_and_leaves_nothing() {
         .output()
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let text = std::fs::read_to_string(dir.join("stress.json")).unwrap_or_default();
-    let v: Value = serde_json::from_str(&text).unwrap_or(Value::Null);
+    // Raw: the file's own keys, as any reader of stress.json sees them.
+    let raw = common::raw_json(&dir.join("stress.json"));
     for key in [
         "nodes",
         "topology",
@@ -506,16 +530,17 @@ fn a_small_stress_run_reports_every_field_and_leaves_nothing() {
         "pss_mb_per_node",
         "rss_peak_mb_max",
     ] {
-        assert!(v.get(key).is_some(), "stress.json lacks {key}: {v}");
+        assert!(raw.get(key).is_some(), "stress.json lacks {key}: {raw}");
     }
-    assert_eq!(v["nodes"], 20);
-    assert!(v["cpu_percent"].as_f64().is_some_and(|c| c > 0.0), "{v}");
-    let (rss, pss) = (v["rss_mb_per_node"].as_f64(), v["pss_mb_per_node"].as_f64());
-    assert!(matches!((rss, pss), (Some(r), Some(p)) if p > 0.0 && p <= r), "{v}");
+    let v = common::stress(&dir);
+    assert_eq!(v.nodes, 20);
+    assert!(v.cpu_percent > 0.0, "{v:?}");
+    let (rss, pss) = (v.rss_mb_per_node, v.pss_mb_per_node);
+    assert!(pss > 0.0 && pss <= rss, "{v:?}");
     // Every node runs every one of the 12 cycles, or the cycles it missed are counted.
-    let run = v["cycles"].as_u64().unwrap_or(0) + v["deadline_misses"].as_u64().unwrap_or(0);
-    assert!(run >= 20 * 12, "{v}");
-    assert!(v["cycle_ms"]["p99"].as_f64().is_some_and(|x| x > 0.0));
+    let run = v.cycles + v.deadline_misses;
+    assert!(run >= 20 * 12, "{v:?}");
+    assert!(v.cycle_ms.p99 > 0.0);
     assert!(dir.join("stress.hgrm").exists());
     assert_no_children_left(&dir);
 }
@@ -530,11 +555,10 @@ fn a_stress_staggers_by_default_runs_every_cycle_and_leaves_nothing() {
         .output()
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("stress.json")).unwrap_or_default())
-        .unwrap_or(Value::Null);
-    assert_eq!(v["stagger"], true, "{v}");
-    let run = v["cycles"].as_u64().unwrap_or(0) + v["deadline_misses"].as_u64().unwrap_or(0);
-    assert!(run >= 6 * 12, "{v}");
+    let v = common::stress(&dir);
+    assert!(v.stagger, "{v:?}");
+    let run = v.cycles + v.deadline_misses;
+    assert!(run >= 6 * 12, "{v:?}");
     assert_no_children_left(&dir);
 }
 
@@ -572,7 +596,7 @@ fn a_team_of_unlike_robots_fuses_each_look_with_its_own_sensor() {
     let s = summary(&dir);
     // The monitor applies every look with the model of the robot that made it: had it used one
     // model for all, the nodes (which use their own) would part from it.
-    let over = s["node_over_central_max"].as_f64().unwrap_or(f64::INFINITY);
+    let over = s.node_over_central_max.unwrap_or(f64::INFINITY);
     assert!(over <= 0.003, "a node rose {over} above the centralized filter");
     let same = out_dir("hetero-same");
     let plain = common::scenario_in(&same, "plain", |t| t.replace("pictures = true", "pictures = false"));
@@ -608,6 +632,6 @@ fn the_default_scenario_is_found_from_any_folder() {
         .output()
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(summary(&dir.join("run"))["scenario"], "acfr");
+    assert_eq!(summary(&dir.join("run")).scenario, "acfr");
     assert_no_children_left(&dir);
 }

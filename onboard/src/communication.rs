@@ -14,13 +14,13 @@ use asn_search::grid::{DensityGrid, check_cells};
 use asn_search::link::{Kind, LinkError, Receipt};
 use asn_search::motion::{MotionModel, MotionScratch};
 use asn_search::team::Team;
-use asn_world::msg::{GridHeader, LinkHeader, TeamEntry, TeamHeader, frame};
-use asn_world::scenario::{Encoding, LinkOutages};
+use asn_world::msg::{GridHeader, LinkHeader, TeamHeader, frame};
+use asn_world::scenario::Encoding;
 
 use crate::belief::{LinkSummary, NodeCtx};
 use crate::frames::{self, Content, Decoder};
-use crate::opener::LinkOpener;
-use crate::radio::{DelayLine, Radio, Verdict};
+use crate::opener::{Link, LinkOpener, TeamLink};
+use crate::radio::Verdict;
 use crate::tree_view::TreeView;
 
 mod checkpoint;
@@ -28,38 +28,6 @@ mod checkpoint;
 /// How long a lockstep cycle waits for a neighbour's frame of the last cycle (it was sent before
 /// the neighbour reported that cycle done, so only a transport that failed takes this long).
 const FRAME_WAIT: Duration = Duration::from_secs(10);
-
-/// One tree edge, both directions, for the channel's frames.
-pub struct Link {
-    pub proto: asn_search::link::Link,
-    pub peer: u32,
-    /// The tree this link belongs to; its frames carry it.
-    pub epoch: u32,
-    /// The cycle of its first frame (a link made while the run goes on opens quiet for a cycle,
-    /// so that the peer's reader exists before anything is sent).
-    pub first_frame: u64,
-    pub tx: Writer<f32, LinkHeader>,
-    pub rx: CycleReader<f32, LinkHeader>,
-    /// When the radio reports this link down (scenario outages).
-    pub down: LinkOutages,
-    pub radio: Radio,
-    /// Frames the radio has not delivered yet.
-    pub delayed: DelayLine<LinkHeader, f32>,
-    /// The last encoded grid message as it went on the air (header and packed bytes), for sending
-    /// it again.
-    pub last_grid: (LinkHeader, Vec<f32>),
-}
-
-/// The team table's way along one tree edge, both directions.
-pub struct TeamLink {
-    pub peer: u32,
-    pub first_frame: u64,
-    pub tx: Writer<TeamEntry, TeamHeader>,
-    pub rx: CycleReader<TeamEntry, TeamHeader>,
-    pub down: LinkOutages,
-    pub radio: Radio,
-    pub delayed: DelayLine<TeamHeader, TeamEntry>,
-}
 
 pub struct Communication {
     me: u32,
@@ -234,27 +202,32 @@ impl Communication {
         Ok(())
     }
 
+    /// Whether cycle `cycle` waits for the frame `peer` sent in the last one: in lockstep, on a link
+    /// that existed then, and not when that frame went to a process that has since died (a restart).
+    fn waits_for(
+        (lockstep, drop_before): (bool, Option<u64>),
+        tree: &Option<(TreeView, LinkOpener)>,
+        peer: u32,
+        first_frame: u64,
+        cycle: u64,
+    ) -> bool {
+        lockstep
+            && cycle > 0
+            && drop_before.is_none_or(|f| cycle > f)
+            && Self::expects(tree, peer, first_frame, cycle - 1)
+    }
+
     fn receive_frames(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
         let geom = ctx.belief.grid.geom;
         let cells = geom.len();
         for i in 0..self.links.len() {
             let (peer, first) = (self.links[i].peer, self.links[i].first_frame);
-            // Frames sent before a restart went to the dead process: none to wait for.
-            let waits = self.lockstep
-                && c.cycle > 0
-                && self.drop_before.is_none_or(|f| c.cycle > f)
-                && Self::expects(&self.tree, peer, first, c.cycle - 1);
+            let waits = Self::waits_for((self.lockstep, self.drop_before), &self.tree, peer, first, c.cycle);
             let l = &mut self.links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
             }
-            loop {
-                let next = if self.lockstep {
-                    l.rx.next_before(c.cycle)?
-                } else {
-                    l.rx.next_any()?
-                };
-                let Some(sample) = next else { break };
+            while let Some(sample) = next_frame(&mut l.rx, self.lockstep, c.cycle)? {
                 let h = *sample.header();
                 if self.drop_before.is_some_and(|first| h.cycle < first) {
                     continue;
@@ -461,26 +434,16 @@ impl Communication {
     /// Merges the neighbours' team tables from earlier cycles, then sends ours (with this cycle's
     /// pose) to every neighbour, and leaves the nearest teammates for planning.
     fn exchange_team(&mut self, ctx: &mut NodeCtx, c: &CycleInfo) -> Result<(), StageError> {
+        let (drop_before, lockstep) = (self.drop_before, self.lockstep);
         let Some(team) = &mut self.team else { return Ok(()) };
-        let drop_before = self.drop_before;
         for i in 0..self.team_links.len() {
             let (peer, first) = (self.team_links[i].peer, self.team_links[i].first_frame);
-            // Frames sent before a restart went to the dead process: none to wait for.
-            let waits = self.lockstep
-                && c.cycle > 0
-                && self.drop_before.is_none_or(|f| c.cycle > f)
-                && Self::expects(&self.tree, peer, first, c.cycle - 1);
+            let waits = Self::waits_for((lockstep, drop_before), &self.tree, peer, first, c.cycle);
             let l = &mut self.team_links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
             }
-            loop {
-                let next = if self.lockstep {
-                    l.rx.next_before(c.cycle)?
-                } else {
-                    l.rx.next_any()?
-                };
-                let Some(sample) = next else { break };
+            while let Some(sample) = next_frame(&mut l.rx, lockstep, c.cycle)? {
                 if drop_before.is_some_and(|first| sample.header().cycle < first) {
                     continue;
                 }
@@ -582,6 +545,15 @@ fn team_traffic(l: &TeamLink, t: &mut crate::belief::Traffic) {
 /// How long a link made while the run goes on waits for its reader over Zenoh before its first
 /// frame (the peer made it a cycle ago; a sample sent before it is known would be lost).
 const MATCH_WAIT: Duration = Duration::from_secs(10);
+
+/// The next frame `rx` holds for cycle `cycle`: in lockstep one sent before it, else any.
+fn next_frame<E: Wire, H: Wire>(
+    rx: &mut CycleReader<E, H>,
+    lockstep: bool,
+    cycle: u64,
+) -> Result<Option<Received<E, H>>, asn_runtime::transport::ReceiveError> {
+    if lockstep { rx.next_before(cycle) } else { rx.next_any() }
+}
 
 fn wait_matched<E: Wire, H: Wire>(tx: &Writer<E, H>) {
     let t0 = std::time::Instant::now();

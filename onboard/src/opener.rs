@@ -1,6 +1,6 @@
-//! Opens this node's links to tree neighbours: the scenario's at start, and the ones a re-formed
-//! tree gives it while the run goes on (after a robot died). Each gets its ports, its seeded radio,
-//! its delay line and its channel protocol, the same way whenever it is made.
+//! This node's links to its tree neighbours, and how they are opened: the scenario's at start, and
+//! the ones a re-formed tree gives it while the run goes on (after a robot died). Each gets its
+//! ports, its seeded radio, its delay line and its channel protocol, the same way whenever it is made.
 
 use std::rc::Rc;
 
@@ -9,11 +9,42 @@ use asn_runtime::transport::OpenError;
 use asn_search::grid::DensityGrid;
 use asn_search::link::Rule;
 use asn_wire::topics;
-use asn_world::msg::LinkHeader;
-use asn_world::scenario::{ChannelRule, Encoding, Resolved};
+use asn_world::msg::{LinkHeader, TeamEntry, TeamHeader};
+use asn_world::scenario::{ChannelRule, Encoding, LinkOutages, Resolved};
 
-use crate::communication::{Link, TeamLink};
 use crate::radio::{DelayLine, Radio};
+
+/// One tree edge, both directions, for the channel's frames.
+pub struct Link {
+    pub proto: asn_search::link::Link,
+    pub peer: u32,
+    /// The tree this link belongs to; its frames carry it.
+    pub epoch: u32,
+    /// The cycle of its first frame (a link made while the run goes on opens quiet for a cycle,
+    /// so that the peer's reader exists before anything is sent).
+    pub first_frame: u64,
+    pub tx: Writer<f32, LinkHeader>,
+    pub rx: CycleReader<f32, LinkHeader>,
+    /// When the radio reports this link down (scenario outages).
+    pub down: LinkOutages,
+    pub radio: Radio,
+    /// Frames the radio has not delivered yet.
+    pub delayed: DelayLine<LinkHeader, f32>,
+    /// The last encoded grid message as it went on the air (header and packed bytes), for sending
+    /// it again.
+    pub last_grid: (LinkHeader, Vec<f32>),
+}
+
+/// The team table's way along one tree edge, both directions.
+pub struct TeamLink {
+    pub peer: u32,
+    pub first_frame: u64,
+    pub tx: Writer<TeamEntry, TeamHeader>,
+    pub rx: CycleReader<TeamEntry, TeamHeader>,
+    pub down: LinkOutages,
+    pub radio: Radio,
+    pub delayed: DelayLine<TeamHeader, TeamEntry>,
+}
 
 /// Team tables draw their losses apart from the grids of the same link.
 const TEAM_RADIO_SALT: u64 = 0x7EA4_7AB1_E000_0000;

@@ -9,7 +9,7 @@ pub mod transport;
 use std::path::{Path, PathBuf};
 
 pub use stress::{Percentiles, StressReport};
-pub use summary::Summary;
+pub use summary::{LatencyReport, Summary};
 pub use transport::TransportReport;
 
 /// The layout of every report with a `schema_version` field. Raised with a line in CHANGELOG.md when

@@ -156,7 +156,8 @@ pub struct Summary {
     pub pk_spread: f64,
     /// The lowest Hellinger affinity of a node's estimate to the centralized filter's over the run
     /// (0: equal; lower: further apart).
-    pub affinity_to_central_min: f64,
+    /// Null without the monitor.
+    pub affinity_to_central_min: Option<f64>,
     /// The centralized filter's P_k at the end (the monitor fuses every robot's look at once):
     /// what the team's filters approach; null without the monitor.
     pub pk_central_final: Option<f64>,
@@ -198,6 +199,8 @@ pub struct Summary {
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LatencyReport {
+    /// The layout of this file (`SCHEMA_VERSION`); a reader refuses another.
+    pub schema_version: u32,
     pub cycle: LatencySummary,
     pub stages: BTreeMap<String, LatencySummary>,
     pub nodes: BTreeMap<String, NodeLatency>,

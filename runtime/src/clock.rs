@@ -245,13 +245,8 @@ impl Control {
             max_subscribers: 1,
             ..tick
         };
-        let members = Limits {
-            buffer: 2,
-            max_held: 1,
-            ..tick
-        };
         Self {
-            members: Topic::new("ctl/members", followers, members).stamped(|h, _| h.cycle),
+            members: crate::membership::members_topic(followers),
             tick: Topic::single("ctl/tick", tick),
             tick_event: Event::new("ctl/tick", tick),
             done_event: Event::new("ctl/done", done).with_ids(crate::done::ids(followers)),

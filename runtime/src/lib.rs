@@ -3,7 +3,7 @@
 //! [`Stage`]s on a [`CycleClock`] (wall clock, lockstep, or a mock), and stages talk through typed
 //! [`Topic`]s read and written zero-copy. The launcher starts a run's processes and stops them all.
 //!
-//! `use asn_runtime::prelude::*` brings what a stage needs; `runtime/examples/pipeline.rs` is a
+//! `use asn_runtime::prelude::*` brings what a stage needs; `examples/pipeline.rs` is a
 //! two-process pipeline to start from.
 
 #![warn(missing_docs)]

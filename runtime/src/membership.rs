@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::clock::Control;
+use crate::topic::{Limits, Topic};
 use crate::transport::{OpenError, Reader, ReceiveError, Transport};
 
 /// A follower's entry when the barrier before this tick went on without it (a lockstep timeout).
@@ -35,6 +35,20 @@ pub struct MembersHeader {
     pub cycle: u64,
 }
 
+/// Driver to followers: which followers died, and in which cycle (a part of `clock::Control`, sized
+/// as its tick for one driver and `followers` followers).
+pub fn members_topic(followers: usize) -> Topic<u32, MembersHeader> {
+    let limits = Limits {
+        max_publishers: 1,
+        max_subscribers: followers + 1,
+        max_nodes: followers + 2,
+        buffer: 2,
+        max_held: 1,
+        max_loaned: 2,
+    };
+    Topic::new("ctl/members", followers, limits).stamped(|h, _| h.cycle)
+}
+
 /// A follower's view of who is alive, from the driver's membership samples: a stage that works with
 /// other followers (a node and its neighbours) asks it each cycle. In lockstep every follower sees
 /// the same membership for the same cycle, so decisions made from it repeat exactly.
@@ -49,7 +63,7 @@ impl Membership {
     /// For `followers` followers, as the driver's `Control::new(followers)` sized it.
     pub fn open(t: &Transport, followers: usize) -> Result<Self, OpenError> {
         Ok(Self {
-            reader: t.reader(&Control::new(followers).members)?,
+            reader: t.reader(&members_topic(followers))?,
             gone_at: vec![None; followers],
             late_at: vec![None; followers],
         })

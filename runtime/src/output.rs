@@ -25,14 +25,6 @@ impl OutputError {
             source,
         }
     }
-
-    /// The disk (or its quota) is full.
-    pub fn is_disk_full(&self) -> bool {
-        matches!(
-            self.source.raw_os_error(),
-            Some(nix::libc::ENOSPC) | Some(nix::libc::EDQUOT)
-        )
-    }
 }
 
 /// The temporary name a file is written under before it is renamed to `path`.
@@ -115,11 +107,6 @@ impl RowFile {
                 Err(OutputError::new(&self.path, e))
             }
         }
-    }
-
-    /// The file the rows go to.
-    pub fn path(&self) -> &Path {
-        &self.path
     }
 }
 

@@ -5,7 +5,7 @@
 
 use std::rc::Rc;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crossbeam::queue::ArrayQueue;
 use serde::{Deserialize, Serialize};
@@ -132,11 +132,6 @@ impl Participant {
         }
     }
 
-    /// The name given at start; its iceoryx2 node is `<run_prefix>/<name>`.
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
     /// Where this participant opens its topics and events.
     pub fn transport(&self) -> &Transport {
         &self.transport
@@ -226,6 +221,3 @@ impl Participant {
         }
     }
 }
-
-/// How long a quiet wait may last before its loop looks at the stop flag again.
-pub const POLL: Duration = Duration::from_millis(100);

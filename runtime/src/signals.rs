@@ -35,11 +35,6 @@ pub fn stop_requested() -> bool {
     STOP.load(Ordering::SeqCst)
 }
 
-/// Asks this process to stop, as a signal would.
-pub fn request_stop() {
-    STOP.store(true, Ordering::SeqCst);
-}
-
 /// The one way a loop learns that it should end: a flag that the process's signal handlers set (or,
 /// in tests, one of its own). Clocks and the harness all read the same one.
 #[derive(Debug, Clone, Copy)]

@@ -28,21 +28,22 @@ pub enum StageError {
     #[error(transparent)]
     Receive(#[from] crate::transport::ReceiveError),
     /// The stage's own work failed (its state cannot go on).
-    #[error("{stage}: {what}")]
+    #[error("{stage}: {source}")]
     Failed {
         /// The stage's name.
         stage: &'static str,
-        /// What went wrong.
-        what: String,
+        /// What went wrong, as the stage's own error type (a caller can downcast it).
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
 }
 
 impl StageError {
-    /// A `Failed` error of `stage`, with `what` as its message.
-    pub fn failed(stage: &'static str, what: impl std::fmt::Display) -> Self {
+    /// A `Failed` error of `stage`, caused by `source` (an error of its own type, or a message).
+    pub fn failed(stage: &'static str, source: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> Self {
         StageError::Failed {
             stage,
-            what: what.to_string(),
+            source: source.into(),
         }
     }
 }
@@ -195,11 +196,6 @@ impl<Ctx> Executor<Ctx> {
     /// Reports overruns and misses to `events` (shared with whoever drains it) instead of its own queue.
     pub fn use_events(&mut self, events: Arc<ArrayQueue<CycleEvent>>) {
         self.events = events;
-    }
-
-    /// The queue of overruns and misses; drain it from another thread to log them.
-    pub fn events(&self) -> Arc<ArrayQueue<CycleEvent>> {
-        self.events.clone()
     }
 
     /// Starts the stages in order; the first error ends it and is returned.

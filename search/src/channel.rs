@@ -5,7 +5,7 @@
 //! turns (alternate cycles), so two messages never cross on a channel: a crossing pair would each
 //! divide by a common estimate the other end no longer holds.
 
-use crate::grid::{DensityGrid, GridError, hellinger};
+use crate::grid::{DensityGrid, GridError};
 
 #[derive(serde::Serialize, serde::Deserialize)]
 pub struct Channel {
@@ -30,13 +30,6 @@ impl Channel {
 
     pub fn my_turn(&self, cycle: u64) -> bool {
         cycle.is_multiple_of(2) == self.sends_on_even
-    }
-
-    /// Channel manager rule: send when the estimate's affinity to the common estimate has fallen
-    /// below `d_thresh` (the node has learnt enough that its neighbour lacks).
-    pub fn wants_to_send(&mut self, node: &DensityGrid, d_thresh: f64, cycle: u64) -> bool {
-        self.affinity = hellinger(node.cells(), self.common.cells());
-        self.my_turn(cycle) && self.affinity < d_thresh
     }
 
     /// Fuses an incoming estimate (already predicted to the node's time) into `node`, through
@@ -72,14 +65,6 @@ pub fn fuse_into(p: &DensityGrid, a: &DensityGrid, c: &DensityGrid, out: &mut De
     }
     out.set_volume(scale);
     out.renormalise().map(|_| ())
-}
-
-/// p ← p · a / c in place (tests and the reference filters); on error p is left undefined.
-pub fn fuse(p: &mut DensityGrid, a: &DensityGrid, c: &DensityGrid) -> Result<(), GridError> {
-    let mut out = p.clone();
-    fuse_into(p, a, c, &mut out)?;
-    *p = out;
-    Ok(())
 }
 
 pub use asn_world::tree::check_tree;

@@ -205,20 +205,13 @@ impl Footprint {
             *v = map.cast_dir(x, y, [dc, ds], model.range_max_m);
             (dc, ds) = (dc * rc - ds * rs, ds * rc + dc * rs);
         }
-        let reach = model.range_max_m;
-        let to_col = |v: f64| ((v - g.origin_m[0]) / g.resolution_m).floor();
-        let to_row = |v: f64| ((v - g.origin_m[1]) / g.resolution_m).floor();
-        let c0 = to_col(x - reach).clamp(0.0, g.width as f64) as usize;
-        let r0 = to_row(y - reach).clamp(0.0, g.height as f64) as usize;
-        let c1 = (to_col(x + reach) as i64).clamp(-1, g.width as i64 - 1);
-        let r1 = (to_row(y + reach) as i64).clamp(-1, g.height as i64 - 1);
-        if c1 < c0 as i64 || r1 < r0 as i64 {
+        let Some((c0, r0, c1, r1)) = crate::filter_map::window(&g, x, y, model.range_max_m) else {
             (self.cols, self.rows) = (0, 0);
             return;
-        }
+        };
         (self.col0, self.row0) = (c0, r0);
-        self.cols = c1 as usize - c0 + 1;
-        self.rows = r1 as usize - r0 + 1;
+        self.cols = c1 - c0 + 1;
+        self.rows = r1 - r0 + 1;
         let (cols, rows) = (self.cols, self.rows);
         let (ch, sh) = (th.cos(), th.sin());
         let r_max2 = model.range_max_m * model.range_max_m;

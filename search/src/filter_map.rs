@@ -67,12 +67,6 @@ impl FilterMap {
         self.geom.cell_of(x_m, y_m).is_some_and(|(c, r)| !self.is_blocked(c, r))
     }
 
-    /// Range from a point along a bearing to the first blocked cell.
-    pub fn cast(&self, x_m: f64, y_m: f64, angle_rad: f64, max_range_m: f64) -> f64 {
-        self.geom
-            .cast(|c, r| self.is_blocked(c, r), x_m, y_m, angle_rad, max_range_m)
-    }
-
     /// `cast` along a unit direction vector.
     pub fn cast_dir(&self, x_m: f64, y_m: f64, dir: [f64; 2], max_range_m: f64) -> f64 {
         self.geom
@@ -102,6 +96,21 @@ impl FilterMap {
         }
         out
     }
+}
+
+/// The cells within `reach` of (x, y) along both axes, as an inclusive window (col0, row0, col1, row1);
+/// None when the square lies off the grid. What a sensor at (x, y) can see lies inside it.
+pub fn window(g: &GridGeometry, x: f64, y: f64, reach: f64) -> Option<(usize, usize, usize, usize)> {
+    let to_col = |v: f64| ((v - g.origin_m[0]) / g.resolution_m).floor();
+    let to_row = |v: f64| ((v - g.origin_m[1]) / g.resolution_m).floor();
+    let c0 = to_col(x - reach).clamp(0.0, g.width as f64) as usize;
+    let r0 = to_row(y - reach).clamp(0.0, g.height as f64) as usize;
+    let c1 = (to_col(x + reach) as i64).clamp(-1, g.width as i64 - 1);
+    let r1 = (to_row(y + reach) as i64).clamp(-1, g.height as i64 - 1);
+    if c1 < c0 as i64 || r1 < r0 as i64 {
+        return None;
+    }
+    Some((c0, r0, c1 as usize, r1 as usize))
 }
 
 #[cfg(test)]

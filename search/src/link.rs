@@ -148,11 +148,6 @@ impl Link {
         }
     }
 
-    /// Whether the common estimate is still unknown.
-    pub fn is_opening(&self) -> bool {
-        self.opening
-    }
-
     /// A grid from the peer into `node`: by the channel filter, or, for the first one on a new link
     /// (the answer to our own first grid included), conservatively. Dividing that answer by our
     /// grid would count twice what it shares with the answer on another new link of ours (both may
@@ -180,10 +175,6 @@ impl Link {
         self.channel.common.copy_from(incoming);
         self.counts.conservative += 1;
         Ok(())
-    }
-
-    pub fn peer(&self) -> u32 {
-        self.channel.peer
     }
 
     /// The grid that would travel with a message sent again.

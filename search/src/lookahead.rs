@@ -7,7 +7,7 @@
 use asn_world::{GridGeometry, Pose2};
 
 use crate::grid::DensityGrid;
-use crate::regions::{Regions, TourModel};
+use crate::regions::{LOYALTY, Regions, TourModel};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LookaheadConfig {
@@ -51,9 +51,6 @@ pub struct Lookahead {
 }
 
 const FAR: u32 = u32::MAX;
-
-/// A little loyalty to the current target, so that robots do not dither between two.
-pub(crate) const LOYALTY: f64 = 1.2;
 
 impl Lookahead {
     /// `passable`: cells a robot centre may cross (obstacles grown by the robot radius).

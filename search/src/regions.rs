@@ -16,7 +16,10 @@ use asn_world::GridGeometry;
 
 use crate::filter_map::FilterMap;
 use crate::grid::DensityGrid;
-use crate::lookahead::LOYALTY;
+
+/// A little loyalty to the current target, so that robots do not dither between two (the lookahead's
+/// target cell and the region planner's region alike).
+pub(crate) const LOYALTY: f64 = 1.2;
 
 const NONE: u32 = u32::MAX;
 /// Regions weighed for a tour (the best by discounted mass), and the longest tour.
@@ -206,11 +209,6 @@ impl Regions {
     /// The region of a cell; None on blocked cells.
     pub fn label(&self, cell: usize) -> Option<u32> {
         self.label.get(cell).copied().filter(|&l| l != NONE)
-    }
-
-    /// The cell to steer for in region r, if it has a passable one.
-    pub fn target_cell(&self, r: u32) -> Option<usize> {
-        Some(self.target_cell[r as usize]).filter(|&c| c != NONE as usize)
     }
 
     /// Travel distances from the given points to every region, the least over the points, into `out`.

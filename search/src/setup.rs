@@ -1,5 +1,5 @@
 //! Builds the search pieces of a scenario: the filter map, the prior, the models. No file is read
-//! here: the caller loads the map and the prior's image once and hands them in.
+//! here: the process that runs the search loads the map and the prior's image and hands them in.
 
 use asn_world::OccupancyMap;
 use asn_world::prior_image::{PriorImage, PriorImageError};

@@ -60,22 +60,18 @@ impl HeadingSweep {
             (dc, ds) = (dc * rc - ds * rs, ds * rc + dc * rs);
         }
         let reach = model.range_max_m;
-        let to_col = |v: f64| ((v - g.origin_m[0]) / g.resolution_m).floor();
-        let to_row = |v: f64| ((v - g.origin_m[1]) / g.resolution_m).floor();
-        let c0 = to_col(x - reach).clamp(0.0, g.width as f64) as usize;
-        let r0 = to_row(y - reach).clamp(0.0, g.height as f64) as usize;
-        let c1 = (to_col(x + reach) as i64).min(g.width as i64 - 1);
-        let r1 = (to_row(y + reach) as i64).min(g.height as i64 - 1);
+        self.len = 0;
+        let Some((c0, r0, c1, r1)) = crate::filter_map::window(&g, x, y, reach) else {
+            return;
+        };
         let (ch, sh) = (th.cos(), th.sin());
         let cos_half = half.cos();
         let r_max2 = reach * reach;
         let inv_ray = 1.0 / self.ray_step_rad;
         let inv_range = 1.0 / self.table.range_step;
         let cells = grid.cells();
-        self.len = 0;
-        for row in r0 as i64..=r1 {
-            for col in c0 as i64..=c1 {
-                let (col, row) = (col as usize, row as usize);
+        for row in r0..=r1 {
+            for col in c0..=c1 {
                 let f = cells[row * g.width + col];
                 if f <= 0.0 || map.is_blocked(col, row) {
                     continue;

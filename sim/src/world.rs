@@ -2,8 +2,8 @@
 
 use asn_world::scenario::{PersonModel, Scenario};
 use asn_world::{OccupancyMap, Pose2};
+use rand::SeedableRng;
 use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 use crate::laser::{Circle, LaserSpec};
@@ -298,10 +298,6 @@ impl SimWorld {
             c.add(&r.contacts);
         }
         c
-    }
-
-    pub fn rng(&mut self) -> &mut impl Rng {
-        &mut self.rng
     }
 }
 

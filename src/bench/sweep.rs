@@ -1,4 +1,4 @@
-//! `asn bench transport --payload 1k,64k,1m,4m`: the transports of `bench.rs` across payload sizes,
+//! `asn bench transport --payload 1k,64k,1m,4m`: the transports of `transport.rs` across payload sizes,
 //! next to what one write and one read of the payload cost in this process (the memory bound).
 
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! iceoryx2 with the same payload and settings, (c) asn's transport over Zenoh, (d) a TCP loopback
 //! socket. For each: one-way latency with the receiver polling and with it asleep (event / blocking
 //! read), transport only and end to end, and CPU per grid; with `--payload`, the same across sizes
-//! (`bench_sweep.rs`). Also the wake-up lateness of idle 1 Hz and 100 Hz loops.
+//! (`sweep.rs`). Also the wake-up lateness of idle 1 Hz and 100 Hz loops.
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};

@@ -71,6 +71,16 @@ fn topology(v: &str) -> Result<Topology, String> {
 /// teammate every cycle, so above this a binary tree (tree:2) keeps every node at three links.
 pub const MAX_STAR_ROBOTS: usize = 5;
 
+/// The tree of a team of `n` robots when none is asked for (`asn run --robots`, `asn stress`): a
+/// star up to `MAX_STAR_ROBOTS`, a binary tree above.
+pub fn default_topology(n: usize) -> Topology {
+    if n > MAX_STAR_ROBOTS {
+        Topology::Tree(2)
+    } else {
+        Topology::Star
+    }
+}
+
 impl LinkOverrides {
     pub fn apply(&self, n: &mut asn_world::scenario::NetworkConfig) {
         use asn_world::scenario::{ChannelRule, Encoding, Hosts, LinkTransport};
@@ -186,8 +196,8 @@ pub fn apply(s: &mut Scenario, o: &Overrides) -> Result<(), UserError> {
         s.network.topology = Topology::Star;
         s.network.edges.clear();
     }
-    if s.network.topology == Topology::Star && n > MAX_STAR_ROBOTS && o.links.topology.is_none() {
-        s.network.topology = Topology::Tree(2);
+    if s.network.topology == Topology::Star && o.links.topology.is_none() {
+        s.network.topology = default_topology(n);
     }
     s.validate().map_err(crate::input)?;
     Ok(())
@@ -433,7 +443,7 @@ mod tests {
             };
             o.links.topology = topology;
             apply(&mut s, &o).unwrap_or_else(|e| panic!("{}", e.0));
-            let net = asn_world::network::Network::resolve(&s).unwrap_or_else(|e| panic!("{e}"));
+            let net = s.network_tree().unwrap_or_else(|e| panic!("{e}"));
             let most = (0..robots).map(|i| net.neighbours(i).len()).max().unwrap_or(0);
             (s.network.topology, most)
         };

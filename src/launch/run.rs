@@ -307,9 +307,9 @@ pub fn preparation_watchdog() -> Result<asn_runtime::watchdog::Watchdog, Failure
     )?)
 }
 
-pub fn run(a: RunArgs) -> Result<u8, Failure> {
-    asn_runtime::signals::install_stop_handler();
-    let watchdog = preparation_watchdog()?;
+/// The scenario `a` asks for, resolved and checked as far as it can be without starting anything:
+/// what `asn run` refuses, `asn check` refuses the same way.
+fn checked(a: &RunArgs) -> Result<Scenario, Failure> {
     let o = Overrides {
         seed: a.seed,
         duration_s: a.duration,
@@ -349,6 +349,29 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         asn_ros2::sim_bridge::check_names(s.robots.iter().map(|r| &r.name))
             .map_err(|why| UserError(format!("--ros2: {why}")))?;
     }
+    Ok(s)
+}
+
+/// `asn check`: the checks of `asn run`, and nothing started or written.
+pub fn check(a: RunArgs) -> Result<u8, Failure> {
+    let s = checked(&a)?;
+    Domain::current().map_err(input)?;
+    outln!(
+        "{}: a valid scenario: `{}`, {} robots, {} s, seed {}, {:?} clock",
+        a.scenario.display(),
+        s.name,
+        s.robots.len(),
+        s.duration_s,
+        s.seed,
+        format!("{:?}", s.clock).to_lowercase()
+    );
+    Ok(0)
+}
+
+pub fn run(a: RunArgs) -> Result<u8, Failure> {
+    asn_runtime::signals::install_stop_handler();
+    let watchdog = preparation_watchdog()?;
+    let s = checked(&a)?;
     let domain = Domain::current().map_err(input)?;
     let folder = OutFolder::take(a.out.as_deref(), &timestamp())?;
     let out = folder.path.clone();

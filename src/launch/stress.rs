@@ -23,9 +23,16 @@ pub struct StressArgs {
     /// Number of node processes.
     #[arg(long)]
     pub nodes: usize,
-    /// The tree: chain, star or tree:K (K children per node).
-    #[arg(long, default_value = "tree:3")]
-    pub topology: String,
+    /// Scenario the robots, models and map come from (default configs/acfr.toml).
+    #[arg(value_name = "SCENARIO")]
+    pub scenario: Option<PathBuf>,
+    /// The old spelling of SCENARIO, kept for one release.
+    #[arg(long = "scenario", value_name = "FILE", hide = true, conflicts_with = "scenario")]
+    pub scenario_flag: Option<PathBuf>,
+    /// The tree: chain, star or tree:K (K children per node); default: a star up to 5 nodes, a
+    /// binary tree (tree:2) above, as `asn run --robots`.
+    #[arg(long)]
+    pub topology: Option<String>,
     /// Seconds to run, on the wall clock.
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
@@ -35,9 +42,6 @@ pub struct StressArgs {
     /// Filter cell size in metres.
     #[arg(long, default_value_t = 0.1)]
     pub grid_res: f64,
-    /// Scenario the robots, models and map come from.
-    #[arg(long, default_value = crate::launch::run::DEFAULT_SCENARIO)]
-    pub scenario: PathBuf,
     /// Another map (ROS map_server YAML) to place the robots on.
     #[arg(long, value_name = "YAML")]
     pub map: Option<PathBuf>,
@@ -101,8 +105,25 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         links: Default::default(),
         person: None,
     };
-    let mut s = Scenario::load(&crate::launch::run::scenario_path(&a.scenario)?).map_err(crate::input)?;
-    s.network.topology = a.topology.parse().map_err(|e| UserError(format!("--topology: {e}")))?;
+    if a.scenario_flag.is_some() {
+        tracing::warn!("`asn stress --scenario FILE` is now `asn stress FILE`; the flag goes in a later release");
+    }
+    let scenario = a
+        .scenario
+        .clone()
+        .or_else(|| a.scenario_flag.clone())
+        .unwrap_or_else(|| PathBuf::from(crate::launch::run::DEFAULT_SCENARIO));
+    let mut s = Scenario::load(&crate::launch::run::scenario_path(&scenario)?).map_err(crate::input)?;
+    s.network.topology = match &a.topology {
+        Some(t) => t.parse().map_err(|e| UserError(format!("--topology: {e}")))?,
+        None => crate::launch::overrides::default_topology(a.nodes),
+    };
+    // The tree chosen here is kept: the placement below must not re-form it.
+    o.links.topology = Some(s.network.topology);
+    let topology = a.topology.clone().unwrap_or_else(|| match s.network.topology {
+        asn_world::network::Topology::Tree(k) => format!("tree:{k}"),
+        _ => "star".into(),
+    });
     s.filter.resolution_m = a.grid_res;
     s.period_s = 1.0 / a.rate;
     // Budgets scale with the period: the same share of each cycle.
@@ -154,7 +175,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
     asn_runtime::outln!(
         "asn stress: {} nodes, {}, {} Hz, {} s, grid {} m; writing to {}",
         a.nodes,
-        a.topology,
+        topology,
         a.rate,
         a.duration,
         a.grid_res,
@@ -203,7 +224,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
     let report = StressReport {
         schema_version: asn_report::SCHEMA_VERSION,
         nodes: a.nodes,
-        topology: a.topology.clone(),
+        topology,
         stagger: !a.no_stagger,
         rate_hz: a.rate,
         duration_s: a.duration,

@@ -102,7 +102,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
             },
         );
     }
-    let hub = asn_world::scenario::Network::resolve(s).map_err(crate::fail)?.hub;
+    let hub = s.network_tree().map_err(crate::fail)?.hub;
     let pk_final = pk_nodes
         .get(&s.robots[hub].name)
         .copied()
@@ -123,7 +123,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         pk_final,
         pk_spread: if hi >= lo { hi - lo } else { 0.0 },
         pk_final_per_node: pk_nodes,
-        affinity_to_central_min: monitor.as_ref().map_or(f64::NAN, |m| m.affinity_to_central_min),
+        affinity_to_central_min: monitor.as_ref().map(|m| m.affinity_to_central_min),
         pk_central_final: monitor.as_ref().map(|m| m.pk_central_final),
         hub_over_central_max: monitor.as_ref().and_then(|m| m.hub_over_central_max),
         node_over_central_max: monitor.as_ref().and_then(|m| m.node_over_central_max),
@@ -153,6 +153,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
     };
     write_json(&out.join("summary.json"), &summary)?;
     let latency = LatencyReport {
+        schema_version: asn_report::SCHEMA_VERSION,
         cycle: cycle.summary(),
         stages: stages.iter().map(|(k, h)| (k.clone(), h.summary())).collect(),
         nodes: per_node,
@@ -189,11 +190,9 @@ pub fn print_table(s: &Summary, out: &Path) {
     );
     let spread = (!s.pk_final_per_node.is_empty()).then(|| format!("{:.4}", s.pk_spread));
     asn_runtime::outln!("  {:<28} {}", "P_k spread over nodes", or_dash(spread));
-    let lowest = s.affinity_to_central_min;
-    let lowest = if lowest.is_finite() {
-        format!("{lowest:.4}")
-    } else {
-        "–".into()
+    let lowest = match s.affinity_to_central_min {
+        Some(lowest) if lowest.is_finite() => format!("{lowest:.4}"),
+        _ => "–".into(),
     };
     asn_runtime::outln!("  {:<28} {lowest}", "lowest affinity to central");
     if let Some(c) = s.pk_central_final {

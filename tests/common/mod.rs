@@ -6,6 +6,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::Duration;
 
+use asn_monitor::MonitorReport;
+use asn_onboard::NodeReport;
+use asn_report::summary::LatencyReport;
+use asn_report::{StressReport, Summary};
+use asn_sim::process::SimReport;
+use serde::de::DeserializeOwned;
 use serde_json::Value;
 
 pub fn asn() -> Command {
@@ -20,9 +26,56 @@ pub fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-pub fn summary(dir: &Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"))
+/// A report asn wrote, read as asn reads it (`asn_report::read`): panics naming the file when it was
+/// not written or is not such a report.
+pub fn report<T: DeserializeOwned>(path: &Path) -> T {
+    match asn_report::read::<T>(path) {
+        Ok(Some(r)) => r,
+        Ok(None) => panic!("{}: not written", path.display()),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// `summary.json` of the run in `dir`.
+pub fn summary(dir: &Path) -> Summary {
+    report(&dir.join("summary.json"))
+}
+
+/// `latency.json` of the run in `dir`.
+pub fn latency(dir: &Path) -> LatencyReport {
+    report(&dir.join("latency.json"))
+}
+
+/// `stress.json` of the stress run in `dir`.
+pub fn stress(dir: &Path) -> StressReport {
+    report(&dir.join("stress.json"))
+}
+
+/// `nodes/<name>.json` of the run in `dir`.
+pub fn node(dir: &Path, name: &str) -> NodeReport {
+    report(&dir.join("nodes").join(format!("{name}.json")))
+}
+
+/// `sim.json` of the run in `dir`.
+pub fn sim(dir: &Path) -> SimReport {
+    report(&dir.join("sim.json"))
+}
+
+/// `monitor.json` of the run in `dir`.
+pub fn monitor(dir: &Path) -> MonitorReport {
+    report(&dir.join("monitor.json"))
+}
+
+/// A JSON file as it is, untyped: only for tests that look at the file itself (its keys, its nulls,
+/// that it is whole), never to read a report's figures.
+pub fn raw_json(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// A report as JSON, to compare two whole reports whose types have no `PartialEq`.
+pub fn as_json<T: serde::Serialize>(v: &T) -> Value {
+    serde_json::to_value(v).unwrap_or_else(|e| panic!("{e}"))
 }
 
 pub fn run(args: &[&str], dir: &Path) -> Output {
@@ -176,4 +229,23 @@ pub fn far_hosts() -> &'static [&'static str] {
     } else {
         &["--transport", "zenoh"]
     }
+}
+
+/// Whether this test may go on: it needs `what`, and `there` says whether it is here. When it is not,
+/// one line says what is missing and how to get it, and the test skips; under CI (`CI` set, as
+/// `.ci/run` runs), which installs everything, a skip is a failure instead.
+pub fn needs(what: &str, there: bool, how: &str) -> bool {
+    if there {
+        return true;
+    }
+    let line = format!("skipped: this test needs {what}: {how}");
+    if std::env::var_os("CI").is_some_and(|v| !v.is_empty() && v != "false") {
+        panic!("{line} (under CI no test may skip)");
+    }
+    eprintln!("{line}");
+    false
+}
+
+pub fn is_root() -> bool {
+    nix::unistd::geteuid().is_root()
 }

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{Invalid, invalid};
+use crate::limits::Invalid;
 
 /// What a fault does to the robot's node process.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -88,7 +88,7 @@ pub const MAX_BACKOFF_S: f64 = 30.0;
 
 /// Checks the restart policy's numbers.
 pub fn check_restart(r: &RestartConfig) -> Result<(), Invalid> {
-    use crate::scenario::limits::*;
+    use crate::limits::*;
     let ranges = Ranges;
     ranges.range("restart.max", f64::from(r.max), Closed(0.0), Closed(100.0))?;
     ranges.range("restart.backoff_s", r.backoff_s, Closed(0.0), Closed(MAX_BACKOFF_S))?;
@@ -101,7 +101,7 @@ pub const MAX_FAULTS: usize = 10_000;
 /// Checks the faults against the robots, and the grace period.
 /// A fault after the run's end never happens (a run shortened by `--duration` keeps its faults).
 pub fn check(faults: &[Fault], failures: &FailuresConfig, robots: &[&str]) -> Result<(), Invalid> {
-    use crate::scenario::limits::*;
+    use crate::limits::*;
     let r = Ranges;
     r.range("failures.grace_s", failures.grace_s, Closed(0.0), Closed(3600.0))?;
     if let Some(t) = failures.lockstep_timeout_s {

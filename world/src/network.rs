@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::{Invalid, Scenario, invalid};
+use crate::limits::{Invalid, invalid};
 
 /// How the tree is built over the robots, hub first.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -185,7 +185,7 @@ pub struct RadioConfig {
 }
 
 fn forever() -> f64 {
-    crate::scenario::limits::MAX_DURATION_S
+    crate::limits::MAX_DURATION_S
 }
 
 impl Default for RadioConfig {
@@ -203,7 +203,7 @@ impl Default for RadioConfig {
 impl RadioConfig {
     /// Each number against its range; `field` names the table for the error.
     pub fn range_check(&self, field: &str) -> Result<(), Invalid> {
-        use crate::scenario::limits::*;
+        use crate::limits::*;
         let r = Ranges;
         r.range(&format!("{field}.loss"), self.loss, Closed(0.0), Open(1.0))?;
         r.range(
@@ -307,30 +307,31 @@ pub struct Network {
 }
 
 impl Network {
-    /// Works out the tree of `s` and checks it: known robots, no loop, everyone connected; outages on
+    /// Works out the tree of the team `robots` (their names, in the scenario's order; outages in
+    /// cycles of `period_s`) and checks it: known robots, no loop, everyone connected; outages on
     /// tree links only.
-    pub fn resolve(s: &Scenario) -> Result<Self, Invalid> {
-        let n = s.robots.len();
-        let index: HashMap<String, usize> = s.robots.iter().enumerate().map(|(i, r)| (r.name.clone(), i)).collect();
+    pub fn resolve(robots: &[String], net: &NetworkConfig, period_s: f64) -> Result<Self, Invalid> {
+        let n = robots.len();
+        let index: HashMap<String, usize> = robots.iter().enumerate().map(|(i, r)| (r.clone(), i)).collect();
         let name = |n: &String, field: &str| {
             index
                 .get(n)
                 .copied()
                 .ok_or_else(|| invalid(field, format!("unknown robot `{n}`")))
         };
-        let hub = match &s.network.hub {
+        let hub = match &net.hub {
             None => 0,
             Some(h) => name(h, "network.hub")?,
         };
         // Order with the hub first, the others in file order.
         let order: Vec<usize> = std::iter::once(hub).chain((0..n).filter(|&i| i != hub)).collect();
-        let edges: Vec<(usize, usize)> = match s.network.topology {
+        let edges: Vec<(usize, usize)> = match net.topology {
             Topology::Star => order[1..].iter().map(|&i| (hub, i)).collect(),
             Topology::Chain => order.windows(2).map(|w| (w[0], w[1])).collect(),
             Topology::Tree(k) => (1..n).map(|j| (order[(j - 1) / k], order[j])).collect(),
             Topology::Edges => {
                 let mut out = Vec::new();
-                for (k, [a, b]) in s.network.edges.iter().enumerate() {
+                for (k, [a, b]) in net.edges.iter().enumerate() {
                     let field = format!("network.edges[{k}]");
                     out.push((name(a, &field)?, name(b, &field)?));
                 }
@@ -351,8 +352,8 @@ impl Network {
         }
         let key = |a: usize, b: usize| (a.min(b), a.max(b));
         let mut outages: HashMap<(usize, usize), LinkOutages> = HashMap::new();
-        let cycle = |t: f64| (t / s.period_s - 1e-9).ceil().max(0.0) as u64;
-        for (k, o) in s.network.outages.iter().enumerate() {
+        let cycle = |t: f64| (t / period_s - 1e-9).ceil().max(0.0) as u64;
+        for (k, o) in net.outages.iter().enumerate() {
             let field = format!("network.outages[{k}].between");
             let [a, b] = &o.between;
             let (ia, ib) = (name(a, &field)?, name(b, &field)?);
@@ -366,7 +367,7 @@ impl Network {
                 .push((cycle(o.from_s), cycle(o.until_s)));
         }
         let mut radios = HashMap::new();
-        for (k, rl) in s.network.radio_links.iter().enumerate() {
+        for (k, rl) in net.radio_links.iter().enumerate() {
             let field = format!("network.radio_links[{k}].between");
             let [a, b] = &rl.between;
             let (ia, ib) = (name(a, &field)?, name(b, &field)?);

@@ -56,7 +56,7 @@ impl PriorImage {
 }
 
 /// The scenario's prior image, when its prior is one (`[prior] kind = "image"` with `image`):
-/// read once by whoever starts a participant, and handed to what builds the prior.
+/// loaded by the process that builds the prior (the search core itself reads no file).
 pub fn of_scenario(s: &crate::scenario::Scenario) -> Result<Option<PriorImage>, PriorImageError> {
     match (&s.prior.kind, &s.prior.image) {
         (crate::scenario::PriorKind::Image, Some(p)) => PriorImage::load(p).map(Some),

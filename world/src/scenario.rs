@@ -276,6 +276,12 @@ pub struct DetectionOverride {
 }
 
 impl Scenario {
+    /// The tree of links this scenario's robots form, checked (`Network::resolve`).
+    pub fn network_tree(&self) -> Result<Network, Invalid> {
+        let names: Vec<String> = self.robots.iter().map(|r| r.name.clone()).collect();
+        Network::resolve(&names, &self.network, self.period_s)
+    }
+
     /// Robot `robot`'s detection model: `[detection]` with the robot's own fields in place.
     pub fn detection_of(&self, robot: usize) -> DetectionConfig {
         let d = &self.detection;
@@ -303,13 +309,6 @@ impl Scenario {
             .get(robot)
             .and_then(|r| r.max_rate_deg_s)
             .unwrap_or(self.platform.max_rate_deg_s)
-    }
-
-    /// The farthest any robot's sensor detects.
-    pub fn detection_range_max_m(&self) -> f64 {
-        (0..self.robots.len())
-            .map(|i| self.detection_of(i).range_max_m)
-            .fold(self.detection.range_max_m, f64::max)
     }
 }
 
@@ -454,14 +453,14 @@ pub struct Resolved {
 impl Resolved {
     pub fn new(s: Scenario) -> Result<Self, Invalid> {
         s.validate()?;
-        let net = Network::resolve(&s)?;
+        let net = s.network_tree()?;
         Ok(Self { s, net })
     }
 
     /// Reads a scenario file (as `Scenario::load`) and resolves it.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let s = Scenario::load(path)?;
-        let net = Network::resolve(&s).map_err(|i| ScenarioError {
+        let net = s.network_tree().map_err(|i| ScenarioError {
             path: path.to_path_buf(),
             problem: i.into(),
         })?;
@@ -469,123 +468,7 @@ impl Resolved {
     }
 }
 
-/// The ranges of a scenario's numbers, and of what they imply (cycles, cells): one place, documented in
-/// `configs/README.md`. They keep every run within what a machine can hold and a cycle can compute;
-/// what depends on the map (grid cells, memory) is checked once the map is known.
-pub mod limits {
-    pub const MAX_DURATION_S: f64 = 1e6;
-    pub const MIN_PERIOD_S: f64 = 1e-3;
-    pub const MAX_PERIOD_S: f64 = 60.0;
-    /// Simulated seconds per wall second a paced lockstep run may be asked for.
-    pub const MIN_PACE: f64 = 1e-3;
-    pub const MAX_PACE: f64 = 1e6;
-    pub const MAX_CYCLES: u64 = 10_000_000;
-    pub const MIN_FILTER_RES_M: f64 = 0.01;
-    pub const MAX_FILTER_RES_M: f64 = 5.0;
-    /// The target's step σ in filter cells: the prediction's kernel is 7σ + 1 taps.
-    pub const MAX_SIGMA_CELLS: f64 = 30.0;
-    /// The detection model's reach in filter cells: its window is (2 reach + 3)² cells.
-    pub const MAX_REACH_CELLS: f64 = 500.0;
-    pub const MAX_PRIOR_COMPONENTS: usize = 1000;
-    pub const MAX_COORD_M: f64 = 1e6;
-    pub const MIN_SPEED_M_S: f64 = 0.001;
-    pub const MAX_SPEED_M_S: f64 = 5.0;
-    pub const MAX_HORIZON_STEPS: usize = 20;
-    pub const MAX_ROBOTS: usize = 10_000;
-    pub const MAX_BEAMS: usize = 4096;
-    pub const MAX_LASER_RANGE_M: f64 = 100.0;
-    pub const MAX_BUDGET_MS: f64 = 3_600_000.0;
-    pub const MAX_SNAPSHOTS: usize = 1000;
-    pub const MAX_OUTAGES: usize = 10_000;
-    /// Cells of one filter grid (16 MB of f32).
-    pub const MAX_GRID_CELLS: usize = 1 << 22;
-    /// Gaussian terms the prior evaluates: components times grid cells.
-    pub const MAX_PRIOR_TERMS: f64 = 2e8;
-
-    /// A number as a person reads it: exponents for the very small and the very large.
-    pub fn number(v: f64) -> String {
-        if v != 0.0 && v.is_finite() && !(1e-4..1e7).contains(&v.abs()) {
-            format!("{v:e}")
-        } else {
-            format!("{v}")
-        }
-    }
-
-    /// One end of a range.
-    #[derive(Debug, Clone, Copy)]
-    pub enum End {
-        Open(f64),
-        Closed(f64),
-    }
-    pub use End::{Closed, Open};
-
-    fn show(lo: End, hi: End) -> String {
-        let (l, lb) = match lo {
-            Open(v) => (v, '('),
-            Closed(v) => (v, '['),
-        };
-        let (h, hb) = match hi {
-            Open(v) => (v, ')'),
-            Closed(v) => (v, ']'),
-        };
-        format!("{lb}{}, {}{hb}", number(l), number(h))
-    }
-
-    /// Range checks with errors that name the field, the range and the value.
-    pub struct Ranges;
-
-    impl Ranges {
-        pub fn range(&self, field: &str, v: f64, lo: End, hi: End) -> Result<(), super::Invalid> {
-            let above = match lo {
-                Open(l) => v > l,
-                Closed(l) => v >= l,
-            };
-            let below = match hi {
-                Open(h) => v < h,
-                Closed(h) => v <= h,
-            };
-            // NaN fails both comparisons; infinities fail the finite bounds.
-            if above && below {
-                Ok(())
-            } else {
-                Err(super::Invalid::OutOfRange {
-                    field: field.into(),
-                    range: show(lo, hi),
-                    got: number(v),
-                })
-            }
-        }
-
-        pub fn count(&self, field: &str, v: usize, lo: usize, hi: usize) -> Result<(), super::Invalid> {
-            if (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(super::Invalid::OutOfRange {
-                    field: field.into(),
-                    range: format!("[{lo}, {hi}]"),
-                    got: v.to_string(),
-                })
-            }
-        }
-    }
-}
-
-/// A scenario that breaks a rule: the field, and what was expected of it.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum Invalid {
-    #[error("field `{field}` must be in {range}, got {got}")]
-    OutOfRange { field: String, range: String, got: String },
-    #[error("field `{field}`: {why}")]
-    Field { field: String, why: String },
-}
-
-/// The `Invalid::Field` error of `field`.
-pub fn invalid(field: impl Into<String>, why: impl Into<String>) -> Invalid {
-    Invalid::Field {
-        field: field.into(),
-        why: why.into(),
-    }
-}
+pub use crate::limits::{self, Invalid, invalid};
 
 /// Why a scenario file cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -902,7 +785,7 @@ impl Scenario {
         let names: Vec<&str> = self.robots.iter().map(|r| r.name.as_str()).collect();
         crate::failures::check(&self.faults, &self.failures, &names)?;
         crate::failures::check_restart(&self.restart)?;
-        Network::resolve(self)?;
+        self.network_tree()?;
         Ok(())
     }
 

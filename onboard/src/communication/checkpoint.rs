@@ -10,8 +10,9 @@ use asn_runtime::checkpoint::{Checkpoint, CheckpointError, Saved};
 use asn_world::Pose2;
 use asn_world::msg::{LinkHeader, TeamEntry, TeamHeader};
 
-use super::{Communication, Link, TeamLink};
+use super::Communication;
 use crate::belief::NodeCtx;
+use crate::opener::{Link, TeamLink};
 use crate::radio::{DelayLine, RadioState};
 
 fn put_delayed<H: asn_runtime::topic::Wire, E: asn_runtime::topic::Wire>(

@@ -266,14 +266,6 @@ impl Transport {
         }
     }
 
-    /// The iceoryx2 service type of this transport's node.
-    pub fn backend(&self) -> Backend {
-        match self.node {
-            AnyNode::Ipc(_) => Backend::Ipc,
-            AnyNode::Local(_) => Backend::Local,
-        }
-    }
-
     fn service_name(&self, what: &str) -> Result<ServiceName, OpenError> {
         let full = format!("{}/{what}", self.prefix);
         ServiceName::new(&full).map_err(|_| OpenError::Name(full))
@@ -378,11 +370,6 @@ impl Transport {
                 ports::listener(n, &name, event).map(|l| Listener::Local(Box::new(l), name.to_string()))
             }
         }
-    }
-
-    /// Names (after the run prefix) of this run's participants whose process died.
-    pub fn dead_participants(&self) -> Vec<String> {
-        self.peer_watch().map(|w| w.dead()).unwrap_or_default()
     }
 
     /// The run prefix every service of this transport is named under.

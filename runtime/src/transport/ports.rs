@@ -329,20 +329,6 @@ impl<E: Wire, H: Wire> Reader<E, H> {
             _ => (0, 0),
         }
     }
-
-    /// The newest queued sample; older ones are dropped.
-    pub fn newest(&self) -> Result<Option<Received<E, H>>, ReceiveError> {
-        let mut newest = None;
-        while let Some(s) = self.receive()? {
-            newest = Some(s);
-        }
-        Ok(newest)
-    }
-
-    /// The topic's name, below the run prefix.
-    pub fn topic(&self) -> &str {
-        &self.topic
-    }
 }
 
 /// The lockstep rule, written once: a sample sent in cycle k is read in cycle k+1 or later, whatever
@@ -411,11 +397,6 @@ impl<E: Wire, H: Wire> CycleReader<E, H> {
             }
         }
         Ok(None)
-    }
-
-    /// The topic's name, below the run prefix.
-    pub fn topic(&self) -> &str {
-        self.reader.topic()
     }
 }
 

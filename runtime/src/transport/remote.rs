@@ -29,11 +29,6 @@ pub struct Placement {
 }
 
 impl Placement {
-    /// Everything on iceoryx2 (one host).
-    pub fn local() -> Self {
-        Self::default()
-    }
-
     /// Everything over Zenoh.
     pub fn all_remote() -> Self {
         Self {

@@ -1,6 +1,7 @@
 //! Two processes, one pipeline, on the wall clock: a publisher stage sends a reading every 100 ms, a
 //! subscriber stage in another process reads them zero-copy and reports what it got. Run it with
-//! `cargo run --release -p asn-runtime --example pipeline`: it starts both processes itself through
+//! `cargo run --release --example pipeline` (from the workspace root, so that it builds with the
+//! features `asn` already built): it starts both processes itself through
 //! the launcher, as `asn run` starts a search.
 
 use std::time::Duration;
