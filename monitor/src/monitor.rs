@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use asn_runtime::clock::Membership;
+use asn_runtime::lockstep::Membership;
 use asn_runtime::output::RowFile;
 use asn_runtime::participant::RunError;
 use asn_runtime::prelude::*;

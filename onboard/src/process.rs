@@ -20,7 +20,7 @@ use crate::belief::{Belief, NodeCtx, Prediction};
 use crate::opener::LinkOpener;
 use crate::tree_view::TreeView;
 use crate::{Communication, Fusion, Planning, Sensing, Telemetry};
-use asn_runtime::clock::Membership;
+use asn_runtime::lockstep::Membership;
 use std::rc::Rc;
 
 #[derive(Debug, thiserror::Error)]

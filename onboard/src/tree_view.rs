@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use asn_runtime::clock::Membership;
+use asn_runtime::lockstep::Membership;
 use asn_runtime::transport::ReceiveError;
 use asn_world::failures;
 use asn_world::scenario::Resolved;

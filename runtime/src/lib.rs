@@ -15,6 +15,7 @@ pub mod done;
 pub mod host;
 pub mod latency;
 pub mod launcher;
+pub mod lockstep;
 pub mod log;
 pub mod membership;
 pub mod metrics;
@@ -27,9 +28,10 @@ pub mod topic;
 pub mod transport;
 pub mod watchdog;
 
-pub use clock::{CycleClock, LockstepDriver, LockstepFollower, MockClock, Wakeup, WallClock};
+pub use clock::{CycleClock, MockClock, Wakeup, WallClock};
 pub use domain::Domain;
 pub use latency::{LatencyHistogram, LatencySummary};
+pub use lockstep::{LockstepDriver, LockstepFollower};
 pub use participant::{Participant, ParticipantReport};
 pub use signals::Stop;
 pub use stage::{CycleInfo, Executor, Stage, StageError};
@@ -38,8 +40,9 @@ pub use transport::{Backend, CycleReader, Reader, Received, Transport, Writer};
 
 /// What implementing a stage and wiring a participant takes, without importing iceoryx2.
 pub mod prelude {
-    pub use crate::clock::{CycleClock, LockstepDriver, LockstepFollower, MockClock, WallClock};
+    pub use crate::clock::{CycleClock, MockClock, WallClock};
     pub use crate::domain::Domain;
+    pub use crate::lockstep::{LockstepDriver, LockstepFollower};
     pub use crate::participant::Participant;
     pub use crate::signals::Stop;
     pub use crate::stage::{CycleInfo, Executor, Stage, StageError};

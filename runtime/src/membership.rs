@@ -35,7 +35,7 @@ pub struct MembersHeader {
     pub cycle: u64,
 }
 
-/// Driver to followers: which followers died, and in which cycle (a part of `clock::Control`, sized
+/// Driver to followers: which followers died, and in which cycle (a part of `lockstep::Control`, sized
 /// as its tick for one driver and `followers` followers).
 pub fn members_topic(followers: usize) -> Topic<u32, MembersHeader> {
     let limits = Limits {

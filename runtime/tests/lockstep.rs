@@ -5,7 +5,7 @@
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use asn_runtime::clock::{Control, DoneMsg, FollowerState};
+use asn_runtime::lockstep::{Control, DoneMsg, FollowerState};
 use asn_runtime::prelude::*;
 use asn_runtime::transport::Backend;
 

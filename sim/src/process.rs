@@ -403,7 +403,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
             .iter()
             .map(|p| s.robots.iter().any(|r| &r.name == p))
             .collect();
-        driver.restart = Some(asn_runtime::clock::RestartWait {
+        driver.restart = Some(asn_runtime::lockstep::RestartWait {
             restarted,
             max: s.restart.max,
             window,
@@ -493,7 +493,7 @@ fn run_world(
     period: Duration,
     domain: &Domain,
 ) -> Result<(u64, f64, Executor<SimCtx>), SimError> {
-    if driver.wait_ready()? == asn_runtime::clock::Barrier::Stopped {
+    if driver.wait_ready()? == asn_runtime::lockstep::Barrier::Stopped {
         return Err(SimError::Interrupted);
     }
     p.transport().wait_matched(REMOTE_WAIT)?;

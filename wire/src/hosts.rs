@@ -2,7 +2,7 @@
 //! stay in one host's shared memory (iceoryx2). Every participant works this out from the same
 //! scenario, so both ends of a topic agree on what carries it.
 
-use asn_runtime::clock::Control;
+use asn_runtime::lockstep::Control;
 use asn_runtime::transport::Placement;
 
 use crate::topics;
