@@ -614,8 +614,11 @@ fn a_full_disk_ends_the_run_in_one_line_and_leaves_only_whole_files() {
         .arg(&dir)
         .status()
         .is_ok_and(|s| s.success());
-    if !mounted {
-        eprintln!("skipped: cannot mount a tmpfs here");
+    if !needs(
+        "a tmpfs it can mount",
+        mounted,
+        "run the tests as root where mount(8) works",
+    ) {
         return;
     }
     let _disk = SmallDisk(dir.clone());

@@ -77,7 +77,12 @@ fn raw_grids_over_zenoh_and_across_hosts_give_the_shared_memory_results() {
         );
         runs.push(hosts);
     } else {
-        eprintln!("--hosts per-robot skipped: emulated hosts need root");
+        // The rest of the test holds without root; only this part needs it.
+        common::needs(
+            "root for --hosts per-robot",
+            false,
+            "emulated hosts need mount namespaces; run the tests as root",
+        );
     }
     let reference = summary(&shm);
     let truth = std::fs::read_to_string(shm.join("ground_truth.csv")).unwrap_or_default();

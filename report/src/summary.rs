@@ -172,7 +172,6 @@ pub struct Summary {
     pub cycles: u64,
     /// Cycles the nodes missed (overran, or did not run because they were stopped), summed.
     pub deadline_misses: u64,
-    /// Unknown (null) without the simulator's report.
     /// Contacts of the robots by kind, each counted once (unknown without the simulator's report).
     pub collisions: Option<asn_sim::robot::Contacts>,
     /// Messages every node dropped because they failed their checks.

@@ -61,6 +61,7 @@ impl HeadingSweep {
         }
         let reach = model.range_max_m;
         self.len = 0;
+        self.scale = self.table.peak * grid.volume();
         let Some((c0, r0, c1, r1)) = crate::filter_map::window(&g, x, y, reach) else {
             return;
         };
@@ -94,7 +95,6 @@ impl HeadingSweep {
                 self.len += 1;
             }
         }
-        self.scale = self.table.peak * grid.volume();
     }
 
     /// Σ f(x) p(D|x) for the sensor at the prepared position facing `heading_rad` (volume units).

@@ -24,8 +24,12 @@ fn read_run(job: &Job) -> Result<Option<RunResult<'_>>, Failure> {
     let Some(summary) = asn_report::read::<Summary>(&job.dir.join("summary.json")).map_err(crate::input)? else {
         return Ok(None);
     };
+    // A run whose monitor died has a summary but no P_k over time: its curve is left out, said so.
     let pk_csv = job.dir.join("pk.csv");
-    let text = std::fs::read_to_string(&pk_csv).map_err(|e| crate::fail(format!("{}: {e}", pk_csv.display())))?;
+    let text = std::fs::read_to_string(&pk_csv).unwrap_or_else(|e| {
+        tracing::warn!("{}: {e}; this run is left out of pk.png", pk_csv.display());
+        String::new()
+    });
     let mut by_t: BTreeMap<u64, (f64, usize)> = BTreeMap::new();
     for line in text.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();

@@ -357,7 +357,7 @@ pub fn check(a: RunArgs) -> Result<u8, Failure> {
     let s = checked(&a)?;
     Domain::current().map_err(input)?;
     outln!(
-        "{}: a valid scenario: `{}`, {} robots, {} s, seed {}, {:?} clock",
+        "{}: a valid scenario: `{}`, {} robots, {} s, seed {}, {} clock",
         a.scenario.display(),
         s.name,
         s.robots.len(),
