@@ -534,6 +534,11 @@ fn a_small_stress_run_reports_every_field_and_leaves_nothing() {
     }
     let v = common::stress(&dir);
     assert_eq!(v.nodes, 20);
+    assert_eq!(v.schema_version, asn_report::SCHEMA_VERSION);
+    // Above five nodes the default tree is binary, as for `asn run --robots`.
+    assert_eq!(v.topology, "tree:2");
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
+    assert!(config.contains("topology = \"tree:2\""), "{config}");
     assert!(v.cpu_percent > 0.0, "{v:?}");
     let (rss, pss) = (v.rss_mb_per_node, v.pss_mb_per_node);
     assert!(pss > 0.0 && pss <= rss, "{v:?}");
@@ -633,5 +638,32 @@ fn the_default_scenario_is_found_from_any_folder() {
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(summary(&dir.join("run")).scenario, "acfr");
+    assert_no_children_left(&dir);
+}
+
+#[test]
+fn a_stress_keeps_the_tree_it_is_given() {
+    // A star of eight is what was asked: the placement of the robots must not re-form it.
+    let dir = out_dir("stress-star");
+    let out = asn()
+        .args([
+            "stress",
+            "--nodes",
+            "8",
+            "--topology",
+            "star",
+            "--duration",
+            "2",
+            "--rate",
+            "4",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(common::stress(&dir).topology, "star");
+    let config = std::fs::read_to_string(dir.join("config.toml")).unwrap_or_default();
+    assert!(config.contains("topology = \"star\""), "{config}");
     assert_no_children_left(&dir);
 }
