@@ -56,12 +56,3 @@ pub fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Option<T>, Re
     }
     serde_json::from_value(value).map(Some).map_err(not_a_report)
 }
-
-/// The `schema_version` of the report at `path`, if it is a JSON object that has one.
-pub fn schema_version_of(path: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(path).ok()?;
-    serde_json::from_str::<serde_json::Value>(&text)
-        .ok()?
-        .get("schema_version")?
-        .as_u64()
-}

@@ -148,16 +148,8 @@ pub fn run(a: EvalArgs) -> Result<u8, Failure> {
     std::fs::create_dir_all(a.out.join("logs")).map_err(|e| crate::fail(format!("{}: {e}", a.out.display())))?;
     // A folder resumed must hold runs of this layout: mixing two would put unlike figures in a row.
     for done in jobs.iter().map(|j| j.dir.join("summary.json")).filter(|p| p.exists()) {
-        let found = asn_report::schema_version_of(&done);
-        if found != Some(u64::from(asn_report::SCHEMA_VERSION)) {
-            return Err(UserError(format!(
-                "{}: cannot resume: {} was written by another asn (schema_version {}; this one writes {}); give a new --out",
-                a.out.display(),
-                done.display(),
-                found.map_or("absent".into(), |v| v.to_string()),
-                asn_report::SCHEMA_VERSION
-            ))
-            .into());
+        if let Err(e) = asn_report::read::<asn_report::Summary>(&done) {
+            return Err(UserError(format!("{}: cannot resume: {e}; give a new --out", a.out.display())).into());
         }
     }
     let todo: Vec<&Job> = jobs.iter().filter(|j| !j.dir.join("summary.json").exists()).collect();

@@ -120,10 +120,7 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
     };
     // The tree chosen here is kept: the placement below must not re-form it.
     o.links.topology = Some(s.network.topology);
-    let topology = a.topology.clone().unwrap_or_else(|| match s.network.topology {
-        asn_world::network::Topology::Tree(k) => format!("tree:{k}"),
-        _ => "star".into(),
-    });
+    let topology = String::from(s.network.topology);
     s.filter.resolution_m = a.grid_res;
     s.period_s = 1.0 / a.rate;
     // Budgets scale with the period: the same share of each cycle.
