@@ -19,17 +19,9 @@ pub enum MonitorError {
     #[error(transparent)]
     Motion(#[from] asn_search::motion::MotionError),
     #[error(transparent)]
-    Start(#[from] asn_runtime::participant::StartError),
-    #[error(transparent)]
-    Open(#[from] asn_runtime::transport::OpenError),
-    #[error(transparent)]
     Receive(#[from] asn_runtime::transport::ReceiveError),
     #[error(transparent)]
-    Run(#[from] asn_runtime::participant::RunError),
-    #[error(transparent)]
-    Clock(#[from] asn_runtime::clock::ClockError),
-    #[error(transparent)]
-    Output(#[from] asn_runtime::output::OutputError),
+    Harness(#[from] asn_runtime::role::HarnessError),
     #[error("centralized filter: {0}")]
     Central(asn_search::grid::GridError),
     #[error("`monitor` is not among the run's participants")]
@@ -39,3 +31,5 @@ pub enum MonitorError {
     #[error("the recording: {0}")]
     Recording(String),
 }
+
+asn_runtime::harness_errors!(MonitorError);

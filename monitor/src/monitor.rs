@@ -11,7 +11,7 @@ use asn_search::detection::{DetectionModel, Footprint};
 use asn_search::filter_map::FilterMap;
 use asn_search::grid::{DensityGrid, check_cells, hellinger};
 use asn_search::motion::{MotionModel, MotionScratch, RandomWalk, TabulatedMotion};
-use asn_search::setup::{self, SetupError};
+use asn_search::setup;
 use asn_wire::topics;
 use asn_world::Pose2;
 use asn_world::msg::{GridHeader, ObservationMsg, ScanHeader};
@@ -506,6 +506,8 @@ impl Stage<Monitor> for Watch {
 /// How the monitor process was asked to run.
 pub struct MonitorOptions {
     pub scenario: Resolved,
+    /// The run's map and prior image, as its launcher read them.
+    pub maps: asn_world::inputs::MapInputs,
     pub run_prefix: String,
     /// Lockstep followers in order: the nodes, then the monitor.
     pub participants: Vec<String>,
@@ -527,10 +529,8 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
     let mut p = Participant::start_with(domain, &o.run_prefix, asn_wire::hosts::MONITOR, &remote)?;
     let r = o.scenario;
     let s = &r.s;
-    let occupancy = asn_world::OccupancyMap::load(&s.map).map_err(SetupError::from)?;
-    let map = setup::filter_map(s, &occupancy)?;
-    let image = asn_world::prior_image::of_scenario(s).map_err(SetupError::from)?;
-    let prior = setup::prior(s, &map, image.as_ref())?;
+    let map = setup::filter_map(s, &o.maps.map)?;
+    let prior = setup::prior(s, &map, o.maps.prior_image.as_ref())?;
     let det = (0..s.robots.len())
         .map(|i| setup::detection_model(s, i))
         .collect::<Result<Vec<_>, _>>()?;
@@ -643,10 +643,10 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         _ => Ok(()),
     };
     let report = finished.and_then(|()| m.finish());
-    let written = report.as_ref().ok().map(|rep| {
-        let text = serde_json::to_string_pretty(rep).unwrap_or_default();
-        asn_runtime::output::write_atomic(&o.out.join("monitor.json"), text.as_bytes())
-    });
+    let written = report
+        .as_ref()
+        .ok()
+        .map(|rep| asn_runtime::role::write_report(&o.out.join("monitor.json"), rep));
     p.finish();
     result?;
     let report = report?;

@@ -3,10 +3,10 @@
 
 use std::sync::Arc;
 
-use asn_runtime::participant::{ParticipantReport, RunError, StartError};
+use asn_runtime::participant::{ParticipantReport, RunError};
 use asn_runtime::prelude::*;
-use asn_runtime::rt::{RtError, RtReport, RtSettings};
-use asn_runtime::transport::{OpenError, RemoteConfig};
+use asn_runtime::rt::{RtReport, RtSettings};
+use asn_runtime::transport::RemoteConfig;
 use asn_search::grid::DensityGrid;
 use asn_search::motion::{MotionError, MotionModel};
 use asn_search::setup::{self, SetupError};
@@ -34,22 +34,14 @@ pub enum NodeError {
     #[error(transparent)]
     Motion(#[from] MotionError),
     #[error(transparent)]
-    Start(#[from] StartError),
-    #[error(transparent)]
-    Open(#[from] OpenError),
-    #[error(transparent)]
-    Rt(#[from] RtError),
-    #[error(transparent)]
-    Run(#[from] RunError),
-    #[error(transparent)]
-    Output(#[from] asn_runtime::output::OutputError),
-    #[error("the report: {0}")]
-    Report(String),
-    #[error(transparent)]
     Checkpoint(#[from] asn_runtime::checkpoint::CheckpointError),
+    #[error(transparent)]
+    Harness(#[from] asn_runtime::role::HarnessError),
     #[error("restarted without its state (its checkpoint is gone); the team goes on without it")]
     LostState,
 }
+
+asn_runtime::harness_errors!(NodeError);
 
 /// Where a node keeps its state between a crash and its restart (`on_crash = "restart"`).
 pub struct Resume {
@@ -65,6 +57,8 @@ pub struct Resume {
 pub struct NodeOptions {
     /// Shared with the link opener, which keeps it for the run: one copy of the team's config.
     pub scenario: Rc<Resolved>,
+    /// The run's map and prior image, as its launcher read them.
+    pub maps: asn_world::inputs::MapInputs,
     pub run_prefix: String,
     pub name: String,
     /// Lockstep followers in order: the nodes, then the monitor.
@@ -127,23 +121,19 @@ pub struct Resumed {
     pub first_cycle: Option<u64>,
 }
 
-/// The stages of robot `robot` over `t`, and the context they share, from the scenario.
-/// With `followers` (the lockstep followers' names) the node follows the team's membership and
-/// re-forms its links when robots die.
+/// The stages of robot `robot` over `t`, and the context they share, from the node's options. The
+/// node follows the team's membership (the lockstep followers) and re-forms its links when robots die.
 pub fn build(
-    r: &Rc<Resolved>,
+    o: &NodeOptions,
     robot: usize,
     t: &Rc<Transport>,
-    followers: Option<&[String]>,
-    monitor: bool,
     events: Option<Arc<crossbeam::queue::ArrayQueue<asn_runtime::stage::CycleEvent>>>,
     resume: Option<Resume>,
 ) -> Result<(Executor<NodeCtx>, NodeCtx), NodeError> {
+    let (r, maps, followers, monitor) = (&o.scenario, &o.maps, Some(&o.participants[..]), o.monitor);
     let s = &r.s;
-    let occupancy = asn_world::OccupancyMap::load(&s.map).map_err(SetupError::from)?;
-    let map = Arc::new(setup::filter_map(s, &occupancy)?);
-    let image = asn_world::prior_image::of_scenario(s).map_err(SetupError::from)?;
-    let prior = setup::prior(s, &map, image.as_ref())?;
+    let map = Arc::new(setup::filter_map(s, &maps.map)?);
+    let prior = setup::prior(s, &map, maps.prior_image.as_ref())?;
     let detection = setup::detection_model(s, robot)?;
     let motion = Arc::new(MotionModel::new(&map, setup::random_walk(s))?);
     let name = s.robots[robot].name.clone();
@@ -258,7 +248,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     let resumed_at = resume.as_ref().and_then(|r| r.from.as_ref()).map(|s| s.cycle);
     let lost_state = resume.as_ref().is_some_and(|r| r.lost_state);
     let checkpoint_path = resume.as_ref().map(|r| r.checkpoint.path().to_path_buf());
-    let (mut ex, mut ctx) = build(r, robot, &t, Some(&o.participants), o.monitor, Some(p.events()), resume)?;
+    let (mut ex, mut ctx) = build(&o, robot, &t, Some(p.events()), resume)?;
     if let Some(c) = resumed_at {
         tracing::info!("restarted from the checkpoint of cycle {c}");
     }
@@ -315,10 +305,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         rt,
         participant: p.report(&ex),
     };
-    let dir = o.out.join("nodes");
-    std::fs::create_dir_all(&dir).map_err(|e| asn_runtime::output::OutputError::new(&dir, e))?;
-    let text = serde_json::to_string_pretty(&report).map_err(|e| NodeError::Report(e.to_string()))?;
-    asn_runtime::output::write_atomic(&dir.join(format!("{}.json", o.name)), text.as_bytes())?;
+    asn_runtime::role::write_report(&o.out.join("nodes").join(format!("{}.json", o.name)), &report)?;
     p.finish();
     result?;
     Ok(report)

@@ -7,9 +7,9 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use asn_runtime::clock::{WallClock, monotonic_ns};
-use asn_runtime::participant::{ParticipantReport, RunError, StartError};
+use asn_runtime::participant::ParticipantReport;
 use asn_runtime::prelude::*;
-use asn_runtime::transport::{OpenError, PeerWatch};
+use asn_runtime::transport::PeerWatch;
 use asn_wire::topics;
 use asn_world::driver::{CmdVelType, DriverConfig, Ros2Driver};
 use asn_world::msg::{CmdMsg, PoseMsg, ScanHeader};
@@ -29,16 +29,10 @@ pub enum DriverError {
     #[error(transparent)]
     Dds(#[from] DdsError),
     #[error(transparent)]
-    Start(#[from] StartError),
-    #[error(transparent)]
-    Open(#[from] OpenError),
-    #[error(transparent)]
-    Run(#[from] RunError),
-    #[error(transparent)]
-    Output(#[from] asn_runtime::output::OutputError),
-    #[error("the report: {0}")]
-    Report(String),
+    Harness(#[from] asn_runtime::role::HarnessError),
 }
+
+asn_runtime::harness_errors!(DriverError);
 
 /// How a driver process was asked to run.
 pub struct DriverOptions {
@@ -549,16 +543,7 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         node_deaths: c.node_deaths,
         participant: p.report(&ex),
     };
-    let dir = o.out.join("drivers");
-    let written = std::fs::create_dir_all(&dir)
-        .map_err(|e| DriverError::Report(format!("{}: {e}", dir.display())))
-        .and_then(|()| {
-            let text = serde_json::to_string_pretty(&report).map_err(|e| DriverError::Report(e.to_string()))?;
-            Ok(asn_runtime::output::write_atomic(
-                &dir.join(format!("{}.json", o.robot)),
-                text.as_bytes(),
-            )?)
-        });
+    let written = asn_runtime::role::write_report(&o.out.join("drivers").join(format!("{}.json", o.robot)), &report);
     p.finish();
     result?;
     written?;

@@ -21,6 +21,9 @@ pub mod membership;
 pub mod metrics;
 pub mod output;
 pub mod participant;
+pub mod role;
+#[doc(hidden)]
+pub use serde_json as __serde_json;
 pub mod rt;
 pub mod signals;
 pub mod stage;

@@ -6,13 +6,16 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use asn_runtime::clock::{ClockError, monotonic_ns};
-use asn_runtime::output::{OutputError, RowFile};
-use asn_runtime::participant::{ParticipantReport, RunError, StartError};
+use asn_runtime::clock::monotonic_ns;
+use asn_runtime::output::RowFile;
+use asn_runtime::participant::ParticipantReport;
 use asn_runtime::prelude::*;
-use asn_runtime::transport::{OpenError, RemoteConfig};
+use asn_runtime::role::HarnessError;
+use asn_runtime::transport::RemoteConfig;
 use asn_wire::topics;
+use asn_world::inputs::MapInputs;
 use asn_world::msg::{CmdMsg, PoseMsg, ScanHeader};
+use asn_world::prior_image::PriorImage;
 use asn_world::scenario::{ClockMode, PriorKind, Resolved, Scenario};
 use rand::Rng;
 use rand::rngs::StdRng;
@@ -29,24 +32,10 @@ pub enum SimError {
     #[error(transparent)]
     Map(#[from] asn_world::MapError),
     #[error(transparent)]
-    Start(#[from] StartError),
-    #[error(transparent)]
-    Open(#[from] OpenError),
-    #[error(transparent)]
-    Clock(#[from] ClockError),
-    #[error(transparent)]
-    Run(#[from] RunError),
-    #[error(transparent)]
-    Output(#[from] OutputError),
-    #[error(transparent)]
-    Rt(#[from] asn_runtime::rt::RtError),
-    #[error("a thread could not be started: {0}")]
-    Thread(std::io::Error),
-    #[error("interrupted before the run started")]
-    Interrupted,
-    #[error("the report: {0}")]
-    Report(String),
+    Harness(#[from] HarnessError),
 }
+
+asn_runtime::harness_errors!(SimError);
 
 /// `sim.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -92,10 +81,11 @@ pub struct RejoinEntry {
 }
 
 /// Draws a person start from the scenario's prior (rejection sampling over free space).
-pub fn prior_sampler(s: &Scenario) -> impl FnOnce(&mut StdRng, &asn_world::OccupancyMap) -> Option<[f64; 2]> + '_ {
+pub fn prior_sampler(
+    s: &Scenario,
+    image: Option<PriorImage>,
+) -> impl FnOnce(&mut StdRng, &asn_world::OccupancyMap) -> Option<[f64; 2]> + '_ {
     move |rng, map| {
-        // A prior image that does not load was refused when the run was checked.
-        let image = asn_world::prior_image::of_scenario(s).ok().flatten();
         for _ in 0..100_000 {
             let (x, y) = match s.prior.kind {
                 PriorKind::Gaussians if !s.prior.components.is_empty() => {
@@ -308,6 +298,8 @@ impl Stage<SimCtx> for WorldStep {
 /// How the simulator process was asked to run.
 pub struct SimOptions {
     pub scenario: Resolved,
+    /// The run's map and prior image, as its launcher read them.
+    pub maps: MapInputs,
     pub run_prefix: String,
     /// Lockstep followers: the nodes, then the monitor, by participant index.
     pub participants: Vec<String>,
@@ -339,8 +331,8 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         tracing::warn!("{w}; running with {}", rt.policy);
     }
     let s = &o.scenario.s;
-    let map = asn_world::OccupancyMap::load(&s.map)?;
-    let world = SimWorld::new(s, map, prior_sampler(s))?;
+    let MapInputs { map, prior_image } = o.maps;
+    let world = SimWorld::new(s, map, prior_sampler(s, prior_image))?;
     p.lap("world");
     let t = p.transport();
     let mut ports = Vec::new();
@@ -371,7 +363,9 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
     // On the wall clock the dead are looked for beside the cycles (a thousand take up to half a
     // second); in lockstep, when a barrier asks.
     let check_alive: Box<dyn FnMut() -> (Vec<usize>, std::time::Instant)> = if realtime {
-        let watch = peers.in_background(Duration::from_secs(1)).map_err(SimError::Thread)?;
+        let watch = peers
+            .in_background(Duration::from_secs(1))
+            .map_err(HarnessError::Thread)?;
         Box::new(move || {
             let (dead, at) = watch.dead();
             (indices(dead), at)
@@ -476,8 +470,7 @@ pub fn run(o: SimOptions, domain: &Domain) -> Result<SimReport, SimError> {
         shm_mb,
         participant: p.report(&ex),
     };
-    let text = serde_json::to_string_pretty(&report).map_err(|e| SimError::Report(e.to_string()))?;
-    let written = asn_runtime::output::write_atomic(&o.out.join("sim.json"), text.as_bytes());
+    let written = asn_runtime::role::write_report(&o.out.join("sim.json"), &report);
     p.finish();
     written?;
     Ok(report)
@@ -494,7 +487,7 @@ fn run_world(
     domain: &Domain,
 ) -> Result<(u64, f64, Executor<SimCtx>), SimError> {
     if driver.wait_ready()? == asn_runtime::lockstep::Barrier::Stopped {
-        return Err(SimError::Interrupted);
+        return Err(HarnessError::Interrupted.into());
     }
     p.transport().wait_matched(REMOTE_WAIT)?;
     // Every node is up: the connections to them are made before the clock starts, not in the
@@ -508,7 +501,8 @@ fn run_world(
     ex.add(Box::new(WorldStep), period);
     p.run(&mut ex, ctx, driver)?;
     if ctx.lockstep && driver.finished && cycles > 0 {
-        ctx.apply_commands(Some(cycles - 1)).map_err(RunError::from)?;
+        ctx.apply_commands(Some(cycles - 1))
+            .map_err(asn_runtime::participant::RunError::from)?;
         ctx.world.step(ctx.period_s);
     }
     Ok((ready_monotonic_ns, shm_mb, ex))

@@ -116,7 +116,7 @@ pub fn run(a: EvalArgs) -> Result<u8, Failure> {
     };
     let mut durations = Vec::new();
     for p in &a.scenarios {
-        let s = crate::launch::run::resolve(p, &overrides)?;
+        let (s, _) = crate::launch::run::resolve(p, &overrides)?;
         if s.clock != asn_world::scenario::ClockMode::Lockstep {
             return Err(UserError(format!(
                 "{}: asn eval runs lockstep scenarios only (clock = \"lockstep\")",

@@ -1,46 +1,16 @@
-//! The child processes of a run, as thin commands: simulator, node and monitor. Each is a library's
-//! participant (`asn-sim`, `asn-onboard`, `asn-monitor`); this only parses its flags.
+//! The child processes of a run, as thin commands: simulator, node, monitor and driver. Each is a
+//! library's participant (`asn-sim`, `asn-onboard`, `asn-monitor`, `asn-ros2`) started from the
+//! runtime's harness (`asn_runtime::role`); this only parses its flags and decodes the run's files.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use asn_runtime::Domain;
+pub use asn_runtime::role::RoleArgs;
+use asn_runtime::role::{Role, exit_code};
+use asn_world::inputs::{MapInputs, RunFiles};
 use asn_world::scenario::{Resolved, Scenario};
 use clap::Args;
 
 use crate::Failure;
-
-#[derive(Args, Clone)]
-pub struct RoleArgs {
-    /// The scenario as run (the run folder's config.toml).
-    #[arg(long)]
-    pub config: PathBuf,
-    /// Service-name prefix shared by the processes of one run.
-    #[arg(long)]
-    pub run: String,
-    /// The run folder.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Lockstep followers in participant order (default: every robot, then `monitor`).
-    #[arg(long, value_delimiter = ',')]
-    pub participants: Option<Vec<String>>,
-    /// Zenoh endpoint to listen on for the topics that leave this host, e.g. tcp/192.168.1.10:7447.
-    #[arg(long)]
-    pub listen: Vec<String>,
-    /// Zenoh endpoint of a participant to connect to (repeat for each), e.g. tcp/192.168.1.11:7447.
-    #[arg(long)]
-    pub connect: Vec<String>,
-}
-
-impl RoleArgs {
-    /// The Zenoh endpoints given; the placement is filled from the scenario by the participant.
-    fn remote(&self) -> asn_runtime::transport::RemoteConfig {
-        asn_runtime::transport::RemoteConfig {
-            listen: self.listen.clone(),
-            connect: self.connect.clone(),
-            ..Default::default()
-        }
-    }
-}
 
 /// Real-time settings of the node processes.
 #[derive(Args, Clone, Default)]
@@ -124,15 +94,20 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Fail
     Ok(())
 }
 
-/// The scenario a child was given: the launcher checked it, so a failure here is the run's.
-fn scenario(a: &RoleArgs) -> Result<Resolved, Failure> {
-    Ok(Resolved::load(&a.config)?)
+/// A child's start: its role, and the run's files it was handed (the launcher checked them, so a
+/// failure here is the run's).
+fn start(a: RoleArgs) -> Result<(Role, Resolved, MapInputs), Failure> {
+    let role = Role::from_args(a)?;
+    let files = RunFiles::open(&role.config)?;
+    let scenario = files.resolved(&role.config)?;
+    let maps = files.maps()?;
+    Ok((role, scenario, maps))
 }
 
 /// A child stopped by a signal says so (130, 143): its launcher, or whoever sent it, sees that it
 /// did not finish the run, even though it wrote its report.
 fn finished() -> Result<u8, Failure> {
-    Ok(asn_runtime::signals::stop_exit_code().unwrap_or(0) as u8)
+    Ok(exit_code())
 }
 
 /// `asn sim`: the role's flags and the real-time settings of its cycle (the clock of the run).
@@ -179,22 +154,21 @@ pub struct DriverArgs {
 }
 
 pub fn driver(a: DriverArgs) -> Result<u8, Failure> {
+    let (role, scenario, _) = start(a.role)?;
     let o = asn_ros2::driver::DriverOptions {
-        scenario: scenario(&a.role)?,
-        run_prefix: a.role.run,
+        scenario,
+        run_prefix: role.run_prefix,
         robot: a.name,
-        out: a.role.out,
+        out: role.out,
     };
-    asn_ros2::driver::run(o, &Domain::current()?)?;
+    asn_ros2::driver::run(o, &role.domain)?;
     finished()
 }
 
 pub fn sim(s: SimArgs) -> Result<u8, Failure> {
     let rt = s.rt.settings();
-    let a = s.role.clone();
-    let scenario = scenario(&a)?;
-    let participants = participants(&scenario.s, &a.participants);
-    let remote = a.remote();
+    let (role, scenario, maps) = start(s.role)?;
+    let participants = participants(&scenario.s, &role.participants);
     let mirror: Option<Box<dyn asn_sim::process::Mirror>> = if s.ros2.ros2 {
         let sc = &scenario.s;
         let names: Vec<String> = asn_sim::world::simulated(sc)
@@ -207,32 +181,34 @@ pub fn sim(s: SimArgs) -> Result<u8, Failure> {
     };
     let o = asn_sim::process::SimOptions {
         scenario,
-        run_prefix: a.run,
+        maps,
+        run_prefix: role.run_prefix,
         participants,
-        remote,
-        out: a.out,
+        remote: role.remote,
+        out: role.out,
         rt,
         mirror,
     };
-    asn_sim::process::run(o, &Domain::current()?)?;
+    asn_sim::process::run(o, &role.domain)?;
     finished()
 }
 
 pub fn node(a: NodeArgs) -> Result<u8, Failure> {
-    let scenario = scenario(&a.role)?;
-    let participants = participants(&scenario.s, &a.role.participants);
+    let (role, scenario, maps) = start(a.role)?;
+    let participants = participants(&scenario.s, &role.participants);
     let o = asn_onboard::NodeOptions {
         scenario: std::rc::Rc::new(scenario),
-        run_prefix: a.role.run.clone(),
+        maps,
+        run_prefix: role.run_prefix,
         name: a.name.clone(),
         participants,
         monitor: a.monitor,
         phase_ns: a.phase_ns,
         rt: a.rt.settings(),
-        out: a.role.out.clone(),
-        remote: a.role.remote(),
+        out: role.out,
+        remote: role.remote,
     };
-    match asn_onboard::run(o, &Domain::current()?) {
+    match asn_onboard::run(o, &role.domain) {
         // Not a failure of the run: the crash it follows was its failure.
         Err(e @ asn_onboard::NodeError::LostState) => {
             tracing::error!("{e}");
@@ -246,16 +222,16 @@ pub fn node(a: NodeArgs) -> Result<u8, Failure> {
 }
 
 pub fn monitor(a: RoleArgs) -> Result<u8, Failure> {
-    let scenario = scenario(&a)?;
-    let participants = participants(&scenario.s, &a.participants);
-    let remote = a.remote();
+    let (role, scenario, maps) = start(a)?;
+    let participants = participants(&scenario.s, &role.participants);
     let o = asn_monitor::MonitorOptions {
         scenario,
-        run_prefix: a.run,
+        maps,
+        run_prefix: role.run_prefix,
         participants,
-        remote,
-        out: a.out,
+        remote: role.remote,
+        out: role.out,
     };
-    asn_monitor::run(o, &Domain::current()?)?;
+    asn_monitor::run(o, &role.domain)?;
     finished()
 }

@@ -8,6 +8,7 @@ use std::time::Instant;
 use asn_runtime::launcher::{ChildSpec, CrashPolicy, LaunchOptions, SharedBlob};
 use asn_runtime::signals::{stop_exit_code, stop_requested};
 use asn_runtime::{Domain, errln, outln};
+use asn_world::inputs::RunFiles;
 use asn_world::scenario::{OnCrash, Scenario};
 use clap::Args;
 
@@ -112,15 +113,15 @@ pub fn scenario_path(path: &Path) -> Result<PathBuf, UserError> {
 }
 
 /// Loads a scenario file (paths in it relative to it), applies the overrides and checks it.
-pub fn resolve(path: &Path, o: &Overrides) -> Result<Scenario, UserError> {
+pub fn resolve(path: &Path, o: &Overrides) -> Result<(Scenario, RunFiles), UserError> {
     let s = Scenario::load(path).map_err(input)?;
     resolve_scenario(s, o).map_err(|e| UserError(format!("{}: {}", path.display(), e.0)))
 }
 
 /// Applies the overrides and checks the scenario against its map before any process starts: every
-/// path made absolute (children read the scenario from elsewhere), the map, the grid's size, the
-/// prior, the robots' and the person's places.
-pub fn resolve_scenario(mut s: Scenario, o: &Overrides) -> Result<Scenario, UserError> {
+/// path made absolute, the map, the grid's size, the prior, the robots' and the person's places. The
+/// map and the prior image are read here, once, and handed to the run's processes (`prepare`).
+pub fn resolve_scenario(mut s: Scenario, o: &Overrides) -> Result<(Scenario, RunFiles), UserError> {
     overrides::apply(&mut s, o)?;
     for p in std::iter::once(&s.map).chain(s.prior.image.as_ref()) {
         if p.to_str().is_none() {
@@ -134,7 +135,8 @@ pub fn resolve_scenario(mut s: Scenario, o: &Overrides) -> Result<Scenario, User
     if let Some(img) = s.prior.image.take() {
         s.prior.image = Some(std::fs::canonicalize(&img).map_err(|e| UserError(format!("{}: {e}", img.display())))?);
     }
-    let (map, warnings) = asn_world::OccupancyMap::load_with_warnings(&s.map).map_err(input)?;
+    let files = RunFiles::read(&s).map_err(input)?;
+    let (map, warnings) = asn_world::OccupancyMap::from_files(&files.map).map_err(input)?;
     for w in warnings {
         tracing::warn!("{w}");
     }
@@ -143,10 +145,10 @@ pub fn resolve_scenario(mut s: Scenario, o: &Overrides) -> Result<Scenario, User
         asn_search::setup::detection_model(&s, robot).map_err(input)?;
     }
     let fm = asn_search::filter_map::FilterMap::from_map(&map, s.filter.resolution_m);
-    let image = asn_world::prior_image::of_scenario(&s).map_err(input)?;
+    let image = files.prior_image().map_err(input)?;
     asn_search::setup::prior(&s, &fm, image.as_ref()).map_err(input)?;
-    asn_sim::SimWorld::new(&s, map, asn_sim::process::prior_sampler(&s)).map_err(input)?;
-    Ok(s)
+    asn_sim::SimWorld::new(&s, map, asn_sim::process::prior_sampler(&s, image)).map_err(input)?;
+    Ok((s, files))
 }
 
 /// What depends on the map: the filter grid's size and the robot's size in map pixels.
@@ -272,12 +274,17 @@ pub struct Prepared {
     pub domain: Domain,
 }
 
-/// Writes `<out>/config.toml`, seals the scenario for the children and makes the iceoryx2 domain
-/// ready. What the run needs is checked before (`needs::check`), so a refused run leaves no folder.
-pub fn prepare(s: &Scenario, out: &Path, mut domain: Domain) -> Result<Prepared, Failure> {
-    let text = toml::to_string(s)?;
-    asn_runtime::output::write_atomic(&out.join("config.toml"), text.as_bytes())?;
-    let blob = SharedBlob::new("asn-scenario", text.as_bytes())
+/// Writes `<out>/config.toml`, seals the scenario and the files it names for the children (they read
+/// no file of their own) and makes the iceoryx2 domain ready. What the run needs is checked before
+/// (`needs::check`), so a refused run leaves no folder.
+pub fn prepare(s: &Scenario, files: RunFiles, out: &Path, mut domain: Domain) -> Result<Prepared, Failure> {
+    let files = RunFiles {
+        scenario: toml::to_string(s)?,
+        ..files
+    };
+    asn_runtime::output::write_atomic(&out.join("config.toml"), files.scenario.as_bytes())?;
+    let bytes = files.to_bytes().map_err(crate::fail)?;
+    let blob = SharedBlob::new("asn-run-files", &bytes)
         .map_err(|e| crate::fail(format!("cannot keep the scenario for the run's processes: {e}")))?;
     let prepared = asn_runtime::transport::prepare_domain(&mut domain)?;
     if let Some(old) = &prepared.secured.replaced_prefix {
@@ -309,7 +316,7 @@ pub fn preparation_watchdog() -> Result<asn_runtime::watchdog::Watchdog, Failure
 
 /// The scenario `a` asks for, resolved and checked as far as it can be without starting anything:
 /// what `asn run` refuses, `asn check` refuses the same way.
-fn checked(a: &RunArgs) -> Result<Scenario, Failure> {
+fn checked(a: &RunArgs) -> Result<(Scenario, RunFiles), Failure> {
     let o = Overrides {
         seed: a.seed,
         duration_s: a.duration,
@@ -333,7 +340,7 @@ fn checked(a: &RunArgs) -> Result<Scenario, Failure> {
         }
         crate::launch::needs::check(&probe, n, true)?;
     }
-    let s = match resolve(&scenario, &o) {
+    let (s, files) = match resolve(&scenario, &o) {
         Err(_) if stop_requested() => return Err(interrupted()),
         other => other?,
     };
@@ -349,12 +356,12 @@ fn checked(a: &RunArgs) -> Result<Scenario, Failure> {
         asn_ros2::sim_bridge::check_names(s.robots.iter().map(|r| &r.name))
             .map_err(|why| UserError(format!("--ros2: {why}")))?;
     }
-    Ok(s)
+    Ok((s, files))
 }
 
 /// `asn check`: the checks of `asn run`, and nothing started or written.
 pub fn check(a: RunArgs) -> Result<u8, Failure> {
-    let s = checked(&a)?;
+    let (s, _) = checked(&a)?;
     Domain::current().map_err(input)?;
     outln!(
         "{}: a valid scenario: `{}`, {} robots, {} s, seed {}, {} clock",
@@ -371,11 +378,11 @@ pub fn check(a: RunArgs) -> Result<u8, Failure> {
 pub fn run(a: RunArgs) -> Result<u8, Failure> {
     asn_runtime::signals::install_stop_handler();
     let watchdog = preparation_watchdog()?;
-    let s = checked(&a)?;
+    let (s, files) = checked(&a)?;
     let domain = Domain::current().map_err(input)?;
     let folder = OutFolder::take(a.out.as_deref(), &timestamp())?;
     let out = folder.path.clone();
-    let prepared = prepare(&s, &out, domain)?;
+    let prepared = prepare(&s, files, &out, domain)?;
     watchdog.finish();
     if stop_requested() {
         return Err(interrupted());
@@ -491,20 +498,20 @@ pub fn launch(
     let endpoints = crate::launch::hosts::endpoints(&resolved, monitor)?;
     let zenoh_args = |name: &str| endpoints.get(name).map(|e| e.to_args()).unwrap_or_default();
     let host = |name: &str| crate::launch::hosts::emulated(&resolved, name, &prepared.domain);
+    let role = asn_runtime::role::Role {
+        config: asn_runtime::launcher::BLOB_PATH.into(),
+        run_prefix: run.clone(),
+        out: out.to_path_buf(),
+        participants: Some(participants.clone()),
+        remote: Default::default(),
+        domain: prepared.domain.clone(),
+        restarts: 0,
+    };
     // Arguments as the OS has them: a folder's name need not be UTF-8.
-    let common = |role: &str| -> Vec<OsString> {
-        let mut args: Vec<OsString> = vec![role.into()];
+    let common = |name: &str| -> Vec<OsString> {
+        let mut args: Vec<OsString> = vec![name.into()];
         args.extend(crate::verbosity_args());
-        args.extend([
-            "--config".into(),
-            asn_runtime::launcher::BLOB_PATH.into(),
-            "--run".into(),
-            run.clone().into(),
-            "--out".into(),
-            out.as_os_str().to_owned(),
-            "--participants".into(),
-            participants.join(",").into(),
-        ]);
+        args.extend(role.to_args());
         args
     };
     let mut sim_args = common("sim");

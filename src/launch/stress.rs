@@ -154,17 +154,17 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         );
         o.spacing_m = Some(spacing);
     }
-    let mut s = match crate::launch::run::resolve_scenario(s, &o) {
+    let (mut s, files) = match crate::launch::run::resolve_scenario(s, &o) {
         Err(_) if stop_requested() => return Err(crate::launch::run::interrupted()),
         Err(UserError(e)) => return Err(UserError(flag_names(e)).into()),
-        Ok(s) => s,
+        Ok(checked) => checked,
     };
     s.clock = ClockMode::Realtime;
     let domain = asn_runtime::Domain::current().map_err(crate::input)?;
     let folder =
         crate::launch::run::OutFolder::take(a.out.as_deref(), &format!("stress-{}", crate::launch::run::timestamp()))?;
     let out = folder.path.clone();
-    let prepared = crate::launch::run::prepare(&s, &out, domain)?;
+    let prepared = crate::launch::run::prepare(&s, files, &out, domain)?;
     watchdog.finish();
     if stop_requested() {
         return Err(crate::launch::run::interrupted());

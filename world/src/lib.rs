@@ -6,6 +6,7 @@ pub mod drawing;
 pub mod driver;
 pub mod failures;
 pub mod files;
+pub mod inputs;
 pub mod limits;
 pub mod map;
 pub mod msg;

@@ -136,86 +136,23 @@ impl OccupancyMap {
 
     /// `load_with_warnings` with the home folder given, so that `~/` can be tested without touching HOME.
     fn load_from(yaml_path: &Path, home: Option<&Path>) -> Result<(Self, Vec<String>), MapError> {
-        let yaml_path = &crate::files::expand_home_with(yaml_path, home);
-        let text = crate::files::read_text(yaml_path, crate::files::MAX_YAML_BYTES)
-            .map_err(|e| map_err(yaml_path, format!("cannot read: {e}")))?;
-        let yaml: MapYaml =
-            serde_norway::from_str(&text).map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
-        let keys: serde_norway::Mapping =
-            serde_norway::from_str(&text).map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
-        let warnings = keys
-            .keys()
-            .filter(|k| !k.as_str().is_some_and(|k| KEYS.contains(&k)))
-            .map(|k| {
-                let name = match k.as_str() {
-                    Some(s) => s.to_string(),
-                    None => serde_norway::to_string(k).unwrap_or_default().trim().to_string(),
-                };
-                format!("{}: unknown key `{name}` ignored", yaml_path.display())
-            })
-            .collect();
-        let resolution = yaml.resolution;
-        if !(MIN_RESOLUTION_M..=MAX_RESOLUTION_M).contains(&resolution) {
-            return Err(map_err(
-                yaml_path,
-                format!(
-                    "field `resolution` must be in [{MIN_RESOLUTION_M}, {MAX_RESOLUTION_M}] m per pixel, got {resolution}"
-                ),
-            ));
-        }
-        if yaml.origin.len() != 3 || yaml.origin.iter().any(|v| v.is_nan() || v.abs() > MAX_ORIGIN_M) {
-            return Err(map_err(
-                yaml_path,
-                format!("field `origin` must be [x, y, yaw] with three numbers of at most {MAX_ORIGIN_M} in size"),
-            ));
-        }
-        let (occ_t, free_t) = (yaml.occupied_thresh, yaml.free_thresh);
-        let in_unit = |v: f64| (0.0..=1.0).contains(&v);
-        if !in_unit(occ_t) || !in_unit(free_t) {
-            return Err(map_err(
-                yaml_path,
-                format!("thresholds must lie in [0, 1], got occupied_thresh {occ_t}, free_thresh {free_t}"),
-            ));
-        }
-        if free_t >= occ_t {
-            return Err(map_err(
-                yaml_path,
-                format!("free_thresh ({free_t}) must be below occupied_thresh ({occ_t})"),
-            ));
-        }
-        let negate = match yaml.negate {
-            Negate::Unset => false,
-            Negate::Bool(b) => b,
-            Negate::Int(0) => false,
-            Negate::Int(1) => true,
-            Negate::Int(v) => {
-                return Err(map_err(yaml_path, format!("field `negate` must be 0 or 1, got {v}")));
-            }
-        };
-        let mode = match yaml.mode.as_deref().map(str::to_lowercase).as_deref() {
-            None | Some("trinary") => MapMode::Trinary,
-            Some("scale") => MapMode::Scale,
-            Some("raw") => MapMode::Raw,
-            Some(_) => {
-                let got = yaml.mode.unwrap_or_default();
-                return Err(map_err(
-                    yaml_path,
-                    format!("field `mode` must be trinary, scale or raw, got `{got}`"),
-                ));
-            }
-        };
-        if yaml.image.is_empty() {
-            return Err(map_err(yaml_path, "field `image` is empty"));
-        }
-        let image_path = {
-            let p = crate::files::expand_home_with(Path::new(&yaml.image), home);
-            if p.is_absolute() {
-                p
-            } else {
-                yaml_path.parent().unwrap_or(Path::new(".")).join(p)
-            }
-        };
-        let pixels = pixels::read_image(&image_path)?;
+        Self::from_files(&MapFiles::read_from(yaml_path, home)?)
+    }
+
+    /// The map from its files as read (`MapFiles::read`): no file is opened.
+    pub fn from_files(files: &MapFiles) -> Result<(Self, Vec<String>), MapError> {
+        let yaml_path = &files.yaml_path;
+        let (params, warnings) = Params::parse(yaml_path, &files.yaml)?;
+        let pixels = pixels::decode(&files.image_path, &files.image)?;
+        let Params {
+            resolution,
+            origin,
+            negate,
+            occ_t,
+            free_t,
+            mode,
+            ..
+        } = params;
         let rules = values::Rules {
             negate,
             occupied: occ_t,
@@ -231,8 +168,8 @@ impl OccupancyMap {
             }
         }
         drop(pixels);
-        let mut origin_m = [yaml.origin[0], yaml.origin[1]];
-        let yaw = yaml.origin[2];
+        let mut origin_m = [origin[0], origin[1]];
+        let yaw = origin[2];
         if yaw != 0.0 {
             let src = rotate::Source {
                 cells: &grid,
@@ -259,7 +196,7 @@ impl OccupancyMap {
             origin_m,
             cells,
             values,
-            source: yaml_path.to_path_buf(),
+            source: yaml_path.clone(),
             free_clearance: std::sync::OnceLock::new(),
         };
         Ok((map, warnings))
@@ -372,6 +309,140 @@ impl OccupancyMap {
 
     pub fn count(&self, kind: Cell) -> usize {
         self.cells.iter().filter(|c| **c == kind).count()
+    }
+}
+
+/// What a map YAML says, checked.
+struct Params {
+    image: String,
+    resolution: f64,
+    origin: Vec<f64>,
+    negate: bool,
+    occ_t: f64,
+    free_t: f64,
+    mode: MapMode,
+}
+
+impl Params {
+    fn parse(yaml_path: &Path, text: &str) -> Result<(Self, Vec<String>), MapError> {
+        let yaml: MapYaml =
+            serde_norway::from_str(text).map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
+        let keys: serde_norway::Mapping =
+            serde_norway::from_str(text).map_err(|e| map_err(yaml_path, format!("bad map YAML: {e}")))?;
+        let warnings = keys
+            .keys()
+            .filter(|k| !k.as_str().is_some_and(|k| KEYS.contains(&k)))
+            .map(|k| {
+                let name = match k.as_str() {
+                    Some(s) => s.to_string(),
+                    None => serde_norway::to_string(k).unwrap_or_default().trim().to_string(),
+                };
+                format!("{}: unknown key `{name}` ignored", yaml_path.display())
+            })
+            .collect();
+        let resolution = yaml.resolution;
+        if !(MIN_RESOLUTION_M..=MAX_RESOLUTION_M).contains(&resolution) {
+            return Err(map_err(
+                yaml_path,
+                format!(
+                    "field `resolution` must be in [{MIN_RESOLUTION_M}, {MAX_RESOLUTION_M}] m per pixel, got {resolution}"
+                ),
+            ));
+        }
+        if yaml.origin.len() != 3 || yaml.origin.iter().any(|v| v.is_nan() || v.abs() > MAX_ORIGIN_M) {
+            return Err(map_err(
+                yaml_path,
+                format!("field `origin` must be [x, y, yaw] with three numbers of at most {MAX_ORIGIN_M} in size"),
+            ));
+        }
+        let (occ_t, free_t) = (yaml.occupied_thresh, yaml.free_thresh);
+        let in_unit = |v: f64| (0.0..=1.0).contains(&v);
+        if !in_unit(occ_t) || !in_unit(free_t) {
+            return Err(map_err(
+                yaml_path,
+                format!("thresholds must lie in [0, 1], got occupied_thresh {occ_t}, free_thresh {free_t}"),
+            ));
+        }
+        if free_t >= occ_t {
+            return Err(map_err(
+                yaml_path,
+                format!("free_thresh ({free_t}) must be below occupied_thresh ({occ_t})"),
+            ));
+        }
+        let negate = match yaml.negate {
+            Negate::Unset => false,
+            Negate::Bool(b) => b,
+            Negate::Int(0) => false,
+            Negate::Int(1) => true,
+            Negate::Int(v) => {
+                return Err(map_err(yaml_path, format!("field `negate` must be 0 or 1, got {v}")));
+            }
+        };
+        let mode = match yaml.mode.as_deref().map(str::to_lowercase).as_deref() {
+            None | Some("trinary") => MapMode::Trinary,
+            Some("scale") => MapMode::Scale,
+            Some("raw") => MapMode::Raw,
+            Some(_) => {
+                let got = yaml.mode.unwrap_or_default();
+                return Err(map_err(
+                    yaml_path,
+                    format!("field `mode` must be trinary, scale or raw, got `{got}`"),
+                ));
+            }
+        };
+        if yaml.image.is_empty() {
+            return Err(map_err(yaml_path, "field `image` is empty"));
+        }
+        let params = Self {
+            image: yaml.image,
+            resolution,
+            origin: yaml.origin,
+            negate,
+            occ_t,
+            free_t,
+            mode,
+        };
+        Ok((params, warnings))
+    }
+}
+
+/// A map's two files as read: the launcher of a run reads them once and hands them to its processes.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct MapFiles {
+    pub yaml_path: PathBuf,
+    pub yaml: String,
+    pub image_path: PathBuf,
+    pub image: Vec<u8>,
+}
+
+impl MapFiles {
+    /// Reads a map_server YAML (checked) and the image it names, as `OccupancyMap::load` does.
+    pub fn read(yaml_path: &Path) -> Result<Self, MapError> {
+        let home = std::env::var_os("HOME").map(PathBuf::from);
+        Self::read_from(yaml_path, home.as_deref())
+    }
+
+    fn read_from(yaml_path: &Path, home: Option<&Path>) -> Result<Self, MapError> {
+        let yaml_path = crate::files::expand_home_with(yaml_path, home);
+        let yaml = crate::files::read_text(&yaml_path, crate::files::MAX_YAML_BYTES)
+            .map_err(|e| map_err(&yaml_path, format!("cannot read: {e}")))?;
+        // The YAML is checked before its image is read: its errors come first.
+        let (params, _) = Params::parse(&yaml_path, &yaml)?;
+        let image_path = {
+            let p = crate::files::expand_home_with(Path::new(&params.image), home);
+            if p.is_absolute() {
+                p
+            } else {
+                yaml_path.parent().unwrap_or(Path::new(".")).join(p)
+            }
+        };
+        let image = pixels::read_bytes(&image_path)?;
+        Ok(Self {
+            yaml_path,
+            yaml,
+            image_path,
+            image,
+        })
     }
 }
 

@@ -248,6 +248,7 @@ impl RadioConfig {
 /// A radio for one link (the fields of `RadioConfig`, and the link).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+// The fields repeat `RadioConfig`'s: serde's `flatten` would drop `deny_unknown_fields`.
 pub struct RadioLinkConfig {
     pub between: [String; 2],
     #[serde(default)]

@@ -24,7 +24,16 @@ impl PriorImage {
             cause,
         };
         let bytes = crate::files::read_bounded(path, crate::files::MAX_IMAGE_BYTES).map_err(|e| fail(e.to_string()))?;
-        let reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
+        Self::from_bytes(path, &bytes)
+    }
+
+    /// The image from its file's bytes, already read; `path` names it in errors.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, PriorImageError> {
+        let fail = |cause: String| PriorImageError {
+            path: path.to_path_buf(),
+            cause,
+        };
+        let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
             .with_guessed_format()
             .map_err(|e| fail(e.to_string()))?;
         let (w, h) = reader.into_dimensions().map_err(|e| fail(e.to_string()))?;
@@ -33,7 +42,7 @@ impl PriorImage {
                 "{w} x {h} pixels; a prior image may have at most {MAX_PRIOR_PIXELS} (it is sampled once per filter cell)"
             )));
         }
-        let pixels = image::load_from_memory(&bytes)
+        let pixels = image::load_from_memory(bytes)
             .map_err(|e| fail(e.to_string()))?
             .to_luma32f();
         Ok(Self { pixels })
@@ -52,14 +61,5 @@ impl PriorImage {
         let px = ((u * w as f64) as u32).min(w - 1);
         let py = (((1.0 - v) * h as f64) as u32).min(h - 1);
         self.pixels.get_pixel(px, py).0[0]
-    }
-}
-
-/// The scenario's prior image, when its prior is one (`[prior] kind = "image"` with `image`):
-/// loaded by the process that builds the prior (the search core itself reads no file).
-pub fn of_scenario(s: &crate::scenario::Scenario) -> Result<Option<PriorImage>, PriorImageError> {
-    match (&s.prior.kind, &s.prior.image) {
-        (crate::scenario::PriorKind::Image, Some(p)) => PriorImage::load(p).map(Some),
-        _ => Ok(None),
     }
 }

@@ -459,7 +459,11 @@ impl Resolved {
 
     /// Reads a scenario file (as `Scenario::load`) and resolves it.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let s = Scenario::load(path)?;
+        Self::with_path(path, Scenario::load(path)?)
+    }
+
+    /// Resolves a scenario read from `path` (which names it in errors).
+    pub fn with_path(path: &Path, s: Scenario) -> Result<Self, ScenarioError> {
         let net = s.network_tree().map_err(|i| ScenarioError {
             path: path.to_path_buf(),
             problem: i.into(),
@@ -498,8 +502,17 @@ impl Scenario {
             problem,
         };
         let text = crate::files::read_text(path, crate::files::MAX_SCENARIO_BYTES).map_err(|err| e(err.into()))?;
+        Self::from_text(path, &text)
+    }
+
+    /// `load` of a scenario's text, already read; `path` names it in errors and anchors its paths.
+    pub fn from_text(path: &Path, text: &str) -> Result<Self, ScenarioError> {
+        let e = |problem: Problem| ScenarioError {
+            path: path.to_path_buf(),
+            problem,
+        };
         let mut s: Scenario =
-            toml::from_str(&text).map_err(|err| e(Problem::Parse(err.to_string().trim().replace('\n', " "))))?;
+            toml::from_str(text).map_err(|err| e(Problem::Parse(err.to_string().trim().replace('\n', " "))))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         s.map = crate::files::expand_home(&s.map);
         if s.map.is_relative() {

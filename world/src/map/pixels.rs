@@ -69,15 +69,19 @@ impl Pixels {
     }
 }
 
-pub fn read_image(path: &Path) -> Result<Pixels, MapError> {
-    let bytes = crate::files::read_bounded(path, crate::files::MAX_IMAGE_BYTES)
-        .map_err(|e| map_err(path, format!("cannot read map image: {e}")))?;
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, MapError> {
+    crate::files::read_bounded(path, crate::files::MAX_IMAGE_BYTES)
+        .map_err(|e| map_err(path, format!("cannot read map image: {e}")))
+}
+
+/// The pixels of an image file's bytes; `path` names it in errors.
+pub fn decode(path: &Path, bytes: &[u8]) -> Result<Pixels, MapError> {
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
-        check_pgm_size(path, &bytes)?;
+        check_pgm_size(path, bytes)?;
     } else if !bytes.starts_with(b"\x89PNG") {
         return Err(map_err(path, "not a PGM (P5/P2) or PNG image: wrong magic number"));
     }
-    let img = image::load_from_memory(&bytes).map_err(|e| map_err(path, format!("cannot decode map image: {e}")))?;
+    let img = image::load_from_memory(bytes).map_err(|e| map_err(path, format!("cannot decode map image: {e}")))?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     if width == 0 || height == 0 {
         return Err(map_err(path, "map image is empty"));
