@@ -110,9 +110,9 @@ fn team(c: &mut Criterion) {
             for i in 0..n {
                 let mut one = Team::new(i, n);
                 one.report_own(10 + k as u64, (i % 60) as f64 * 0.5, (i / 60) as f64 * 0.5);
-                all.merge(one.entries());
+                let _ = all.merge(one.entries(), 13);
             }
-            t.merge(all.entries());
+            let _ = t.merge(all.entries(), 13);
             t.entries().to_vec()
         })
         .collect();
@@ -121,7 +121,7 @@ fn team(c: &mut Criterion) {
     c.bench_function("team_exchange/1000", |b| {
         b.iter(|| {
             for t in &tables {
-                me.merge(black_box(t));
+                let _ = me.merge(black_box(t), 19);
             }
             me.report_own(20, 7.0, 3.0);
             me.nearest_others(20, 7.0, 3.0, &mut out);

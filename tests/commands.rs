@@ -137,3 +137,43 @@ fn the_example_scenario_checks_and_runs() {
     assert_eq!(s.robots, 3);
     assert!(s.pk_final.is_some_and(|p| p > 0.0 && p < 1.0), "{:?}", s.pk_final);
 }
+
+#[test]
+fn a_fifo_given_as_the_scenario_or_the_map_is_refused_at_once() {
+    let dir = out_dir("fifo");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let fifo = dir.join("x.toml");
+    nix::unistd::mkfifo(&fifo, nix::sys::stat::Mode::S_IRWXU).unwrap_or_else(|e| panic!("{e}"));
+    let map = dir.join("m.yaml");
+    nix::unistd::mkfifo(&map, nix::sys::stat::Mode::S_IRWXU).unwrap_or_else(|e| panic!("{e}"));
+    for args in [
+        vec![fifo.to_string_lossy().to_string()],
+        vec![
+            "configs/acfr.toml".into(),
+            "--map".into(),
+            map.to_string_lossy().to_string(),
+        ],
+    ] {
+        // Nobody opens the FIFOs' other end: a blocking open would never return.
+        let mut child = asn()
+            .arg("check")
+            .args(&args)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let t0 = std::time::Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap_or_else(|e| panic!("{e}")) {
+                break Some(s);
+            }
+            if t0.elapsed() > std::time::Duration::from_secs(60) {
+                let _ = child.kill();
+                break None;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        };
+        let err = child.wait_with_output().map(|o| text(&o.stderr)).unwrap_or_default();
+        assert_eq!(status.and_then(|s| s.code()), Some(2), "{args:?}: {err}");
+        assert!(err.contains("not a regular file"), "{args:?}: {err}");
+    }
+}

@@ -538,6 +538,11 @@ fn a_poisoned_grid_is_counted_and_dropped_never_fused() {
     assert!(poisoned > 0, "no grid sample of hornet was found to poison");
     let s = summary(&dir);
     assert!(s.bad_messages > 0, "nothing was rejected: {s:?}");
+    assert!(
+        s.security.bad_grid > 0,
+        "the poisoned grids were not counted as such: {:?}",
+        s.security
+    );
     // No node can know more than the centralized filter of every observation (NaN spread as
     // "P_k = 1" did).
     let central = common::monitor(&dir).pk_central_final;

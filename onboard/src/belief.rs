@@ -40,6 +40,8 @@ pub struct Tally {
     pub first_detection_cycle: Option<u64>,
     /// Messages from other processes that failed their checks: dropped, never fused.
     pub bad_messages: u64,
+    /// The same, by reason.
+    pub security: crate::security::Security,
     /// Detections the estimate could not take (no mass where the person was seen).
     pub unfused_detections: u64,
     pub team_messages_sent: u64,
@@ -70,8 +72,14 @@ pub struct Traffic {
     pub radio: crate::radio::RadioCounts,
     /// The team tables' radios.
     pub team_radio: crate::radio::RadioCounts,
-    /// Payloads the transport dropped (over Zenoh: not fitting their topic, or a full queue).
+    /// Samples the transport dropped from a full queue (over Zenoh).
     pub transport_dropped: u64,
+    /// Payloads that did not fit their topic (over Zenoh): refusals, in the report's `security`.
+    #[serde(skip)]
+    pub malformed: u64,
+    /// Samples stamped far beyond the reader's cycle: refusals, in the report's `security`.
+    #[serde(skip)]
+    pub beyond_horizon: u64,
 }
 
 /// What robots that failed did to this node (its report's `faults`).
@@ -118,8 +126,9 @@ impl NodeCtx {
     }
 
     /// Counts a message that failed its checks; the first few are logged.
-    pub fn reject(&mut self, cycle: u64, what: &'static str, why: &'static str) {
+    pub fn reject(&mut self, cycle: u64, what: &'static str, kind: crate::security::Refusal, why: &'static str) {
         self.tally.bad_messages += 1;
+        self.tally.security.count(kind);
         if self.tally.bad_messages <= LOGGED_REJECTIONS {
             self.log(cycle, what, why);
         }

@@ -3,6 +3,8 @@
 use asn_search::grid::{GridError, check_cells};
 use asn_world::msg::{PoseMsg, ScanHeader};
 
+use crate::security::Refusal;
+
 pub(crate) fn check_grid_cells(cells: &[f32], expected: usize) -> Result<(), &'static str> {
     if cells.len() != expected {
         return Err("its number of cells is not this node's grid's");
@@ -15,33 +17,36 @@ pub(crate) fn check_grid_cells(cells: &[f32], expected: usize) -> Result<(), &'s
 }
 
 /// A scan for robot `me` with the beams the node expects, every range a finite distance.
-pub(crate) fn check_scan(h: &ScanHeader, ranges: &[f32], me: u32, beams: usize) -> Result<(), &'static str> {
+pub(crate) fn check_scan(h: &ScanHeader, ranges: &[f32], me: u32, beams: usize) -> Result<(), (Refusal, &'static str)> {
     if h.robot != me {
-        return Err("it is another robot's");
+        return Err((Refusal::WrongSender, "it is another robot's"));
     }
     if h.count as usize != ranges.len() || ranges.len() != beams {
-        return Err("its number of ranges is not the header's or the scenario's");
+        return Err((
+            Refusal::Malformed,
+            "its number of ranges is not the header's or the scenario's",
+        ));
     }
     if !(h.angle_min_rad.is_finite()
         && h.angle_increment_rad.is_finite()
         && h.range_max_m.is_finite()
         && h.range_max_m > 0.0)
     {
-        return Err("its angles or maximum range are not finite");
+        return Err((Refusal::Malformed, "its angles or maximum range are not finite"));
     }
     if !ranges.iter().all(|r| (0.0..=f32::MAX).contains(r)) {
-        return Err("a range is negative or not finite");
+        return Err((Refusal::Malformed, "a range is negative or not finite"));
     }
     Ok(())
 }
 
-pub(crate) fn check_pose(p: &PoseMsg, me: u32) -> Result<(), &'static str> {
+pub(crate) fn check_pose(p: &PoseMsg, me: u32) -> Result<(), (Refusal, &'static str)> {
     let coord = |v: f64| v.abs() <= asn_world::scenario::limits::MAX_COORD_M;
     if p.robot != me {
-        return Err("it is another robot's");
+        return Err((Refusal::WrongSender, "it is another robot's"));
     }
     if !(coord(p.x_m) && coord(p.y_m) && p.heading_rad.is_finite()) {
-        return Err("a coordinate is not finite or out of range");
+        return Err((Refusal::Malformed, "a coordinate is not finite or out of range"));
     }
     Ok(())
 }

@@ -13,7 +13,7 @@ use asn_search::codec::Codec;
 use asn_search::grid::{DensityGrid, check_cells};
 use asn_search::link::{Kind, LinkError, Receipt};
 use asn_search::motion::{MotionModel, MotionScratch};
-use asn_search::team::Team;
+use asn_search::team::{MergeError, Team};
 use asn_world::msg::{GridHeader, LinkHeader, TeamHeader, frame};
 use asn_world::scenario::Encoding;
 
@@ -21,6 +21,7 @@ use crate::belief::{LinkSummary, NodeCtx};
 use crate::frames::{self, Content, Decoder};
 use crate::opener::{Link, LinkOpener, TeamLink};
 use crate::radio::Verdict;
+use crate::security::Refusal;
 use crate::tree_view::TreeView;
 
 mod checkpoint;
@@ -240,9 +241,9 @@ impl Communication {
                 let message = match frames::check(&h, sample.payload().len(), &geom, l.peer, c.cycle) {
                     Ok(Content::Empty) => continue,
                     Ok(Content::Message(m)) => m,
-                    Err(why) => {
+                    Err((kind, why)) => {
                         drop(sample);
-                        ctx.reject(c.cycle, "link frame", why);
+                        ctx.reject(c.cycle, "link frame", kind, why);
                         continue;
                     }
                 };
@@ -266,7 +267,7 @@ impl Communication {
                     };
                     drop(sample);
                     if let Err(why) = read {
-                        ctx.reject(c.cycle, "link frame", why);
+                        ctx.reject(c.cycle, "link frame", Refusal::BadGrid, why);
                         continue;
                     }
                     // A raw grid had its first step above; a decoded one has all of them here.
@@ -280,7 +281,12 @@ impl Communication {
                     }
                     // Checked again in our own memory: what was read in place could have changed.
                     if check_cells(self.incoming.cells()).is_err() {
-                        ctx.reject(c.cycle, "link frame", "its grid changed while it was read");
+                        ctx.reject(
+                            c.cycle,
+                            "link frame",
+                            Refusal::OutOfOrder,
+                            "its grid changed while it was read",
+                        );
                         continue;
                     }
                     Some(&self.incoming)
@@ -290,13 +296,22 @@ impl Communication {
                 };
                 match l.proto.receive(message, &mut ctx.belief.grid, grid, &mut self.fused) {
                     Ok(Receipt::Fused | Receipt::Passed | Receipt::Duplicate) => {}
-                    Err(LinkError::OutOfOrder { .. }) => {
-                        ctx.reject(c.cycle, "link frame", "its number is out of the link's order")
-                    }
-                    Err(LinkError::NoGrid) => ctx.reject(c.cycle, "link frame", "a grid message without its grid"),
+                    Err(LinkError::OutOfOrder { .. }) => ctx.reject(
+                        c.cycle,
+                        "link frame",
+                        Refusal::OutOfOrder,
+                        "its number is out of the link's order",
+                    ),
+                    Err(LinkError::NoGrid) => ctx.reject(
+                        c.cycle,
+                        "link frame",
+                        Refusal::Malformed,
+                        "a grid message without its grid",
+                    ),
                     Err(LinkError::Fusion(_)) => ctx.reject(
                         c.cycle,
                         "link frame",
+                        Refusal::BadGrid,
                         "its fusion is no pseudo-PDF (no mass, or not finite)",
                     ),
                 }
@@ -447,16 +462,35 @@ impl Communication {
                 if drop_before.is_some_and(|first| sample.header().cycle < first) {
                     continue;
                 }
-                // An empty table only marks the cycle.
-                if sample.header().sender == l.peer && sample.payload().is_empty() {
-                    continue;
-                }
-                if sample.header().sender != l.peer || !team.merge(sample.payload()) {
+                let h = *sample.header();
+                if h.sender != l.peer {
                     ctx.reject(
                         c.cycle,
                         "team table",
-                        "wrong sender, length or a position that is not finite",
+                        Refusal::WrongSender,
+                        "its sender is not the link's peer",
                     );
+                    continue;
+                }
+                if h.cycle > c.cycle {
+                    ctx.reject(
+                        c.cycle,
+                        "team table",
+                        Refusal::FromTheFuture,
+                        "its cycle is from the future",
+                    );
+                    continue;
+                }
+                // An empty table only marks the cycle.
+                if sample.payload().is_empty() {
+                    continue;
+                }
+                if let Err(e) = team.merge(sample.payload(), h.cycle) {
+                    let kind = match e {
+                        MergeError::HeardFromTheFuture => Refusal::HeardFromTheFuture,
+                        MergeError::Length | MergeError::NotFinite => Refusal::Malformed,
+                    };
+                    ctx.reject(c.cycle, "team table", kind, e.why());
                 }
             }
         }
@@ -525,6 +559,8 @@ impl Stage<NodeCtx> for Communication {
     }
 }
 
+/// What the link's transport dropped: payloads that did not fit (refusals, counted as such when the
+/// report is made) and samples a full queue lost.
 fn link_traffic(l: &Link, t: &mut crate::belief::Traffic) {
     let c = l.proto.counts;
     t.grids_sent += c.grids_sent;
@@ -533,13 +569,17 @@ fn link_traffic(l: &Link, t: &mut crate::belief::Traffic) {
     t.duplicates += c.duplicates;
     t.radio.add(&l.radio.counts);
     let (malformed, overflowed) = l.rx.reader().losses();
-    t.transport_dropped += malformed + overflowed;
+    t.transport_dropped += overflowed;
+    t.malformed += malformed;
+    t.beyond_horizon += l.rx.beyond_horizon();
 }
 
 fn team_traffic(l: &TeamLink, t: &mut crate::belief::Traffic) {
     t.team_radio.add(&l.radio.counts);
     let (malformed, overflowed) = l.rx.reader().losses();
-    t.transport_dropped += malformed + overflowed;
+    t.transport_dropped += overflowed;
+    t.malformed += malformed;
+    t.beyond_horizon += l.rx.beyond_horizon();
 }
 
 /// How long a link made while the run goes on waits for its reader over Zenoh before its first

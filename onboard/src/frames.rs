@@ -9,6 +9,7 @@ use asn_world::msg::{LinkHeader, frame};
 use asn_world::scenario::Encoding;
 
 use crate::checks::check_grid_cells;
+use crate::security::Refusal;
 
 /// A grid older than this many cycles is refused: predicting it to now would take too long.
 pub const MAX_GRID_AGE_CYCLES: u64 = 10_000;
@@ -87,41 +88,42 @@ pub fn check(
     geom: &GridGeometry,
     peer: u32,
     cycle: u64,
-) -> Result<Content, &'static str> {
+) -> Result<Content, (Refusal, &'static str)> {
+    use Refusal::*;
     if h.sender != peer {
-        return Err("its sender is not the link's peer");
+        return Err((WrongSender, "its sender is not the link's peer"));
     }
     if h.cycle > cycle {
-        return Err("its cycle is from the future");
+        return Err((FromTheFuture, "its cycle is from the future"));
     }
     let kind = match h.kind {
         frame::EMPTY => return Ok(Content::Empty),
         frame::PASS => Kind::Pass,
         frame::GRID => Kind::Grid,
-        _ => return Err("its kind is none of empty, pass and grid"),
+        _ => return Err((Malformed, "its kind is none of empty, pass and grid")),
     };
     let message = Message { number: h.number, kind };
     if kind == Kind::Pass {
         return Ok(Content::Message(message));
     }
     if h.width as usize != geom.width || h.height as usize != geom.height {
-        return Err("its width or height is not this node's grid's");
+        return Err((BadGrid, "its width or height is not this node's grid's"));
     }
     if h.resolution_m != geom.resolution_m as f32 || h.origin_m != [geom.origin_m[0] as f32, geom.origin_m[1] as f32] {
-        return Err("its resolution or origin is not this node's grid's");
+        return Err((BadGrid, "its resolution or origin is not this node's grid's"));
     }
     if !(h.volume > 0.0 && h.volume <= 1.0 + 1e-9) {
-        return Err("its volume is not a probability in (0, 1]");
+        return Err((BadGrid, "its volume is not a probability in (0, 1]"));
     }
     if h.grid_cycle > h.cycle || cycle - h.grid_cycle > MAX_GRID_AGE_CYCLES {
-        return Err("its grid is from after the frame, or too old to predict");
+        return Err((Malformed, "its grid is from after the frame, or too old to predict"));
     }
     match h.encoding {
         frame::RAW if payload_len == geom.len() => {}
-        frame::RAW => return Err("its number of cells is not this node's grid's"),
+        frame::RAW => return Err((BadGrid, "its number of cells is not this node's grid's")),
         frame::QUANTISED if h.bytes >= 4 && payload_len == (h.bytes as usize).div_ceil(4) => {}
-        frame::QUANTISED => return Err("its encoded length does not match its payload"),
-        _ => return Err("its encoding is neither raw nor quantised"),
+        frame::QUANTISED => return Err((Malformed, "its encoded length does not match its payload")),
+        _ => return Err((Malformed, "its encoding is neither raw nor quantised")),
     }
     Ok(Content::Message(message))
 }

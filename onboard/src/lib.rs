@@ -21,6 +21,7 @@ mod opener;
 mod planning;
 mod process;
 pub mod radio;
+pub mod security;
 mod sensing;
 mod telemetry;
 mod tree_view;

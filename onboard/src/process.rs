@@ -91,6 +91,8 @@ pub struct NodeReport {
     pub team_bytes_sent: u64,
     /// Messages from other processes that failed their checks: dropped, never fused.
     pub bad_messages: u64,
+    /// The same, by reason.
+    pub security: crate::security::Security,
     /// Detections the estimate could not take (no mass where the person was seen).
     pub unfused_detections: u64,
     /// Teammates whose position reached this node through the tree (none without coordination).
@@ -281,6 +283,10 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
     clock.ready().map_err(RunError::from)?;
     let mut clock = crate::faults::WithFaults::new(&mut clock, r, &o.name, checkpoint_path);
     let result = p.run(&mut ex, &mut ctx, &mut clock);
+    // What the transport refused is counted with the node's own refusals.
+    let mut security = ctx.tally.security;
+    security.add(crate::security::Refusal::Malformed, ctx.traffic.malformed);
+    security.add(crate::security::Refusal::FromTheFuture, ctx.traffic.beyond_horizon);
     let report = NodeReport {
         name: o.name.clone(),
         pk_final: ctx.belief.grid.pk(),
@@ -290,7 +296,8 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         bytes_sent: ctx.links.bytes_sent,
         team_messages_sent: ctx.tally.team_messages_sent,
         team_bytes_sent: ctx.tally.team_bytes_sent,
-        bad_messages: ctx.tally.bad_messages,
+        bad_messages: ctx.tally.bad_messages + ctx.traffic.malformed + ctx.traffic.beyond_horizon,
+        security,
         unfused_detections: ctx.tally.unfused_detections,
         teammates_known: ctx.tally.teammates_known,
         frames_late: ctx.tally.frames_late,

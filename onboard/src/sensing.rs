@@ -67,14 +67,14 @@ impl Sensing {
             let Some(p) = p.value().copied() else { continue };
             match check_pose(&p, self.me) {
                 Ok(()) => ctx.belief.pose = Pose2::new(p.x_m, p.y_m, p.heading_rad),
-                Err(why) => ctx.reject(c.cycle, "pose", why),
+                Err((kind, why)) => ctx.reject(c.cycle, "pose", kind, why),
             }
         }
         let mut newest = None;
         while let Some(s) = self.scans.receive()? {
             match check_scan(s.header(), s.payload(), self.me, self.beams) {
                 Ok(()) => newest = Some(s),
-                Err(why) => ctx.reject(c.cycle, "scan", why),
+                Err((kind, why)) => ctx.reject(c.cycle, "scan", kind, why),
             }
         }
         ctx.belief.detected = false;

@@ -176,6 +176,8 @@ pub struct Summary {
     pub collisions: Option<asn_sim::robot::Contacts>,
     /// Messages every node dropped because they failed their checks.
     pub bad_messages: u64,
+    /// The same, by reason (what Zenoh's access control denied never reaches a node).
+    pub security: asn_onboard::security::Security,
     pub messages_sent: u64,
     pub bytes_sent: u64,
     /// Team tables (robot positions), sent every cycle on every link when robots share positions.

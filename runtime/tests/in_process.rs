@@ -125,3 +125,31 @@ fn a_stop_ends_the_loop_before_its_next_cycle() {
     assert_eq!(ran, 3, "cycles 0, 1 and 2 ran; the stop came in 2");
     assert_eq!(clock.done, vec![0, 1, 2]);
 }
+
+#[test]
+fn a_sample_stamped_far_ahead_is_dropped_and_holds_up_nothing_behind_it() {
+    let run = format!("asn-test/{}-horizon", std::process::id());
+    let w = Participant::in_process(&domain(), &run, "w").unwrap_or_else(|e| panic!("{e}"));
+    let r = Participant::in_process(&domain(), &run, "r").unwrap_or_else(|e| panic!("{e}"));
+    let out = w.transport().writer(&readings()).unwrap_or_else(|e| panic!("{e}"));
+    let mut input = r
+        .transport()
+        .cycle_reader(&readings())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let lead = asn_runtime::transport::MAX_LEAD_CYCLES;
+    // A forged stamp far ahead, then honest ones; and one just within the horizon, held.
+    for cycle in [u64::MAX, 10 + lead + 1, 3, 4, 10 + lead] {
+        out.send(Reading { cycle, value: 1.0 })
+            .unwrap_or_else(|e| panic!("{e}"));
+    }
+    let mut got = Vec::new();
+    while let Some(s) = input.next_before(10).unwrap_or_else(|e| panic!("{e}")) {
+        got.push(s.value().map_or(0, |v| v.cycle));
+    }
+    assert_eq!(got, vec![3, 4]);
+    assert_eq!(input.beyond_horizon(), 2);
+    // The one within the horizon waits for its turn.
+    assert!(input.next_before(10 + lead).unwrap_or_else(|e| panic!("{e}")).is_none());
+    let held = input.next_before(11 + lead).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(held.and_then(|s| s.value().map(|v| v.cycle)), Some(10 + lead));
+}

@@ -12,6 +12,25 @@ pub const MAX_AGE_CYCLES: u64 = 20;
 /// How many of the nearest teammates the planner weighs: the neighbours of a Voronoi cell.
 pub const NEAREST: usize = 8;
 
+/// Why a team table was not merged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MergeError {
+    Length,
+    NotFinite,
+    HeardFromTheFuture,
+}
+
+impl MergeError {
+    /// The reason in words, for a log line that must not allocate.
+    pub fn why(self) -> &'static str {
+        match self {
+            Self::Length => "its length is not the team's",
+            Self::NotFinite => "a position is not finite",
+            Self::HeardFromTheFuture => "a robot was heard of after the table was sent",
+        }
+    }
+}
+
 pub struct Team {
     me: usize,
     entries: Vec<TeamEntry>,
@@ -53,22 +72,29 @@ impl Team {
         self.entries[self.me] = TeamEntry::report(cycle, x_m, y_m);
     }
 
-    /// Keeps the newer of each robot's report; false (and nothing changed) for a table of the wrong
-    /// length or with positions that are not finite.
-    pub fn merge(&mut self, incoming: &[TeamEntry]) -> bool {
-        if incoming.len() != self.entries.len()
-            || !incoming
-                .iter()
-                .all(|e| e.heard == 0 || (e.x_m.is_finite() && e.y_m.is_finite()))
+    /// Keeps the newer of each robot's report from a table sent in cycle `sent`; an error (and
+    /// nothing changed) for a table of the wrong length, with positions that are not finite, or with
+    /// a report heard after `sent` (no robot can have heard of one then; kept, it would stay the
+    /// newest for the whole run).
+    pub fn merge(&mut self, incoming: &[TeamEntry], sent: u64) -> Result<(), MergeError> {
+        if incoming.len() != self.entries.len() {
+            return Err(MergeError::Length);
+        }
+        if !incoming
+            .iter()
+            .all(|e| e.heard == 0 || (e.x_m.is_finite() && e.y_m.is_finite()))
         {
-            return false;
+            return Err(MergeError::NotFinite);
+        }
+        if incoming.iter().any(|e| e.heard > sent.saturating_add(1)) {
+            return Err(MergeError::HeardFromTheFuture);
         }
         for (i, (mine, theirs)) in self.entries.iter_mut().zip(incoming).enumerate() {
             if theirs.heard > mine.heard && i != self.me {
                 *mine = *theirs;
             }
         }
-        true
+        Ok(())
     }
 
     /// The positions of up to `NEAREST` teammates nearest to (x, y) heard of within `MAX_AGE_CYCLES`,
@@ -115,7 +141,12 @@ mod tests {
         let mut out = Vec::with_capacity(NEAREST);
         for cycle in 0..3u64 {
             let (ta, tb, tc) = (table(&a), table(&b), table(&c));
-            assert!(b.merge(&ta) && b.merge(&tc) && a.merge(&tb) && c.merge(&tb));
+            // The tables of the cycle before.
+            let sent = cycle.saturating_sub(1);
+            assert_eq!(b.merge(&ta, sent), Ok(()));
+            assert_eq!(b.merge(&tc, sent), Ok(()));
+            assert_eq!(a.merge(&tb, sent), Ok(()));
+            assert_eq!(c.merge(&tb, sent), Ok(()));
             a.report_own(cycle, 1.0, cycle as f64);
             b.report_own(cycle, 5.0, 0.0);
             c.report_own(cycle, 9.0, 0.0);
@@ -135,11 +166,11 @@ mod tests {
         me.report_own(10, 0.0, 0.0);
         let mut other = Team::new(1, 2);
         other.report_own(8, 3.0, 3.0);
-        assert!(me.merge(other.entries()));
+        assert_eq!(me.merge(other.entries(), 8), Ok(()));
         let mut stale = table(&other);
         stale[1] = TeamEntry::report(5, -1.0, -1.0);
         stale[0] = TeamEntry::report(99, 7.0, 7.0);
-        assert!(me.merge(&stale));
+        assert_eq!(me.merge(&stale, 99), Ok(()));
         assert_eq!(me.entries()[1].x_m, 3.0);
         assert_eq!(me.entries()[0].x_m, 0.0);
     }
@@ -149,11 +180,28 @@ mod tests {
         let mut me = Team::new(0, 3);
         let mut other = Team::new(1, 3);
         other.report_own(1, 2.0, 2.0);
-        assert!(!me.merge(&other.entries()[..2]));
+        assert_eq!(me.merge(&other.entries()[..2], 1), Err(MergeError::Length));
         let mut nan = table(&other);
         nan[2] = TeamEntry::report(1, f64::NAN, 0.0);
-        assert!(!me.merge(&nan));
+        assert_eq!(me.merge(&nan, 1), Err(MergeError::NotFinite));
         assert_eq!(me.known(), 0);
+    }
+
+    #[test]
+    fn a_report_heard_after_its_table_was_sent_is_refused_with_the_table() {
+        let mut me = Team::new(0, 3);
+        let mut other = Team::new(1, 3);
+        other.report_own(7, 2.0, 2.0);
+        let mut forged = table(&other);
+        forged[2] = TeamEntry {
+            heard: u64::MAX,
+            x_m: 1.0,
+            y_m: 1.0,
+        };
+        assert_eq!(me.merge(&forged, 7), Err(MergeError::HeardFromTheFuture));
+        // A report of the table's own cycle is the newest one may have.
+        assert_eq!(me.merge(other.entries(), 7), Ok(()));
+        assert_eq!(me.known(), 1);
     }
 
     #[test]
@@ -162,7 +210,7 @@ mod tests {
         let mut me = Team::new(0, n);
         let mut incoming: Vec<TeamEntry> = (0..n).map(|i| TeamEntry::report(100, i as f64, 0.0)).collect();
         incoming[3] = TeamEntry::report(100 - MAX_AGE_CYCLES - 1, 3.0, 0.0);
-        assert!(me.merge(&incoming));
+        assert_eq!(me.merge(&incoming, 100), Ok(()));
         let mut out = Vec::with_capacity(NEAREST);
         me.nearest_others(100, 0.0, 0.0, &mut out);
         let xs: Vec<f64> = out.iter().map(|p| p[0]).collect();

@@ -42,6 +42,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
     let mut cycle = LatencyHistogram::new();
     let mut stages: BTreeMap<String, LatencyHistogram> = BTreeMap::new();
     let (mut misses, mut bad, mut most_cycles) = (0, 0, 0);
+    let mut security = asn_onboard::security::Security::default();
     let mut per_node = BTreeMap::new();
     let mut pk_nodes = BTreeMap::new();
     let (mut team_msgs, mut team_bytes, mut msgs, mut bytes) = (0, 0, 0, 0);
@@ -78,6 +79,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         msgs += n.messages_sent;
         bytes += n.bytes_sent;
         bad += n.bad_messages;
+        security.merge(&n.security);
         add_traffic(&mut links.traffic, &n.traffic);
         faults.add_node(&n, s.period_s);
         links.frames_late += n.frames_late;
@@ -133,6 +135,7 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         deadline_misses: misses,
         collisions: sim.as_ref().map(|r| r.collisions),
         bad_messages: bad,
+        security,
         messages_sent: msgs,
         bytes_sent: bytes,
         team_messages_sent: team_msgs,
@@ -313,6 +316,7 @@ mod tests {
             team_messages_sent: 0,
             team_bytes_sent: 0,
             bad_messages: 0,
+            security: Default::default(),
             unfused_detections: 0,
             teammates_known: 2,
             frames_late: 0,

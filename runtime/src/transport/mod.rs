@@ -20,7 +20,7 @@ use iceoryx2::prelude::*;
 use crate::domain::Domain;
 use crate::topic::{Event, Topic, Wire};
 
-pub use ports::{CycleReader, Listener, Notifier, Reader, Received, Writer};
+pub use ports::{CycleReader, Listener, MAX_LEAD_CYCLES, Notifier, Reader, Received, Writer};
 pub use remote::{Placement, RemoteConfig};
 pub use upkeep::{PrepareError, Prepared, nodes_under, prepare_domain, remove_stale_resources};
 

@@ -338,7 +338,14 @@ pub struct CycleReader<E: Wire, H: Wire = ()> {
     reader: Reader<E, H>,
     held: Option<Received<E, H>>,
     stamp: Stamp<E, H>,
+    /// Samples dropped for a stamp beyond `MAX_LEAD_CYCLES`.
+    beyond_horizon: u64,
 }
+
+/// How far past its reader's cycle a sample may be stamped and still be held for its turn. The
+/// followers of one lockstep run stay within a few cycles of each other; a sample stamped further
+/// ahead came from no honest writer, and held it would stall every sample queued behind it.
+pub const MAX_LEAD_CYCLES: u64 = 64;
 
 impl<E: Wire, H: Wire> CycleReader<E, H> {
     pub(super) fn new(reader: Reader<E, H>, stamp: Stamp<E, H>) -> Self {
@@ -346,7 +353,13 @@ impl<E: Wire, H: Wire> CycleReader<E, H> {
             reader,
             held: None,
             stamp,
+            beyond_horizon: 0,
         }
+    }
+
+    /// Samples dropped because they were stamped more than `MAX_LEAD_CYCLES` past the reader's cycle.
+    pub fn beyond_horizon(&self) -> u64 {
+        self.beyond_horizon
     }
 
     /// The cycle a sample belongs to.
@@ -357,18 +370,25 @@ impl<E: Wire, H: Wire> CycleReader<E, H> {
     /// The next sample from a cycle before `cycle`, oldest first; None once the queue holds no more
     /// (a later one stays held).
     pub fn next_before(&mut self, cycle: u64) -> Result<Option<Received<E, H>>, ReceiveError> {
-        let sample = match self.held.take() {
-            Some(s) => s,
-            None => match self.reader.receive()? {
+        loop {
+            let sample = match self.held.take() {
                 Some(s) => s,
-                None => return Ok(None),
-            },
-        };
-        if self.cycle_of(&sample) >= cycle {
-            self.held = Some(sample);
-            return Ok(None);
+                None => match self.reader.receive()? {
+                    Some(s) => s,
+                    None => return Ok(None),
+                },
+            };
+            let stamped = self.cycle_of(&sample);
+            if stamped > cycle.saturating_add(MAX_LEAD_CYCLES) {
+                self.beyond_horizon += 1;
+                continue;
+            }
+            if stamped >= cycle {
+                self.held = Some(sample);
+                return Ok(None);
+            }
+            return Ok(Some(sample));
         }
-        Ok(Some(sample))
     }
 
     /// The next sample of any cycle (wall-clock runs, where nothing is held back).

@@ -392,7 +392,8 @@ struct Counts {
     malformed: AtomicU64,
     /// Samples dropped from a full queue.
     overflowed: AtomicU64,
-    /// The newest stamp that arrived, plus one (0: none yet).
+    /// The stamp of the latest arrival, plus one (0: none yet). The latest, not the largest: a
+    /// writer's stamps only grow, and one forged far ahead must not make every wait end at once.
     newest: AtomicU64,
 }
 
@@ -440,7 +441,7 @@ impl<E: Wire, H: Wire> Sink<E, H> {
             }
         }
         if let Some(k) = stamp {
-            self.counts.newest.fetch_max(k.saturating_add(1), Ordering::Release);
+            self.counts.newest.store(k.saturating_add(1), Ordering::Release);
         }
         let _ = self.arrived.try_send(());
     }
