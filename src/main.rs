@@ -81,6 +81,10 @@ enum Command {
     /// Stress test: N node processes at a fixed rate on the wall clock; writes stress.json.
     #[command(after_help = SCENARIO_HELP)]
     Stress(stress::StressArgs),
+    /// The team's keys for TLS links: a certificate authority and one key and certificate per
+    /// participant (`asn run --tls DIR`).
+    #[command(after_help = SCENARIO_HELP)]
+    Keys(launch::keys::KeysArgs),
     /// Compare planners: scenarios x seeds in parallel, resumable; writes eval.md, eval.csv, pictures.
     #[command(after_help = SCENARIO_HELP)]
     Eval(eval::EvalArgs),
@@ -225,6 +229,7 @@ fn main() -> ExitCode {
         Command::Check(a) => run::check(a),
         Command::Stress(a) => stress::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Keys(a) => launch::keys::run(a),
         Command::Sim(a) => roles::sim(a),
         Command::Node(a) => roles::node(a),
         Command::Monitor(a) => roles::monitor(a),

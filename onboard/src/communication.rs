@@ -227,6 +227,11 @@ impl Communication {
             let l = &mut self.links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
+                ctx.log(
+                    c.cycle,
+                    "link frame",
+                    "the peer's frame of the cycle before did not come in time",
+                );
             }
             while let Some(sample) = next_frame(&mut l.rx, self.lockstep, c.cycle)? {
                 let h = *sample.header();
@@ -457,6 +462,11 @@ impl Communication {
             let l = &mut self.team_links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
+                ctx.log(
+                    c.cycle,
+                    "team table",
+                    "the peer's table of the cycle before did not come in time",
+                );
             }
             while let Some(sample) = next_frame(&mut l.rx, lockstep, c.cycle)? {
                 if drop_before.is_some_and(|first| sample.header().cycle < first) {

@@ -34,6 +34,9 @@ pub struct RoleArgs {
     /// Zenoh endpoint of a participant to connect to (repeat for each), e.g. tcp/192.168.1.11:7447.
     #[arg(long)]
     pub connect: Vec<String>,
+    /// The team's keys (`asn keys`): every Zenoh link mutual TLS, with access control.
+    #[arg(long)]
+    pub tls: Option<PathBuf>,
 }
 
 /// A process of a run, as started.
@@ -53,6 +56,8 @@ pub struct Role {
     pub domain: Domain,
     /// How many times the launcher restarted it (0: its first start).
     pub restarts: u32,
+    /// The team's keys folder (`ca.pem`, `<name>.pem`, `<name>.key`), when links use TLS.
+    pub tls: Option<PathBuf>,
 }
 
 impl Role {
@@ -70,6 +75,7 @@ impl Role {
             },
             domain: Domain::current()?,
             restarts: crate::launcher::restart_count(),
+            tls: a.tls,
         })
     }
 
@@ -84,6 +90,7 @@ impl Role {
             remote: RemoteConfig::default(),
             domain: Domain::at(root)?,
             restarts: 0,
+            tls: None,
         })
     }
 
@@ -106,7 +113,24 @@ impl Role {
         for c in &self.remote.connect {
             v.extend(["--connect".into(), c.into()]);
         }
+        if let Some(t) = &self.tls {
+            v.extend(["--tls".into(), t.clone().into()]);
+        }
         v
+    }
+
+    /// The link security of participant `name` from the keys folder, with the team's grants.
+    pub fn link_security(
+        &self,
+        name: &str,
+        grants: Vec<crate::transport::Grant>,
+    ) -> Option<crate::transport::LinkSecurity> {
+        self.tls.as_ref().map(|dir| crate::transport::LinkSecurity {
+            ca: dir.join("ca.pem"),
+            certificate: dir.join(format!("{name}.pem")),
+            key: dir.join(format!("{name}.key")),
+            grants,
+        })
     }
 }
 
@@ -206,6 +230,7 @@ mod tests {
         role.participants = Some(vec!["a".into(), "monitor".into()]);
         role.remote.listen = vec!["tcp/127.0.0.1:7447".into()];
         role.remote.connect = vec!["tcp/127.0.0.1:7448".into(), "tcp/127.0.0.1:7449".into()];
+        role.tls = Some("/keys".into());
         let mut argv: Vec<OsString> = vec!["x".into()];
         argv.extend(role.to_args());
         let back = Cli::try_parse_from(argv).unwrap_or_else(|e| panic!("{e}")).role;
@@ -216,5 +241,6 @@ mod tests {
         assert_eq!(back.participants, role.participants);
         assert_eq!(back.listen, role.remote.listen);
         assert_eq!(back.connect, role.remote.connect);
+        assert_eq!(back.tls, role.tls);
     }
 }

@@ -35,6 +35,7 @@ fn pair(run: &str, placement: Placement) -> (Transport, Transport, String) {
         connect: vec![connect.to_string()],
         multicast_scouting: false,
         placement: placement.clone(),
+        ..Default::default()
     };
     let ta = Transport::with_remote(&domain, run, "a", &cfg(&a, &b)).unwrap_or_else(|e| panic!("{e}"));
     let tb = Transport::with_remote(&domain, run, "b", &cfg(&b, &a)).unwrap_or_else(|e| panic!("{e}"));
@@ -146,6 +147,7 @@ fn a_payload_that_does_not_fit_its_topic_is_counted_and_dropped() {
             connect: vec![],
             multicast_scouting: false,
             placement: Placement::all_remote(),
+            ..Default::default()
         },
     )
     .unwrap_or_else(|e| panic!("{e}"));

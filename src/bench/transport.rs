@@ -286,6 +286,7 @@ fn bench_transport(kind: &str, arg: &str, who: &str) -> Result<Transport, Failur
         connect,
         multicast_scouting: false,
         placement: asn_runtime::transport::Placement::all_remote(),
+        ..Default::default()
     };
     Ok(Transport::with_remote(&domain, prefix, who, &remote)?)
 }

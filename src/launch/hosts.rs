@@ -45,7 +45,8 @@ impl Endpoints {
 /// Endpoints for every participant that talks over Zenoh: each listens on a free port of its
 /// host's address, and connects to those before it (simulator, monitor, robots in order), so that
 /// every pair that talks has one connection.
-pub fn endpoints(r: &Resolved, monitor: bool) -> Result<HashMap<String, Endpoints>, Failure> {
+pub fn endpoints(r: &Resolved, monitor: bool, tls: bool) -> Result<HashMap<String, Endpoints>, Failure> {
+    let protocol = if tls { "tls" } else { "tcp" };
     let mut order = vec![SIM.to_string()];
     if monitor {
         order.push(MONITOR.to_string());
@@ -66,7 +67,7 @@ pub fn endpoints(r: &Resolved, monitor: bool) -> Result<HashMap<String, Endpoint
         plan.insert(
             name.clone(),
             Endpoints {
-                listen: Some(format!("tcp/{ip}:{port}")),
+                listen: Some(format!("{protocol}/{ip}:{port}")),
                 connect: Vec::new(),
             },
         );

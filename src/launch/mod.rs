@@ -3,6 +3,7 @@
 //! needs, the hosts of a run, and the assembly of its summary.
 
 pub mod hosts;
+pub mod keys;
 pub mod needs;
 pub mod overrides;
 pub mod roles;

@@ -94,13 +94,14 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Fail
     Ok(())
 }
 
-/// A child's start: its role, and the run's files it was handed (the launcher checked them, so a
-/// failure here is the run's).
-fn start(a: RoleArgs) -> Result<(Role, Resolved, MapInputs), Failure> {
-    let role = Role::from_args(a)?;
+/// The start of participant `name`: its role, and the run's files it was handed (the launcher
+/// checked them, so a failure here is the run's); with `--tls`, its links' security.
+fn start(a: RoleArgs, name: &str) -> Result<(Role, Resolved, MapInputs), Failure> {
+    let mut role = Role::from_args(a)?;
     let files = RunFiles::open(&role.config)?;
     let scenario = files.resolved(&role.config)?;
     let maps = files.maps()?;
+    role.remote.security = role.link_security(name, asn_wire::hosts::grants(&scenario));
     Ok((role, scenario, maps))
 }
 
@@ -154,7 +155,7 @@ pub struct DriverArgs {
 }
 
 pub fn driver(a: DriverArgs) -> Result<u8, Failure> {
-    let (role, scenario, _) = start(a.role)?;
+    let (role, scenario, _) = start(a.role, &a.name)?;
     let o = asn_ros2::driver::DriverOptions {
         scenario,
         run_prefix: role.run_prefix,
@@ -167,7 +168,7 @@ pub fn driver(a: DriverArgs) -> Result<u8, Failure> {
 
 pub fn sim(s: SimArgs) -> Result<u8, Failure> {
     let rt = s.rt.settings();
-    let (role, scenario, maps) = start(s.role)?;
+    let (role, scenario, maps) = start(s.role, asn_wire::hosts::SIM)?;
     let participants = participants(&scenario.s, &role.participants);
     let mirror: Option<Box<dyn asn_sim::process::Mirror>> = if s.ros2.ros2 {
         let sc = &scenario.s;
@@ -194,7 +195,7 @@ pub fn sim(s: SimArgs) -> Result<u8, Failure> {
 }
 
 pub fn node(a: NodeArgs) -> Result<u8, Failure> {
-    let (role, scenario, maps) = start(a.role)?;
+    let (role, scenario, maps) = start(a.role, &a.name)?;
     let participants = participants(&scenario.s, &role.participants);
     let o = asn_onboard::NodeOptions {
         scenario: std::rc::Rc::new(scenario),
@@ -222,7 +223,7 @@ pub fn node(a: NodeArgs) -> Result<u8, Failure> {
 }
 
 pub fn monitor(a: RoleArgs) -> Result<u8, Failure> {
-    let (role, scenario, maps) = start(a)?;
+    let (role, scenario, maps) = start(a, asn_wire::hosts::MONITOR)?;
     let participants = participants(&scenario.s, &role.participants);
     let o = asn_monitor::MonitorOptions {
         scenario,

@@ -55,6 +55,10 @@ pub struct RunArgs {
     /// seed draws it from the prior.
     #[arg(long, value_parser = overrides::PERSON_MODELS)]
     pub person: Option<String>,
+    /// The team's keys (`asn keys`): every Zenoh link mutual TLS with access control, each
+    /// participant its own certificate. Needs Zenoh links (`--transport zenoh` or per-robot hosts).
+    #[arg(long, value_name = "DIR")]
+    pub tls: Option<PathBuf>,
     #[command(flatten)]
     pub links: overrides::LinkOverrides,
     #[command(flatten)]
@@ -272,6 +276,8 @@ pub fn interrupted() -> Failure {
 pub struct Prepared {
     pub blob: SharedBlob,
     pub domain: Domain,
+    /// The team's keys, when Zenoh links use TLS.
+    pub tls: Option<PathBuf>,
 }
 
 /// Writes `<out>/config.toml`, seals the scenario and the files it names for the children (they read
@@ -302,7 +308,11 @@ pub fn prepare(s: &Scenario, files: RunFiles, out: &Path, mut domain: Domain) ->
             prepared.stale_nodes_removed
         );
     }
-    Ok(Prepared { blob, domain })
+    Ok(Prepared {
+        blob,
+        domain,
+        tls: None,
+    })
 }
 
 /// Until the children start, a stop ends the launcher within seconds whatever it is busy with.
@@ -359,9 +369,40 @@ fn checked(a: &RunArgs) -> Result<(Scenario, RunFiles), Failure> {
     Ok((s, files))
 }
 
+/// The keys folder of `--tls`, made absolute, once every participant's key and certificate is
+/// found there and the run has links over Zenoh to secure.
+fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
+    let Some(dir) = &a.tls else { return Ok(None) };
+    let r = asn_world::scenario::Resolved::new(s.clone()).map_err(input)?;
+    if !asn_wire::hosts::spans_hosts(&r) && !s.network.links_remote() {
+        return Err(UserError(
+            "--tls: this run has no Zenoh links to secure; add --transport zenoh or per-robot hosts".into(),
+        ));
+    }
+    let dir = std::fs::canonicalize(dir).map_err(|e| UserError(format!("--tls {}: {e}", dir.display())))?;
+    let names = s
+        .robots
+        .iter()
+        .map(|r| r.name.as_str())
+        .chain([asn_wire::hosts::SIM, asn_wire::hosts::MONITOR]);
+    for file in
+        std::iter::once("ca.pem".to_string()).chain(names.flat_map(|n| [format!("{n}.pem"), format!("{n}.key")]))
+    {
+        if !dir.join(&file).is_file() {
+            return Err(UserError(format!(
+                "--tls {}: no `{file}`; make the team's keys with `asn keys SCENARIO --out {}`",
+                dir.display(),
+                dir.display()
+            )));
+        }
+    }
+    Ok(Some(dir))
+}
+
 /// `asn check`: the checks of `asn run`, and nothing started or written.
 pub fn check(a: RunArgs) -> Result<u8, Failure> {
     let (s, _) = checked(&a)?;
+    keys_for(&a, &s)?;
     Domain::current().map_err(input)?;
     outln!(
         "{}: a valid scenario: `{}`, {} robots, {} s, seed {}, {} clock",
@@ -379,10 +420,12 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
     asn_runtime::signals::install_stop_handler();
     let watchdog = preparation_watchdog()?;
     let (s, files) = checked(&a)?;
+    let tls = keys_for(&a, &s)?;
     let domain = Domain::current().map_err(input)?;
     let folder = OutFolder::take(a.out.as_deref(), &timestamp())?;
     let out = folder.path.clone();
-    let prepared = prepare(&s, files, &out, domain)?;
+    let mut prepared = prepare(&s, files, &out, domain)?;
+    prepared.tls = tls;
     watchdog.finish();
     if stop_requested() {
         return Err(interrupted());
@@ -495,7 +538,7 @@ pub fn launch(
         participants.push("monitor".into());
     }
     let resolved = asn_world::scenario::Resolved::new(s.clone()).map_err(crate::fail)?;
-    let endpoints = crate::launch::hosts::endpoints(&resolved, monitor)?;
+    let endpoints = crate::launch::hosts::endpoints(&resolved, monitor, prepared.tls.is_some())?;
     let zenoh_args = |name: &str| endpoints.get(name).map(|e| e.to_args()).unwrap_or_default();
     let host = |name: &str| crate::launch::hosts::emulated(&resolved, name, &prepared.domain);
     let role = asn_runtime::role::Role {
@@ -506,6 +549,7 @@ pub fn launch(
         remote: Default::default(),
         domain: prepared.domain.clone(),
         restarts: 0,
+        tls: prepared.tls.clone(),
     };
     // Arguments as the OS has them: a folder's name need not be UTF-8.
     let common = |name: &str| -> Vec<OsString> {

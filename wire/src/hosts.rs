@@ -123,3 +123,39 @@ pub fn remote_peers(r: &Resolved, participant: &str, monitor: bool) -> Vec<Strin
     }
     peers
 }
+
+/// What each participant may put over Zenoh, as keys below the run's prefix (`t/` for topics, `e/`
+/// for events): the access control gives every participant its own keys only, so that a peer with a
+/// robot's certificate cannot speak for another robot. The simulator drives the lockstep and plays
+/// the robots' sensors; every follower reports its done; a robot owns its outgoing links, its team
+/// tables, its estimates for the monitor and its robot's commands.
+pub fn grants(r: &Resolved) -> Vec<asn_runtime::transport::Grant> {
+    use asn_runtime::transport::Grant;
+    let done = "e/ctl/done".to_string();
+    let mut g = vec![
+        Grant {
+            name: SIM.into(),
+            puts: ["t/robot/*/scan", "t/robot/*/pose", "t/ctl/**", "e/ctl/**"]
+                .map(String::from)
+                .to_vec(),
+        },
+        Grant {
+            name: MONITOR.into(),
+            puts: vec![done.clone()],
+        },
+    ];
+    for robot in &r.s.robots {
+        let n = &robot.name;
+        g.push(Grant {
+            name: n.clone(),
+            puts: vec![
+                format!("t/link/{n}/**"),
+                format!("t/team/{n}/**"),
+                format!("t/node/{n}/**"),
+                format!("t/robot/{n}/cmd"),
+                done.clone(),
+            ],
+        });
+    }
+    g
+}

@@ -6,6 +6,7 @@
 
 use std::cell::RefCell;
 use std::collections::HashSet;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -68,12 +69,40 @@ impl Placement {
 pub struct RemoteConfig {
     /// Zenoh endpoints this participant listens on, as `tcp/ADDR:PORT`.
     pub listen: Vec<String>,
-    /// Endpoints of the participants it talks to, as `tcp/ADDR:PORT`; tried again until they answer.
+    /// Endpoints of the participants it talks to, as `tcp/ADDR:PORT` (or `tls/`); tried again until
+    /// they answer.
     pub connect: Vec<String>,
     /// Zenoh's multicast scouting (off unless asked for: peers are connected explicitly).
     pub multicast_scouting: bool,
     /// Which topics go over Zenoh.
     pub placement: Placement,
+    /// TLS with mutual authentication and access control; None: plain TCP.
+    pub security: Option<LinkSecurity>,
+}
+
+/// What a participant's Zenoh links are secured with: its certificate from the team's authority
+/// (mutual TLS, the name checked against the address connected to), and who may say what.
+#[derive(Debug, Clone, Default)]
+pub struct LinkSecurity {
+    /// The team's certificate authority (PEM).
+    pub ca: PathBuf,
+    /// This participant's certificate (PEM), its common name the participant's name.
+    pub certificate: PathBuf,
+    /// Its private key (PEM).
+    pub key: PathBuf,
+    /// Per common name, the keys (below the run's prefix, e.g. `t/link/hornet/**`) it may put on
+    /// and the liveliness tokens it may hold; everyone in the list may subscribe to the run's keys.
+    /// A message from anyone else, or on another key, is denied by Zenoh before asn sees it.
+    pub grants: Vec<Grant>,
+}
+
+/// What one participant may put.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Grant {
+    /// The certificate's common name.
+    pub name: String,
+    /// Key expressions below the run's prefix.
+    pub puts: Vec<String>,
 }
 
 fn config_err(e: impl std::fmt::Display) -> OpenError {
@@ -87,6 +116,95 @@ pub(super) struct Remote {
     pub(super) placement: Placement,
     /// Tells the other participants this one is alive; it vanishes with the session (a crash).
     _alive: zenoh::liveliness::LivelinessToken,
+}
+
+/// A JSON string (names and paths are the user's; quotes and backslashes are escaped).
+fn quoted(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for ch in s.chars() {
+        match ch {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if c.is_control() => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+fn list(items: impl IntoIterator<Item = String>) -> String {
+    format!(
+        "[{}]",
+        items.into_iter().map(|i| quoted(&i)).collect::<Vec<_>>().join(",")
+    )
+}
+
+/// Mutual TLS on every link (TLS only: a plain TCP peer cannot connect) and Zenoh's access control:
+/// deny by default; each participant may put only on its own keys and hold only its own liveliness
+/// token; every participant of the team may subscribe to the run's keys.
+fn secure(c: &mut zenoh::Config, sec: &LinkSecurity, prefix: &str) -> Result<(), OpenError> {
+    let path = |p: &PathBuf| -> Result<String, OpenError> {
+        let text = p
+            .to_str()
+            .ok_or_else(|| config_err(format!("{}: the path is not UTF-8", p.display())))?;
+        if !p.is_file() {
+            return Err(OpenError::Remote(format!("{text}: no such certificate or key file")));
+        }
+        Ok(quoted(text))
+    };
+    c.insert_json5("transport/link/protocols", "[\"tls\"]")
+        .map_err(config_err)?;
+    let tls = format!(
+        "{{ root_ca_certificate: {ca}, listen_certificate: {cert}, listen_private_key: {key}, \
+         connect_certificate: {cert}, connect_private_key: {key}, enable_mtls: true, \
+         verify_name_on_connect: true, close_link_on_expiration: true }}",
+        ca = path(&sec.ca)?,
+        cert = path(&sec.certificate)?,
+        key = path(&sec.key)?,
+    );
+    c.insert_json5("transport/link/tls", &tls).map_err(config_err)?;
+    let all = format!("{prefix}/**");
+    let mut rules = vec![format!(
+        "{{ id: \"out\", messages: [\"put\", \"declare_subscriber\", \"liveliness_token\", \
+         \"declare_liveliness_subscriber\", \"liveliness_query\"], flows: [\"egress\"], \
+         permission: \"allow\", key_exprs: {} }}",
+        list([all.clone()])
+    )];
+    rules.push(format!(
+        "{{ id: \"read\", messages: [\"declare_subscriber\", \"declare_liveliness_subscriber\", \
+         \"liveliness_query\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }}",
+        list([all])
+    ));
+    let mut subjects = vec![format!(
+        "{{ id: \"team\", cert_common_names: {} }}",
+        list(sec.grants.iter().map(|g| g.name.clone()))
+    )];
+    let mut policies = vec!["{ rules: [\"out\", \"read\"], subjects: [\"team\"] }".to_string()];
+    for (i, g) in sec.grants.iter().enumerate() {
+        let puts = g.puts.iter().map(|k| format!("{prefix}/{k}"));
+        rules.push(format!(
+            "{{ id: \"put{i}\", messages: [\"put\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }}",
+            list(puts)
+        ));
+        rules.push(format!(
+            "{{ id: \"alive{i}\", messages: [\"liveliness_token\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }}",
+            list([format!("{prefix}/alive/{}", g.name)])
+        ));
+        subjects.push(format!(
+            "{{ id: \"p{i}\", cert_common_names: {} }}",
+            list([g.name.clone()])
+        ));
+        policies.push(format!("{{ rules: [\"put{i}\", \"alive{i}\"], subjects: [\"p{i}\"] }}"));
+    }
+    let acl = format!(
+        "{{ enabled: true, default_permission: \"deny\", rules: [{}], subjects: [{}], policies: [{}] }}",
+        rules.join(","),
+        subjects.join(","),
+        policies.join(",")
+    );
+    c.insert_json5("access_control", &acl).map_err(config_err)
 }
 
 /// The participants over Zenoh whose liveliness token vanished (their process died or was cut off),
@@ -135,8 +253,11 @@ impl Remote {
         c.insert_json5("scouting/multicast/enabled", multicast)
             .map_err(config_err)?;
         c.insert_json5("scouting/gossip/enabled", "false").map_err(config_err)?;
-        let session = zenoh::open(c).wait().map_err(|e| OpenError::Remote(e.to_string()))?;
         let key_prefix = run_prefix.trim_matches('/').to_string();
+        if let Some(sec) = &cfg.security {
+            secure(&mut c, sec, &key_prefix)?;
+        }
+        let session = zenoh::open(c).wait().map_err(|e| OpenError::Remote(e.to_string()))?;
         let key = format!("{key_prefix}/alive/{participant}");
         let key = zenoh::key_expr::KeyExpr::try_from(key.clone()).map_err(|_| OpenError::Name(key))?;
         let alive = session
