@@ -177,3 +177,53 @@ fn a_fifo_given_as_the_scenario_or_the_map_is_refused_at_once() {
         assert!(err.contains("not a regular file"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn a_live_view_address_of_another_machine_is_refused_before_anything_starts() {
+    let dir = out_dir("live-far");
+    for cmd in ["check", "run"] {
+        let out = asn()
+            .args([cmd, "configs/acfr.toml", "--live-addr", "192.0.2.1:8765", "--out"])
+            .arg(&dir)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{cmd}: {err}");
+        assert!(
+            err.contains("cannot listen there") && err.lines().count() == 1,
+            "{cmd}: {err}"
+        );
+    }
+    assert!(!dir.exists());
+}
+
+#[test]
+fn a_plaintext_link_beyond_loopback_is_refused_unless_asked_for() {
+    let dir = out_dir("plaintext");
+    // 192.0.2.0/24 is for documentation: nothing is ever sent there.
+    let node = |extra: &[&str]| {
+        asn()
+            .args([
+                "node",
+                "--config",
+                "configs/acfr.toml",
+                "--run",
+                "asn-test/plaintext",
+                "--name",
+                "hornet",
+            ])
+            .args(["--connect", "tcp/192.0.2.7:7447", "--out"])
+            .arg(&dir)
+            .args(extra)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"))
+    };
+    let out = node(&[]);
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("plaintext") && err.contains("--insecure-plaintext"),
+        "{err}"
+    );
+    assert!(err.lines().count() == 1, "{err}");
+}

@@ -294,7 +294,12 @@ impl View {
                 } else {
                     host.to_string()
                 };
-                tracing::info!("live view on ws://{shown}:{}", handle.port());
+                let who = if host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback()) {
+                    "only this machine can connect"
+                } else {
+                    "any host that reaches this address can connect: the live view has no authentication"
+                };
+                tracing::info!("live view on ws://{shown}:{} ({who})", handle.port());
                 Some(handle)
             }
             None => None,

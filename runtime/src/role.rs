@@ -37,6 +37,9 @@ pub struct RoleArgs {
     /// The team's keys (`asn keys`): every Zenoh link mutual TLS, with access control.
     #[arg(long)]
     pub tls: Option<PathBuf>,
+    /// Allow plain TCP links to or from addresses beyond loopback (refused without it).
+    #[arg(long)]
+    pub insecure_plaintext: bool,
 }
 
 /// A process of a run, as started.
@@ -71,6 +74,7 @@ impl Role {
             remote: RemoteConfig {
                 listen: a.listen,
                 connect: a.connect,
+                allow_plaintext: a.insecure_plaintext,
                 ..Default::default()
             },
             domain: Domain::current()?,
@@ -115,6 +119,9 @@ impl Role {
         }
         if let Some(t) = &self.tls {
             v.extend(["--tls".into(), t.clone().into()]);
+        }
+        if self.remote.allow_plaintext {
+            v.push("--insecure-plaintext".into());
         }
         v
     }
@@ -231,6 +238,7 @@ mod tests {
         role.remote.listen = vec!["tcp/127.0.0.1:7447".into()];
         role.remote.connect = vec!["tcp/127.0.0.1:7448".into(), "tcp/127.0.0.1:7449".into()];
         role.tls = Some("/keys".into());
+        role.remote.allow_plaintext = true;
         let mut argv: Vec<OsString> = vec!["x".into()];
         argv.extend(role.to_args());
         let back = Cli::try_parse_from(argv).unwrap_or_else(|e| panic!("{e}")).role;
@@ -242,5 +250,6 @@ mod tests {
         assert_eq!(back.listen, role.remote.listen);
         assert_eq!(back.connect, role.remote.connect);
         assert_eq!(back.tls, role.tls);
+        assert!(back.insecure_plaintext);
     }
 }

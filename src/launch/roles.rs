@@ -102,6 +102,12 @@ fn start(a: RoleArgs, name: &str) -> Result<(Role, Resolved, MapInputs), Failure
     let scenario = files.resolved(&role.config)?;
     let maps = files.maps()?;
     role.remote.security = role.link_security(name, asn_wire::hosts::grants(&scenario));
+    if let Some(e) = role.remote.plaintext_beyond_loopback() {
+        return Err(crate::UserError(format!(
+            "{e}: the team's links in plaintext beyond this machine; give --tls DIR (keys from `asn keys`), or --insecure-plaintext to ask for it"
+        ))
+        .into());
+    }
     Ok((role, scenario, maps))
 }
 

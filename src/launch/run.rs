@@ -56,7 +56,8 @@ pub struct RunArgs {
     #[arg(long, value_parser = overrides::PERSON_MODELS)]
     pub person: Option<String>,
     /// The team's keys (`asn keys`): every Zenoh link mutual TLS with access control, each
-    /// participant its own certificate. Needs Zenoh links (`--transport zenoh` or per-robot hosts).
+    /// participant its own certificate (as `[network] tls`). Needs Zenoh links (`--transport zenoh`
+    /// or per-robot hosts).
     #[arg(long, value_name = "DIR")]
     pub tls: Option<PathBuf>,
     #[command(flatten)]
@@ -356,6 +357,14 @@ fn checked(a: &RunArgs) -> Result<(Scenario, RunFiles), Failure> {
     };
     crate::launch::needs::check(&s, s.robots.len(), true)?;
     crate::launch::hosts::check(&s)?;
+    if let Some(addr) = &s.output.live {
+        // An address of another machine resolves, but the monitor could not serve there.
+        std::net::TcpListener::bind(addr.as_str()).map_err(|e| {
+            UserError(format!(
+                "field `output.live` (--live-addr) {addr}: the live view cannot listen there on this machine: {e}"
+            ))
+        })?;
+    }
     if a.ros2.ros2 && s.clock != asn_world::scenario::ClockMode::Realtime {
         return Err(UserError(
             "--ros2: ROS 2 tools see the robots on the wall clock; add --realtime (or clock = \"realtime\")".into(),
@@ -372,14 +381,17 @@ fn checked(a: &RunArgs) -> Result<(Scenario, RunFiles), Failure> {
 /// The keys folder of `--tls`, made absolute, once every participant's key and certificate is
 /// found there and the run has links over Zenoh to secure.
 fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
-    let Some(dir) = &a.tls else { return Ok(None) };
+    let Some(dir) = a.tls.as_ref().or(s.network.tls.as_ref()) else {
+        return Ok(None);
+    };
     let r = asn_world::scenario::Resolved::new(s.clone()).map_err(input)?;
     if !asn_wire::hosts::spans_hosts(&r) && !s.network.links_remote() {
         return Err(UserError(
             "--tls: this run has no Zenoh links to secure; add --transport zenoh or per-robot hosts".into(),
         ));
     }
-    let dir = std::fs::canonicalize(dir).map_err(|e| UserError(format!("--tls {}: {e}", dir.display())))?;
+    let dir =
+        std::fs::canonicalize(dir).map_err(|e| UserError(format!("--tls ([network] tls) {}: {e}", dir.display())))?;
     let names = s
         .robots
         .iter()
@@ -390,7 +402,7 @@ fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
     {
         if !dir.join(&file).is_file() {
             return Err(UserError(format!(
-                "--tls {}: no `{file}`; make the team's keys with `asn keys SCENARIO --out {}`",
+                "--tls ([network] tls) {}: no `{file}`; make the team's keys with `asn keys SCENARIO --out {}`",
                 dir.display(),
                 dir.display()
             )));

@@ -98,6 +98,10 @@ pub struct NetworkConfig {
     /// How the ends of a channel agree on their common estimate.
     #[serde(default)]
     pub channel_rule: ChannelRule,
+    /// The team's keys (`asn keys`), relative to the scenario file: every Zenoh link mutual TLS
+    /// with access control (as `--tls`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tls: Option<std::path::PathBuf>,
 }
 
 impl NetworkConfig {

@@ -521,6 +521,12 @@ impl Scenario {
         if let Some(img) = s.prior.image.as_mut().filter(|i| i.is_relative()) {
             *img = dir.join(&*img);
         }
+        if let Some(keys) = s.network.tls.as_mut() {
+            *keys = crate::files::expand_home(keys);
+            if keys.is_relative() {
+                *keys = dir.join(&*keys);
+            }
+        }
         s.validate().map_err(|i| e(i.into()))?;
         Ok(s)
     }

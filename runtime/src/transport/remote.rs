@@ -78,6 +78,36 @@ pub struct RemoteConfig {
     pub placement: Placement,
     /// TLS with mutual authentication and access control; None: plain TCP.
     pub security: Option<LinkSecurity>,
+    /// Plain TCP to or from an address beyond this machine's loopback, asked for by name
+    /// (`--insecure-plaintext`); refused otherwise.
+    pub allow_plaintext: bool,
+}
+
+impl RemoteConfig {
+    /// The first endpoint that would carry plaintext beyond loopback, unless that was asked for.
+    pub fn plaintext_beyond_loopback(&self) -> Option<&str> {
+        if self.security.is_some() || self.allow_plaintext {
+            return None;
+        }
+        self.listen
+            .iter()
+            .chain(&self.connect)
+            .map(String::as_str)
+            .find(|e| !is_loopback_endpoint(e))
+    }
+}
+
+/// Whether an endpoint (`proto/host:port`) names this machine's loopback: 127.0.0.0/8, ::1 or
+/// `localhost`. Anything else, an unspecified address (0.0.0.0) included, may reach other hosts.
+pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let addr = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
+    let addr = addr.split(['#', '?']).next().unwrap_or(addr);
+    let host = match addr.rsplit_once(':') {
+        Some((h, p)) if p.parse::<u16>().is_ok() => h,
+        _ => addr,
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
 /// What a participant's Zenoh links are secured with: its certificate from the team's authority
@@ -225,6 +255,11 @@ impl RemoteWatch {
 
 impl Remote {
     pub(super) fn open(cfg: &RemoteConfig, run_prefix: &str, participant: &str) -> Result<Self, OpenError> {
+        if let Some(e) = cfg.plaintext_beyond_loopback() {
+            return Err(OpenError::Remote(format!(
+                "`{e}` would carry the team's links in plaintext beyond this machine; give --tls DIR (keys from `asn keys`), or --insecure-plaintext to ask for it"
+            )));
+        }
         let mut c = zenoh::Config::default();
         let list = |v: &[String]| -> Result<String, OpenError> {
             if let Some(bad) = v.iter().find(|e| e.contains(['"', '\\'])) {
@@ -662,5 +697,41 @@ impl RemoteListener {
     /// Notifications dropped for a payload that was not one of the event's ids.
     pub fn malformed(&self) -> u64 {
         self.malformed.load(Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_loopback_endpoints_may_carry_plaintext_unasked() {
+        for e in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.1.0.3:9",
+            "tcp/[::1]:7447",
+            "tcp/localhost:7447",
+            "tls/127.0.0.1:1",
+        ] {
+            assert!(is_loopback_endpoint(e), "{e}");
+        }
+        for e in [
+            "tcp/0.0.0.0:7447",
+            "tcp/192.168.1.10:7447",
+            "tcp/[::]:7447",
+            "tcp/robot.local:7447",
+        ] {
+            assert!(!is_loopback_endpoint(e), "{e}");
+        }
+        let mut c = RemoteConfig {
+            connect: vec!["tcp/127.0.0.1:1".into(), "tcp/10.0.0.2:7447".into()],
+            ..Default::default()
+        };
+        assert_eq!(c.plaintext_beyond_loopback(), Some("tcp/10.0.0.2:7447"));
+        c.allow_plaintext = true;
+        assert_eq!(c.plaintext_beyond_loopback(), None);
+        c.allow_plaintext = false;
+        c.security = Some(LinkSecurity::default());
+        assert_eq!(c.plaintext_beyond_loopback(), None);
     }
 }
