@@ -7,6 +7,7 @@
 
 mod ports;
 mod remote;
+mod secure;
 mod upkeep;
 
 use std::fmt::Debug;
@@ -21,7 +22,8 @@ use crate::domain::Domain;
 use crate::topic::{Event, Topic, Wire};
 
 pub use ports::{CycleReader, Listener, MAX_LEAD_CYCLES, Notifier, Reader, Received, Writer};
-pub use remote::{Grant, LinkSecurity, Placement, RemoteConfig, is_loopback_endpoint};
+pub use remote::{Placement, RemoteConfig};
+pub use secure::{Grant, LinkSecurity, is_loopback_endpoint};
 pub use upkeep::{PrepareError, Prepared, nodes_under, prepare_domain, remove_stale_resources};
 
 /// Which iceoryx2 service type carries the topics.
