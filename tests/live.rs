@@ -33,8 +33,14 @@ fn a_client_subscribes_to_a_live_run_and_receives_its_poses() {
     let url = lines
         .by_ref()
         .map_while(Result::ok)
-        .find_map(|l| l.split_once("live view on ").map(|(_, u)| u.trim().to_string()))
+        .find(|l| l.contains("live view on "))
         .unwrap_or_else(|| panic!("the run never said where its live view is"));
+    // On loopback, and it says so.
+    assert!(url.contains("only this machine can connect"), "{url}");
+    let url = url
+        .split_once("live view on ")
+        .map(|(_, u)| u.trim().to_string())
+        .unwrap_or_default();
     // The rest of the output is drained, so the run never blocks on a full pipe.
     let drain = std::thread::spawn(move || lines.map_while(Result::ok).count());
 

@@ -26,10 +26,39 @@ pub enum MonitorError {
     Central(asn_search::grid::GridError),
     #[error("`monitor` is not among the run's participants")]
     NotAParticipant,
+    /// A picture could not be drawn or written; the source is of its own type.
     #[error("a picture: {0}")]
-    Picture(String),
+    Picture(Box<dyn std::error::Error + Send + Sync>),
+    /// The recording or the live view failed.
     #[error("the recording: {0}")]
-    Recording(String),
+    Recording(Box<dyn std::error::Error + Send + Sync>),
+}
+
+/// An error about a file, with the file: what a picture or the recording fails with.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", path.display())]
+pub struct AtPath<E: std::error::Error + 'static> {
+    pub path: std::path::PathBuf,
+    #[source]
+    pub source: E,
+}
+
+impl MonitorError {
+    /// A picture's failure at `path`.
+    pub fn picture<E: std::error::Error + Send + Sync + 'static>(path: &std::path::Path, source: E) -> Self {
+        Self::Picture(Box::new(AtPath {
+            path: path.to_path_buf(),
+            source,
+        }))
+    }
+
+    /// The recording's failure at `path`.
+    pub fn recording<E: std::error::Error + Send + Sync + 'static>(path: &std::path::Path, source: E) -> Self {
+        Self::Recording(Box::new(AtPath {
+            path: path.to_path_buf(),
+            source,
+        }))
+    }
 }
 
 asn_runtime::harness_errors!(MonitorError);

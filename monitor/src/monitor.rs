@@ -380,7 +380,7 @@ impl Monitor {
     fn prior_picture(&mut self) -> Result<(), MonitorError> {
         let path = self.out.join("snapshots").join("prior.png");
         if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| MonitorError::Picture(format!("{}: {e}", dir.display())))?;
+            std::fs::create_dir_all(dir).map_err(|e| MonitorError::picture(dir, e))?;
         }
         let starts: Vec<Vec<(f64, f64)>> = self.r.s.robots.iter().map(|r| vec![(r.start[0], r.start[1])]).collect();
         pictures::snapshot(

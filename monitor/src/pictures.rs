@@ -35,13 +35,13 @@ fn save(path: &Path, buf: Vec<u8>, w: u32, h: u32) -> Result<(), MonitorError> {
     let mut png = Vec::new();
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image(&buf, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|e| MonitorError::Picture(format!("{}: {e}", path.display())))?;
+        .map_err(|e| MonitorError::picture(path, e))?;
     asn_runtime::output::write_atomic(path, &png)?;
     Ok(())
 }
 
-fn plot_err(e: impl std::fmt::Debug) -> MonitorError {
-    MonitorError::Picture(format!("drawing failed: {e:?}"))
+fn plot_err<E: std::error::Error + Send + Sync + 'static>(e: E) -> MonitorError {
+    MonitorError::Picture(Box::new(e))
 }
 
 /// The labels of a chart's series in a box at `at`, as every picture here draws them.
@@ -189,10 +189,10 @@ pub fn snapshot(path: &Path, s: &Snapshot) -> Result<(), MonitorError> {
 
 /// The snapshots' colour scale: viridis over the square root of the density, from 0 to `peak`
 /// (per m²), labelled in density.
-fn colour_bar<DB: DrawingBackend>(
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-    peak: f64,
-) -> Result<(), MonitorError> {
+fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::Shift>, peak: f64) -> Result<(), MonitorError>
+where
+    DB::ErrorType: 'static,
+{
     let peak = if peak.is_finite() && peak > 0.0 { peak } else { 1.0 };
     let mut chart = ChartBuilder::on(area)
         .caption("density [1/m²]", ("sans-serif", 12))

@@ -11,15 +11,24 @@ use foxglove::messages::PoseInFrame;
 use crate::MonitorError;
 use crate::view::{nanos, pose, stamp};
 
+/// A recording that does not read to its end (its writer was killed).
+#[derive(Debug, thiserror::Error)]
+#[error("not a finished recording, left as it is ({0})")]
+struct NotFinished(mcap::McapError);
+
+/// A ground-truth row that does not parse.
+#[derive(Debug, thiserror::Error)]
+#[error("line {0}: expected t_s,body,x_m,y_m,heading_rad,detectable")]
+struct BadTruthLine(usize);
+
 /// Chunked and indexed like the SDK's own writer; no compression (lz4 and zstd bring C code).
 fn writer(path: &Path) -> Result<mcap::Writer<std::io::BufWriter<std::fs::File>>, MonitorError> {
-    let fail = |e: &dyn std::fmt::Display| MonitorError::Recording(format!("{}: {e}", path.display()));
-    let file = std::io::BufWriter::new(std::fs::File::create(path).map_err(|e| fail(&e))?);
+    let file = std::io::BufWriter::new(std::fs::File::create(path).map_err(|e| MonitorError::recording(path, e))?);
     mcap::WriteOptions::new()
         .compression(None)
         .library("asn")
         .create(file)
-        .map_err(|e| fail(&e))
+        .map_err(|e| MonitorError::recording(path, e))
 }
 
 /// Where the person really was at `t_s`, from the simulator's ground truth, for the pictures (the
@@ -47,11 +56,10 @@ fn truth_row(line: &str) -> Option<(f64, &str, f64, f64, f64)> {
 /// the run: all messages are rewritten in time order into a temporary file, which replaces the
 /// recording only once complete. Returns the number of ground-truth messages added.
 pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, MonitorError> {
-    let fail = |what: &dyn std::fmt::Display| MonitorError::Recording(format!("{}: {what}", recording.display()));
-    let bytes = std::fs::read(recording).map_err(|e| fail(&e))?;
+    let bytes = std::fs::read(recording).map_err(|e| MonitorError::recording(recording, e))?;
     let mut messages = mcap::MessageStream::new(&bytes)
         .and_then(|s| s.collect::<Result<Vec<_>, _>>())
-        .map_err(|e| fail(&format!("not a finished recording, left as it is ({e})")))?;
+        .map_err(|e| MonitorError::recording(recording, NotFinished(e)))?;
     let Some(pose_schema) = messages
         .iter()
         .filter_map(|m| m.channel.schema.clone())
@@ -60,18 +68,13 @@ pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, Mon
         return Ok(0);
     };
     let encoding = PoseInFrame::get_message_encoding();
-    let text = std::fs::read_to_string(truth_csv)
-        .map_err(|e| MonitorError::Recording(format!("{}: {e}", truth_csv.display())))?;
+    let text = std::fs::read_to_string(truth_csv).map_err(|e| MonitorError::recording(truth_csv, e))?;
     let mut next_id = messages.iter().map(|m| m.channel.id).max().unwrap_or(0) + 1;
     let mut channels: BTreeMap<String, std::sync::Arc<mcap::Channel>> = BTreeMap::new();
     let mut added = 0;
     for (n, line) in text.lines().enumerate().skip(1) {
         let Some((t_s, body, x, y, h)) = truth_row(line) else {
-            return Err(MonitorError::Recording(format!(
-                "{}: line {}: expected t_s,body,x_m,y_m,heading_rad,detectable",
-                truth_csv.display(),
-                n + 1
-            )));
+            return Err(MonitorError::recording(truth_csv, BadTruthLine(n + 1)));
         };
         let channel = channels.entry(body.to_string()).or_insert_with(|| {
             next_id += 1;
@@ -90,7 +93,7 @@ pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, Mon
         };
         let mut data = Vec::with_capacity(msg.encoded_len().unwrap_or(64));
         msg.encode(&mut data)
-            .map_err(|e| MonitorError::Recording(e.to_string()))?;
+            .map_err(|e| MonitorError::Recording(Box::new(e)))?;
         let time = nanos(t_s);
         messages.push(mcap::Message {
             channel: channel.clone(),
@@ -108,14 +111,14 @@ pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, Mon
         let mut chunk_time = None;
         for m in &messages {
             if chunk_time.is_some_and(|t| t != m.log_time) {
-                w.flush().map_err(|e| fail(&e))?;
+                w.flush().map_err(|e| MonitorError::recording(&tmp, e))?;
             }
             chunk_time = Some(m.log_time);
-            w.write(m).map_err(|e| fail(&e))?;
+            w.write(m).map_err(|e| MonitorError::recording(&tmp, e))?;
         }
-        w.finish().map_err(|e| fail(&e))?;
+        w.finish().map_err(|e| MonitorError::recording(&tmp, e))?;
         drop(w);
-        std::fs::rename(&tmp, recording).map_err(|e| fail(&e))
+        std::fs::rename(&tmp, recording).map_err(|e| MonitorError::recording(recording, e))
     });
     if written.is_err() {
         // The recording itself is untouched; only the half-written copy goes.

@@ -118,8 +118,18 @@ const TRAIL_CYCLES: usize = 60;
 const MAP_Z_M: f64 = -0.02;
 const RAW_ESTIMATE_Z_M: f64 = -0.01;
 
+/// A failure that is only a message (a bad address).
 fn fail(what: &dyn std::fmt::Display) -> MonitorError {
-    MonitorError::Recording(what.to_string())
+    MonitorError::Recording(what.to_string().into())
+}
+
+/// The live view could not start on its address.
+#[derive(Debug, thiserror::Error)]
+#[error("live view on {addr}: {source}")]
+struct LiveView {
+    addr: String,
+    #[source]
+    source: foxglove::FoxgloveError,
 }
 
 pub fn nanos(t_s: f64) -> u64 {
@@ -266,13 +276,13 @@ impl View {
         let ctx = Context::new();
         let mcap = match sinks.record {
             Some(path) => {
-                let file = File::create(path).map_err(|e| fail(&format!("{}: {e}", path.display())))?;
+                let file = File::create(path).map_err(|e| MonitorError::recording(path, e))?;
                 // No compression: lz4 and zstd bring C code. Chunks carry the index Foxglove seeks by.
                 let options = McapWriteOptions::new().compression(None).library("asn");
                 let handle = ctx
                     .mcap_writer_with_options(options)
                     .create(BufWriter::new(file))
-                    .map_err(|e| fail(&format!("{}: {e}", path.display())))?;
+                    .map_err(|e| MonitorError::recording(path, e))?;
                 Some(handle)
             }
             None => None,
@@ -288,18 +298,24 @@ impl View {
                     .capabilities([Capability::Time])
                     .listener(map_wanted.clone())
                     .start_blocking()
-                    .map_err(|e| fail(&format!("live view on {addr}: {e}")))?;
+                    .map_err(|source| {
+                        MonitorError::Recording(Box::new(LiveView {
+                            addr: addr.to_string(),
+                            source,
+                        }))
+                    })?;
                 let shown = if host.contains(':') {
                     format!("[{host}]")
                 } else {
                     host.to_string()
                 };
+                // Who can connect first: the line ends with the URL, which scripts take from it.
                 let who = if host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback()) {
-                    "only this machine can connect"
+                    "only this machine can connect to the"
                 } else {
-                    "any host that reaches this address can connect: the live view has no authentication"
+                    "any host that reaches this address can connect (no authentication) to the"
                 };
-                tracing::info!("live view on ws://{shown}:{} ({who})", handle.port());
+                tracing::info!("{who} live view on ws://{shown}:{}", handle.port());
                 Some(handle)
             }
             None => None,
@@ -572,7 +588,8 @@ impl View {
             }
         }
         if let Some(mcap) = &self.mcap {
-            mcap.flush().map_err(|e| fail(&format!("run.mcap: {e}")))?;
+            mcap.flush()
+                .map_err(|e| MonitorError::recording(Path::new("run.mcap"), e))?;
         }
         Ok(())
     }
@@ -583,7 +600,8 @@ impl View {
             server.stop().wait_blocking();
         }
         if let Some(mcap) = self.mcap.take() {
-            mcap.close().map_err(|e| fail(&format!("run.mcap: {e}")))?;
+            mcap.close()
+                .map_err(|e| MonitorError::recording(Path::new("run.mcap"), e))?;
         }
         Ok(())
     }
