@@ -302,3 +302,74 @@ fn keys_are_private_never_replaced_and_one_more_is_signed_by_the_kept_authority(
     attacked_run(&run, &["--tls", &keys.to_string_lossy()], Vec::new());
     assert_eq!(common::summary(&run).bad_messages, 0);
 }
+
+#[test]
+fn robots_on_hosts_of_their_own_run_over_tls_as_over_tcp() {
+    // Every robot in its own emulated host: the simulator's ticks, the robots' sensors and commands
+    // and the monitor's feeds all cross hosts, each under the access control's grants.
+    if !common::needs(
+        "root for --hosts per-robot",
+        common::is_root(),
+        "emulated hosts need mount namespaces; run the tests as root",
+    ) {
+        return;
+    }
+    let dir = out_dir("sec-hosts");
+    let keys = keys(&dir);
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let done = common::run(
+            &[&["configs/acfr.toml", "--hosts", "per-robot", "--seed", "3"], extra].concat(),
+            &out,
+        );
+        assert!(
+            done.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&done.stderr)
+        );
+        out
+    };
+    let tcp = run("tcp", &[]);
+    let tls = run("tls", &["--tls", &keys.to_string_lossy()]);
+    let s = common::summary(&tls);
+    assert_eq!((s.bad_messages, s.links.frames_late), (0, 0));
+    let pk = |d: &Path| std::fs::read(d.join("pk.csv")).unwrap_or_default();
+    assert!(!pk(&tcp).is_empty());
+    assert_eq!(pk(&tls), pk(&tcp));
+}
+
+#[test]
+fn a_certificate_that_does_not_name_its_hosts_address_is_refused_before_the_run() {
+    if !common::needs(
+        "root for --hosts per-robot",
+        common::is_root(),
+        "emulated hosts need mount namespaces; run the tests as root",
+    ) {
+        return;
+    }
+    let dir = out_dir("sec-san");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    // The same team in another order: hornet's certificate names the second host's address.
+    let other = common::scenario_in(&dir, "swapped.toml", |s| {
+        s.replace("name = \"hornet\"", "name = \"tmp\"")
+            .replace("name = \"mozzy\"", "name = \"hornet\"")
+            .replace("name = \"tmp\"", "name = \"mozzy\"")
+    });
+    let keys = dir.join("keys");
+    let made = asn()
+        .arg("keys")
+        .arg(&other)
+        .arg("--out")
+        .arg(&keys)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let out = asn()
+        .args(["check", "configs/acfr.toml", "--hosts", "per-robot", "--tls"])
+        .arg(&keys)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("does not name 127.1.0.1"), "{err}");
+}

@@ -149,6 +149,29 @@ fn participant(
     write_new(&dir.join(format!("{name}.pem")), cert.pem().as_bytes(), 0o644)
 }
 
+/// A participant's certificate as a run will use it: valid now, and naming the address the
+/// participant listens on (Zenoh checks it when a peer connects; without it the link never opens).
+pub fn check_certificate(path: &Path, name: &str, listens_on: std::net::Ipv4Addr) -> Result<(), UserError> {
+    let bad = |why: String| UserError(format!("--tls: {}: {why}", path.display()));
+    let pem = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let p = CertificateParams::from_ca_cert_pem(&pem).map_err(|e| bad(format!("not a certificate: {e}")))?;
+    if p.not_after < time::OffsetDateTime::now_utc() {
+        return Err(bad(format!(
+            "expired on {}; make new keys with asn keys (docs/real-robots.md, rotating)",
+            p.not_after.date()
+        )));
+    }
+    if !p
+        .subject_alt_names
+        .contains(&SanType::IpAddress(IpAddr::V4(listens_on)))
+    {
+        return Err(bad(format!(
+            "does not name {listens_on}, where {name} listens in this run; make the keys again with asn keys"
+        )));
+    }
+    Ok(())
+}
+
 pub fn run(a: KeysArgs) -> Result<u8, Failure> {
     let r = Resolved::load(&a.scenario).map_err(crate::input)?;
     let mut names: Vec<String> = r.s.robots.iter().map(|x| x.name.clone()).collect();
@@ -187,9 +210,11 @@ pub fn run(a: KeysArgs) -> Result<u8, Failure> {
     let ca = authority(&a.out, a.days, a.add.is_some())?;
     for name in todo {
         let mut ips: Vec<IpAddr> = vec![IpAddr::V4(std::net::Ipv4Addr::LOCALHOST)];
-        // An emulated host's own loopback address (`hosts = "per-robot"`).
-        let host = crate::launch::hosts::address(asn_wire::hosts::host_of(&r, name));
-        ips.push(IpAddr::V4(host));
+        // The loopback address of the robot's emulated host, should the run put each robot on its
+        // own (`hosts = "per-robot"` in the scenario or `--hosts per-robot` on the command line).
+        if let Some(i) = r.net.robot_index(name) {
+            ips.push(IpAddr::V4(crate::launch::hosts::address(i + 1)));
+        }
         ips.extend(given.iter().filter(|(n, _)| n == name).map(|(_, ip)| *ip));
         ips.dedup();
         participant(&a.out, name, &ips, a.days, &ca)?;

@@ -392,13 +392,14 @@ fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
     }
     let dir =
         std::fs::canonicalize(dir).map_err(|e| UserError(format!("--tls ([network] tls) {}: {e}", dir.display())))?;
-    let names = s
+    let names: Vec<&str> = s
         .robots
         .iter()
         .map(|r| r.name.as_str())
-        .chain([asn_wire::hosts::SIM, asn_wire::hosts::MONITOR]);
+        .chain([asn_wire::hosts::SIM, asn_wire::hosts::MONITOR])
+        .collect();
     for file in
-        std::iter::once("ca.pem".to_string()).chain(names.flat_map(|n| [format!("{n}.pem"), format!("{n}.key")]))
+        std::iter::once("ca.pem".to_string()).chain(names.iter().flat_map(|n| [format!("{n}.pem"), format!("{n}.key")]))
     {
         if !dir.join(&file).is_file() {
             return Err(UserError(format!(
@@ -407,6 +408,10 @@ fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
                 dir.display()
             )));
         }
+    }
+    for name in names {
+        let listens_on = crate::launch::hosts::address(asn_wire::hosts::host_of(&r, name));
+        crate::launch::keys::check_certificate(&dir.join(format!("{name}.pem")), name, listens_on)?;
     }
     Ok(Some(dir))
 }
