@@ -38,9 +38,7 @@ pub struct LinkSummary {
 #[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct Tally {
     pub first_detection_cycle: Option<u64>,
-    /// Messages from other processes that failed their checks: dropped, never fused.
-    pub bad_messages: u64,
-    /// The same, by reason.
+    /// Messages from other processes that failed their checks (dropped, never fused), by reason.
     pub security: crate::security::Security,
     /// Detections the estimate could not take (no mass where the person was seen).
     pub unfused_detections: u64,
@@ -127,17 +125,20 @@ impl NodeCtx {
 
     /// Counts a message that failed its checks; the first few are logged.
     pub fn reject(&mut self, cycle: u64, what: &'static str, kind: crate::security::Refusal, why: &'static str) {
-        self.tally.bad_messages += 1;
         self.tally.security.count(kind);
-        if self.tally.bad_messages <= LOGGED_REJECTIONS {
-            self.log(cycle, what, why);
+        if self.tally.security.total() <= LOGGED_REJECTIONS {
+            self.push(CycleEvent::Rejected { cycle, what, why });
         }
     }
 
-    /// Logs (on the watchdog thread, never here) that something was dropped.
-    pub fn log(&self, cycle: u64, what: &'static str, why: &'static str) {
+    /// Logs (on the watchdog thread, never here) what the cycle went on without.
+    pub fn warn(&self, cycle: u64, what: &'static str, why: &'static str) {
+        self.push(CycleEvent::Warning { cycle, what, why });
+    }
+
+    fn push(&self, e: CycleEvent) {
         if let Some(q) = &self.events {
-            let _ = q.push(CycleEvent::Rejected { cycle, what, why });
+            let _ = q.push(e);
         }
     }
 }

@@ -227,10 +227,10 @@ impl Communication {
             let l = &mut self.links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
-                ctx.log(
+                ctx.warn(
                     c.cycle,
                     "link frame",
-                    "the peer's frame of the cycle before did not come in time",
+                    "the peer's frame of the cycle before did not come within 10 s; the cycle went on without it",
                 );
             }
             while let Some(sample) = next_frame(&mut l.rx, self.lockstep, c.cycle)? {
@@ -289,7 +289,7 @@ impl Communication {
                         ctx.reject(
                             c.cycle,
                             "link frame",
-                            Refusal::OutOfOrder,
+                            Refusal::BadGrid,
                             "its grid changed while it was read",
                         );
                         continue;
@@ -462,10 +462,10 @@ impl Communication {
             let l = &mut self.team_links[i];
             if waits && !l.rx.wait_through(c.cycle - 1, FRAME_WAIT) {
                 ctx.tally.frames_late += 1;
-                ctx.log(
+                ctx.warn(
                     c.cycle,
                     "team table",
-                    "the peer's table of the cycle before did not come in time",
+                    "the peer's table of the cycle before did not come within 10 s; the cycle went on without it",
                 );
             }
             while let Some(sample) = next_frame(&mut l.rx, lockstep, c.cycle)? {
@@ -569,8 +569,6 @@ impl Stage<NodeCtx> for Communication {
     }
 }
 
-/// What the link's transport dropped: payloads that did not fit (refusals, counted as such when the
-/// report is made) and samples a full queue lost.
 fn link_traffic(l: &Link, t: &mut crate::belief::Traffic) {
     let c = l.proto.counts;
     t.grids_sent += c.grids_sent;
@@ -578,18 +576,21 @@ fn link_traffic(l: &Link, t: &mut crate::belief::Traffic) {
     t.sent_again += c.sent_again;
     t.duplicates += c.duplicates;
     t.radio.add(&l.radio.counts);
-    let (malformed, overflowed) = l.rx.reader().losses();
-    t.transport_dropped += overflowed;
-    t.malformed += malformed;
-    t.beyond_horizon += l.rx.beyond_horizon();
+    transport_traffic(&l.rx, t);
 }
 
 fn team_traffic(l: &TeamLink, t: &mut crate::belief::Traffic) {
     t.team_radio.add(&l.radio.counts);
-    let (malformed, overflowed) = l.rx.reader().losses();
+    transport_traffic(&l.rx, t);
+}
+
+/// What a link's transport dropped: samples a full queue lost, and what it refused (payloads that
+/// did not fit, samples stamped far ahead), which the report counts with the node's refusals.
+fn transport_traffic<E: Wire, H: Wire>(rx: &CycleReader<E, H>, t: &mut crate::belief::Traffic) {
+    let (malformed, overflowed) = rx.reader().losses();
     t.transport_dropped += overflowed;
     t.malformed += malformed;
-    t.beyond_horizon += l.rx.beyond_horizon();
+    t.beyond_horizon += rx.beyond_horizon();
 }
 
 /// How long a link made while the run goes on waits for its reader over Zenoh before its first

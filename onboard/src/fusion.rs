@@ -59,7 +59,7 @@ impl Fusion {
             ctx.tally.first_detection_cycle.get_or_insert(c.cycle);
             if self.footprint.apply_detection(&mut b.grid).is_err() {
                 ctx.tally.unfused_detections += 1;
-                ctx.log(
+                ctx.warn(
                     c.cycle,
                     "detection",
                     "the estimate holds no mass where the person was seen",

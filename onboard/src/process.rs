@@ -132,7 +132,7 @@ pub fn build(
     events: Option<Arc<crossbeam::queue::ArrayQueue<asn_runtime::stage::CycleEvent>>>,
     resume: Option<Resume>,
 ) -> Result<(Executor<NodeCtx>, NodeCtx), NodeError> {
-    let (r, maps, followers, monitor) = (&o.scenario, &o.maps, Some(&o.participants[..]), o.monitor);
+    let (r, maps, followers, monitor) = (&o.scenario, &o.maps, &o.participants[..], o.monitor);
     let s = &r.s;
     let map = Arc::new(setup::filter_map(s, &maps.map)?);
     let prior = setup::prior(s, &map, maps.prior_image.as_ref())?;
@@ -149,10 +149,10 @@ pub fn build(
         team_links.extend(opener.team_link(peer, 0)?);
         links.push(opener.link(peer, 0, 0)?);
     }
-    let tree = match followers {
-        Some(f) => Some((TreeView::new(r, robot, f, Membership::open(t, f.len())?), opener)),
-        None => None,
-    };
+    let tree = Some((
+        TreeView::new(r, robot, followers, Membership::open(t, followers.len())?),
+        opener,
+    ));
     let team = s
         .shares_positions()
         .then(|| (Team::new(robot, s.robots.len()), team_links));
@@ -296,7 +296,7 @@ pub fn run(o: NodeOptions, domain: &Domain) -> Result<NodeReport, NodeError> {
         bytes_sent: ctx.links.bytes_sent,
         team_messages_sent: ctx.tally.team_messages_sent,
         team_bytes_sent: ctx.tally.team_bytes_sent,
-        bad_messages: ctx.tally.bad_messages + ctx.traffic.malformed + ctx.traffic.beyond_horizon,
+        bad_messages: security.total(),
         security,
         unfused_detections: ctx.tally.unfused_detections,
         teammates_known: ctx.tally.teammates_known,

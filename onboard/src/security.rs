@@ -13,11 +13,12 @@ pub enum Refusal {
     FromTheFuture,
     /// A team entry heard after the table's own cycle (it would stay "newest" for the run).
     HeardFromTheFuture,
-    /// A grid of another size or geometry, or with cells not finite, negative or without mass.
+    /// A grid of another size or geometry, with cells not finite, negative or without mass, or
+    /// changed while it was read in place.
     BadGrid,
     /// A payload that does not fit its topic (over Zenoh), or a field out of its range.
     Malformed,
-    /// Out of the channel protocol's order, or changed while it was read.
+    /// Out of the channel protocol's order.
     OutOfOrder,
 }
 

@@ -63,6 +63,20 @@ pub struct Wakeup {
     pub skipped: u64,
 }
 
+impl Wakeup {
+    /// Cycle `k` of a clock that waits on nothing (simulated time: `k` periods of `period_ns`).
+    pub fn on_time(k: u64, period_ns: u64) -> Self {
+        Self {
+            info: CycleInfo {
+                cycle: k,
+                stamp_ns: k * period_ns,
+            },
+            lateness: Duration::ZERO,
+            skipped: 0,
+        }
+    }
+}
+
 /// What paces a participant's cycles.
 pub trait CycleClock {
     /// Blocks until the next cycle; None when the run is over (or a stop was asked for).
@@ -173,14 +187,7 @@ impl CycleClock for MockClock {
         }
         let k = self.next;
         self.next += 1;
-        Ok(Some(Wakeup {
-            info: CycleInfo {
-                cycle: k,
-                stamp_ns: k * self.period_ns,
-            },
-            lateness: Duration::ZERO,
-            skipped: 0,
-        }))
+        Ok(Some(Wakeup::on_time(k, self.period_ns)))
     }
 
     fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), ClockError> {

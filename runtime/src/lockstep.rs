@@ -725,14 +725,7 @@ impl CycleClock for LockstepDriver {
             return Ok(None);
         }
         self.next = k + 1;
-        Ok(Some(Wakeup {
-            info: CycleInfo {
-                cycle: k,
-                stamp_ns: k * self.period_ns,
-            },
-            lateness: Duration::ZERO,
-            skipped: 0,
-        }))
+        Ok(Some(Wakeup::on_time(k, self.period_ns)))
     }
 
     fn cycle_done(&mut self, info: &CycleInfo) -> Result<(), ClockError> {

@@ -1,5 +1,5 @@
 //! How a process of a run starts and ends, whoever wrote it: the flags its launcher gives it, the
-//! domain and restart count from its environment, the failures every participant shares, its report
+//! domain from its environment (`launcher::restart_count` tells a restart), the failures every participant shares, its report
 //! written whole, and the exit code of a stop. `Role::from_args` is the start of a launched process,
 //! `Role::testing` the start of one in a test (its own domain and prefix).
 
@@ -57,14 +57,12 @@ pub struct Role {
     pub remote: RemoteConfig,
     /// The iceoryx2 domain the run's processes meet in.
     pub domain: Domain,
-    /// How many times the launcher restarted it (0: its first start).
-    pub restarts: u32,
     /// The team's keys folder (`ca.pem`, `<name>.pem`, `<name>.key`), when links use TLS.
     pub tls: Option<PathBuf>,
 }
 
 impl Role {
-    /// The role a launcher gave: its flags, and the domain and restart count of the environment.
+    /// The role a launcher gave: its flags, and the domain of the environment.
     pub fn from_args(a: RoleArgs) -> Result<Self, HarnessError> {
         Ok(Self {
             config: a.config,
@@ -78,7 +76,6 @@ impl Role {
                 ..Default::default()
             },
             domain: Domain::current()?,
-            restarts: crate::launcher::restart_count(),
             tls: a.tls,
         })
     }
@@ -93,7 +90,6 @@ impl Role {
             participants: None,
             remote: RemoteConfig::default(),
             domain: Domain::at(root)?,
-            restarts: 0,
             tls: None,
         })
     }

@@ -94,6 +94,15 @@ pub enum CycleEvent {
         /// The check it failed.
         why: &'static str,
     },
+    /// Something a cycle went on without, or could not do, that is not a refused message.
+    Warning {
+        /// The cycle it happened in.
+        cycle: u64,
+        /// What it concerns ("link frame", "detection").
+        what: &'static str,
+        /// What happened.
+        why: &'static str,
+    },
 }
 
 struct Slot<Ctx> {
@@ -303,6 +312,7 @@ impl std::fmt::Display for CycleEvent {
                 f,
                 "cycle {cycle}: a {what} was dropped: {why} (the first few are logged; all are counted as bad_messages)"
             ),
+            CycleEvent::Warning { cycle, what, why } => write!(f, "cycle {cycle}: {what}: {why}"),
         }
     }
 }

@@ -154,6 +154,7 @@ fn participant(
 pub fn check_certificate(path: &Path, name: &str, listens_on: std::net::Ipv4Addr) -> Result<(), UserError> {
     let bad = |why: String| UserError(format!("--tls: {}: {why}", path.display()));
     let pem = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    // rcgen reads any certificate's fields this way, not only an authority's.
     let p = CertificateParams::from_ca_cert_pem(&pem).map_err(|e| bad(format!("not a certificate: {e}")))?;
     if p.not_after < time::OffsetDateTime::now_utc() {
         return Err(bad(format!(

@@ -565,7 +565,6 @@ pub fn launch(
         participants: Some(participants.clone()),
         remote: Default::default(),
         domain: prepared.domain.clone(),
-        restarts: 0,
         tls: prepared.tls.clone(),
     };
     // Arguments as the OS has them: a folder's name need not be UTF-8.

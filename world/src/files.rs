@@ -37,9 +37,21 @@ pub fn read_bounded(path: &Path, max: u64) -> std::io::Result<Vec<u8>> {
     Ok(bytes)
 }
 
+/// Bytes read from a file as UTF-8 text of at most `max` bytes (what `read_text` checks).
+pub fn as_text(bytes: &[u8], max: u64) -> std::io::Result<&str> {
+    if bytes.len() as u64 > max {
+        return Err(std::io::Error::other(format!(
+            "{} bytes, more than the {max} a file of this kind may have",
+            bytes.len()
+        )));
+    }
+    std::str::from_utf8(bytes).map_err(|_| std::io::Error::other("not UTF-8 text"))
+}
+
 /// `read_bounded` as UTF-8 text.
 pub fn read_text(path: &Path, max: u64) -> std::io::Result<String> {
-    String::from_utf8(read_bounded(path, max)?).map_err(|_| std::io::Error::other("not UTF-8 text"))
+    let bytes = read_bounded(path, max)?;
+    as_text(&bytes, max).map(str::to_string)
 }
 
 /// A config path with a leading `~/` put under `$HOME`, as Nav2 does for a map's YAML path; any other

@@ -41,7 +41,9 @@ pub enum InputsError {
     #[error("{path}: cannot read: {cause}")]
     Read { path: PathBuf, cause: std::io::Error },
     #[error("{path}: a damaged blob of run files: {cause}")]
-    Blob { path: PathBuf, cause: String },
+    Blob { path: PathBuf, cause: postcard::Error },
+    #[error("the run's files cannot be sealed: {0}")]
+    Seal(postcard::Error),
     #[error("the scenario cannot be written as TOML: {0}")]
     Text(#[from] toml::ser::Error),
 }
@@ -51,14 +53,10 @@ impl RunFiles {
     pub fn read(s: &Scenario) -> Result<Self, InputsError> {
         let map = MapFiles::read(&s.map)?;
         let prior_image = match (&s.prior.kind, &s.prior.image) {
-            (PriorKind::Image, Some(p)) => {
-                let bytes =
-                    crate::files::read_bounded(p, crate::files::MAX_IMAGE_BYTES).map_err(|e| PriorImageError {
-                        path: p.clone(),
-                        cause: e.to_string(),
-                    })?;
-                Some(ImageFile { path: p.clone(), bytes })
-            }
+            (PriorKind::Image, Some(p)) => Some(ImageFile {
+                path: p.clone(),
+                bytes: PriorImage::read(p)?,
+            }),
             _ => None,
         };
         Ok(Self {
@@ -71,10 +69,7 @@ impl RunFiles {
     /// The bytes to seal for the children.
     pub fn to_bytes(&self) -> Result<Vec<u8>, InputsError> {
         let mut out = MAGIC.to_vec();
-        postcard::to_io(self, &mut out).map_err(|e| InputsError::Blob {
-            path: PathBuf::from("(new)"),
-            cause: e.to_string(),
-        })?;
+        postcard::to_io(self, &mut out).map_err(InputsError::Seal)?;
         Ok(out)
     }
 
@@ -86,13 +81,18 @@ impl RunFiles {
             path: path.to_path_buf(),
             cause,
         })?;
-        match bytes.strip_prefix(MAGIC) {
-            Some(body) => postcard::from_bytes(body).map_err(|e| InputsError::Blob {
+        let Some(body) = bytes.strip_prefix(MAGIC) else {
+            // A scenario of one's own, read once: its text is what was just read.
+            let text = crate::files::as_text(&bytes, crate::files::MAX_SCENARIO_BYTES).map_err(|e| ScenarioError {
                 path: path.to_path_buf(),
-                cause: e.to_string(),
-            }),
-            None => Self::read(&Scenario::load(path)?),
-        }
+                problem: e.into(),
+            })?;
+            return Self::read(&Scenario::from_text(path, text)?);
+        };
+        postcard::from_bytes(body).map_err(|cause| InputsError::Blob {
+            path: path.to_path_buf(),
+            cause,
+        })
     }
 
     /// The scenario, resolved; `named` names it in errors.
@@ -110,21 +110,19 @@ impl RunFiles {
             .map(|f| PriorImage::from_bytes(&f.path, &f.bytes))
             .transpose()
     }
-}
 
-/// The map and the prior image of a run, decoded from its files: what each process is given.
-pub struct MapInputs {
-    pub map: OccupancyMap,
-    pub prior_image: Option<PriorImage>,
-}
-
-impl RunFiles {
     pub fn maps(&self) -> Result<MapInputs, InputsError> {
         Ok(MapInputs {
             map: self.map()?,
             prior_image: self.prior_image()?,
         })
     }
+}
+
+/// The map and the prior image of a run, decoded from its files: what each process is given.
+pub struct MapInputs {
+    pub map: OccupancyMap,
+    pub prior_image: Option<PriorImage>,
 }
 
 #[cfg(test)]

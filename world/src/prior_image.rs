@@ -18,13 +18,12 @@ pub struct PriorImage {
 }
 
 impl PriorImage {
-    pub fn load(path: &Path) -> Result<Self, PriorImageError> {
-        let fail = |cause: String| PriorImageError {
+    /// The bytes of the image file at `path`, bounded as every input file is.
+    pub fn read(path: &Path) -> Result<Vec<u8>, PriorImageError> {
+        crate::files::read_bounded(path, crate::files::MAX_IMAGE_BYTES).map_err(|e| PriorImageError {
             path: path.to_path_buf(),
-            cause,
-        };
-        let bytes = crate::files::read_bounded(path, crate::files::MAX_IMAGE_BYTES).map_err(|e| fail(e.to_string()))?;
-        Self::from_bytes(path, &bytes)
+            cause: e.to_string(),
+        })
     }
 
     /// The image from its file's bytes, already read; `path` names it in errors.

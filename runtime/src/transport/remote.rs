@@ -82,7 +82,7 @@ pub struct RemoteConfig {
     pub allow_plaintext: bool,
 }
 
-fn config_err(e: impl std::fmt::Display) -> OpenError {
+pub(super) fn config_err(e: impl std::fmt::Display) -> OpenError {
     OpenError::Remote(format!("configuration: {e}"))
 }
 

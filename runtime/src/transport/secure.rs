@@ -5,11 +5,7 @@
 use std::path::PathBuf;
 
 use super::OpenError;
-use super::remote::RemoteConfig;
-
-fn config_err(e: impl std::fmt::Display) -> OpenError {
-    OpenError::Remote(format!("configuration: {e}"))
-}
+use super::remote::{RemoteConfig, config_err};
 
 impl RemoteConfig {
     /// The first endpoint that would carry plaintext beyond loopback, unless that was asked for.
@@ -63,33 +59,11 @@ pub struct Grant {
     pub puts: Vec<String>,
 }
 
-/// A JSON string (names and paths are the user's; quotes and backslashes are escaped).
-fn quoted(s: &str) -> String {
-    let mut out = String::with_capacity(s.len() + 2);
-    out.push('"');
-    for ch in s.chars() {
-        match ch {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            c if c.is_control() => out.push_str(&format!("\\u{:04x}", c as u32)),
-            c => out.push(c),
-        }
-    }
-    out.push('"');
-    out
-}
-
-fn list(items: impl IntoIterator<Item = String>) -> String {
-    format!(
-        "[{}]",
-        items.into_iter().map(|i| quoted(&i)).collect::<Vec<_>>().join(",")
-    )
-}
-
 /// Mutual TLS on every link (TLS only: a plain TCP peer cannot connect) and Zenoh's access control:
 /// deny by default; each participant may put only on its own keys and hold only its own liveliness
 /// token; every participant of the team may subscribe to the run's keys.
 pub(super) fn configure(c: &mut zenoh::Config, sec: &LinkSecurity, prefix: &str) -> Result<(), OpenError> {
+    use serde_json::json;
     let path = |p: &PathBuf| -> Result<String, OpenError> {
         let text = p
             .to_str()
@@ -97,59 +71,44 @@ pub(super) fn configure(c: &mut zenoh::Config, sec: &LinkSecurity, prefix: &str)
         if !p.is_file() {
             return Err(OpenError::Remote(format!("{text}: no such certificate or key file")));
         }
-        Ok(quoted(text))
+        Ok(text.to_string())
     };
-    c.insert_json5("transport/link/protocols", "[\"tls\"]")
-        .map_err(config_err)?;
-    let tls = format!(
-        "{{ root_ca_certificate: {ca}, listen_certificate: {cert}, listen_private_key: {key}, \
-         connect_certificate: {cert}, connect_private_key: {key}, enable_mtls: true, \
-         verify_name_on_connect: true, close_link_on_expiration: true }}",
-        ca = path(&sec.ca)?,
-        cert = path(&sec.certificate)?,
-        key = path(&sec.key)?,
-    );
-    c.insert_json5("transport/link/tls", &tls).map_err(config_err)?;
-    let all = format!("{prefix}/**");
-    let mut rules = vec![format!(
-        "{{ id: \"out\", messages: [\"put\", \"declare_subscriber\", \"liveliness_token\", \
-         \"declare_liveliness_subscriber\", \"liveliness_query\"], flows: [\"egress\"], \
-         permission: \"allow\", key_exprs: {} }}",
-        list([all.clone()])
-    )];
-    rules.push(format!(
-        "{{ id: \"read\", messages: [\"declare_subscriber\", \"declare_liveliness_subscriber\", \
-         \"liveliness_query\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }}",
-        list([all])
-    ));
-    let mut subjects = vec![format!(
-        "{{ id: \"team\", cert_common_names: {} }}",
-        list(sec.grants.iter().map(|g| g.name.clone()))
-    )];
-    let mut policies = vec!["{ rules: [\"out\", \"read\"], subjects: [\"team\"] }".to_string()];
+    let (ca, cert, key) = (path(&sec.ca)?, path(&sec.certificate)?, path(&sec.key)?);
+    let set =
+        |c: &mut zenoh::Config, k: &str, v: serde_json::Value| c.insert_json5(k, &v.to_string()).map_err(config_err);
+    set(c, "transport/link/protocols", json!(["tls"]))?;
+    let tls = json!({
+        "root_ca_certificate": ca,
+        "listen_certificate": cert, "listen_private_key": key,
+        "connect_certificate": cert, "connect_private_key": key,
+        "enable_mtls": true, "verify_name_on_connect": true, "close_link_on_expiration": true,
+    });
+    set(c, "transport/link/tls", tls)?;
+    let all = [format!("{prefix}/**")];
+    let mut rules = vec![
+        json!({ "id": "out", "flows": ["egress"], "permission": "allow", "key_exprs": all,
+            "messages": ["put", "declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"] }),
+        json!({ "id": "read", "flows": ["ingress"], "permission": "allow", "key_exprs": all,
+            "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"] }),
+    ];
+    let team: Vec<&str> = sec.grants.iter().map(|g| g.name.as_str()).collect();
+    let mut subjects = vec![json!({ "id": "team", "cert_common_names": team })];
+    let mut policies = vec![json!({ "rules": ["out", "read"], "subjects": ["team"] })];
     for (i, g) in sec.grants.iter().enumerate() {
-        let puts = g.puts.iter().map(|k| format!("{prefix}/{k}"));
-        rules.push(format!(
-            "{{ id: \"put{i}\", messages: [\"put\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }}",
-            list(puts)
-        ));
-        rules.push(format!(
-            "{{ id: \"alive{i}\", messages: [\"liveliness_token\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }}",
-            list([format!("{prefix}/alive/{}", g.name)])
-        ));
-        subjects.push(format!(
-            "{{ id: \"p{i}\", cert_common_names: {} }}",
-            list([g.name.clone()])
-        ));
-        policies.push(format!("{{ rules: [\"put{i}\", \"alive{i}\"], subjects: [\"p{i}\"] }}"));
+        let puts: Vec<String> = g.puts.iter().map(|k| format!("{prefix}/{k}")).collect();
+        let (put, alive, who) = (format!("put{i}"), format!("alive{i}"), format!("p{i}"));
+        rules.push(
+            json!({ "id": put, "messages": ["put"], "flows": ["ingress"], "permission": "allow", "key_exprs": puts }),
+        );
+        rules.push(
+            json!({ "id": alive, "messages": ["liveliness_token"], "flows": ["ingress"], "permission": "allow",
+            "key_exprs": [format!("{prefix}/alive/{}", g.name)] }),
+        );
+        subjects.push(json!({ "id": who, "cert_common_names": [g.name] }));
+        policies.push(json!({ "rules": [put, alive], "subjects": [who] }));
     }
-    let acl = format!(
-        "{{ enabled: true, default_permission: \"deny\", rules: [{}], subjects: [{}], policies: [{}] }}",
-        rules.join(","),
-        subjects.join(","),
-        policies.join(",")
-    );
-    c.insert_json5("access_control", &acl).map_err(config_err)
+    let acl = json!({ "enabled": true, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies });
+    set(c, "access_control", acl)
 }
 
 #[cfg(test)]
