@@ -46,11 +46,13 @@ const OWN_CRATES: [&str; 8] = [
 /// RustDDS warns of every UDP datagram over 1500 bytes (loopback and IP fragments carry them), and
 /// ros2-client 0.12 drops its DDS participant before its discovery writer, so a clean exit logs
 /// "Cannot remove Writer" from `rustdds::dds::pubsub`. Zenoh's peer routing warns at every session
-/// that gossip is off, which asn's remote config chooses (peers are listed). None is news to a user.
-const QUIETER: [&str; 3] = [
+/// that gossip is off, which asn's remote config chooses (peers are listed), and its orchestrator
+/// when a peer listed is not up yet (it is tried again). None is news to a user.
+const QUIETER: [&str; 4] = [
     "rustdds=error",
     "rustdds::dds::pubsub=off",
     "zenoh::net::routing::hat::peer=error",
+    "zenoh::net::runtime::orchestrator=error",
 ];
 
 static VERBOSITY: std::sync::OnceLock<asn_runtime::log::Verbosity> = std::sync::OnceLock::new();

@@ -83,14 +83,19 @@ impl LinkOpener {
 
     fn radio(&self, peer: usize, salt: u64) -> Radio {
         let s = &self.r.s;
-        let config = self.r.net.radio_between(self.me, peer, &s.network.radio);
+        let config = s
+            .network
+            .sender_radio(self.r.net.radio_between(self.me, peer, &s.network.radio));
         Radio::new(config, s.period_s, s.seed ^ salt, self.me as u32, peer as u32)
     }
 
     /// Frames in flight at once, allocated now; none when the radio delays nothing.
     fn in_flight(&self, peer: usize) -> usize {
         let s = &self.r.s;
-        if self.r.net.radio_between(self.me, peer, &s.network.radio).is_perfect() {
+        if s.network
+            .sender_radio(self.r.net.radio_between(self.me, peer, &s.network.radio))
+            .is_perfect()
+        {
             0
         } else {
             self.radio(peer, 0).worst_delay_cycles(self.frame_bytes()) as usize + 2

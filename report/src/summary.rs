@@ -137,6 +137,28 @@ impl FaultTotals {
     }
 }
 
+/// The radio a run had, and on real network stacks what the kernel counted of it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadioEmulation {
+    /// `sender`: every sender applies the scenario's radio to its messages (seeded, one machine's
+    /// network); `kernel`: robots on network stacks of their own, whose kernels lose packets and
+    /// limit the rate (`--hosts netns`).
+    pub emulation: String,
+    /// Packets of robot-to-robot traffic that the kernel dropped on arrival (the loss).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kernel_dropped_packets: Option<u64>,
+    /// Packets of robot-to-robot traffic that reached a robot's host, before the loss.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kernel_packets: Option<u64>,
+    /// Their bytes, IP headers included: what the robots put on the air.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kernel_bytes: Option<u64>,
+    /// TCP segments the robots' hosts sent again (a lost packet on TCP or TLS is resent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kernel_resent_segments: Option<u64>,
+}
+
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Summary {
@@ -178,6 +200,8 @@ pub struct Summary {
     pub bad_messages: u64,
     /// The same, by reason (what Zenoh's access control denied never reaches a node).
     pub security: asn_onboard::security::Security,
+    /// Which radio ran: asn's model at each sender, or the kernel's on real network stacks.
+    pub radio: RadioEmulation,
     pub messages_sent: u64,
     pub bytes_sent: u64,
     /// Team tables (robot positions), sent every cycle on every link when robots share positions.

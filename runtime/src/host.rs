@@ -15,6 +15,9 @@ pub struct EmulatedHost {
     pub name: String,
     /// Each gets a fresh tmpfs, owned by the child's user, mode 0700 (1777 for /dev/shm).
     pub private: Vec<PathBuf>,
+    /// The network namespace it joins (a file under /run/netns, see `netns::Lan`); None: the
+    /// launcher's network.
+    pub network: Option<PathBuf>,
 }
 
 /// Why hosts cannot be emulated here.
@@ -28,6 +31,9 @@ pub enum HostError {
     /// A folder name cannot be passed to mount(2).
     #[error("`{0}` cannot be mounted over (it holds a NUL byte)")]
     Path(String),
+    /// The host's network namespace cannot be opened.
+    #[error("network namespace {0}: {1}")]
+    Network(String, std::io::Error),
 }
 
 /// Whether this process may create mount namespaces (CAP_SYS_ADMIN in its effective set).
@@ -49,6 +55,8 @@ pub fn check_privilege() -> Result<(), HostError> {
 pub(crate) struct HostEntry {
     mounts: Vec<(CString, CString)>,
     tmpfs: CString,
+    /// Opened close-on-exec: the child joins it, and it closes at exec.
+    network: Option<std::fs::File>,
 }
 
 impl HostEntry {
@@ -67,13 +75,19 @@ impl HostEntry {
                 .map_err(|_| HostError::Path(p.display().to_string()))?;
             mounts.push((target, options));
         }
+        let network = match &host.network {
+            Some(p) => Some(std::fs::File::open(p).map_err(|e| HostError::Network(p.display().to_string(), e))?),
+            None => None,
+        };
         Ok(Self {
             mounts,
             tmpfs: c"tmpfs".to_owned(),
+            network,
         })
     }
 
-    /// In the child: a mount namespace of its own, mounts not shared back, a tmpfs over each folder.
+    /// In the child: its host's network namespace, then a mount namespace of its own (when it has
+    /// private folders), mounts not shared back, a tmpfs over each folder.
     ///
     /// # Safety
     /// Only async-signal-safe syscalls: called between fork and exec.
@@ -81,6 +95,15 @@ impl HostEntry {
         use nix::libc;
         // SAFETY: plain syscalls with pointers to strings made before the fork.
         unsafe {
+            if let Some(ns) = &self.network {
+                use std::os::fd::AsRawFd;
+                if libc::setns(ns.as_raw_fd(), libc::CLONE_NEWNET) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            if self.mounts.is_empty() {
+                return Ok(());
+            }
             if libc::unshare(libc::CLONE_NEWNS) != 0 {
                 return Err(std::io::Error::last_os_error());
             }

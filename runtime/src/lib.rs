@@ -19,6 +19,7 @@ pub mod lockstep;
 pub mod log;
 pub mod membership;
 pub mod metrics;
+pub mod netns;
 pub mod output;
 pub mod participant;
 pub mod role;

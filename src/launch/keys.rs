@@ -8,7 +8,7 @@ use std::net::IpAddr;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 
-use asn_world::scenario::Resolved;
+use asn_world::scenario::{Hosts, Resolved};
 use rcgen::{
     BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair,
     KeyUsagePurpose, SanType,
@@ -211,10 +211,11 @@ pub fn run(a: KeysArgs) -> Result<u8, Failure> {
     let ca = authority(&a.out, a.days, a.add.is_some())?;
     for name in todo {
         let mut ips: Vec<IpAddr> = vec![IpAddr::V4(std::net::Ipv4Addr::LOCALHOST)];
-        // The loopback address of the robot's emulated host, should the run put each robot on its
-        // own (`hosts = "per-robot"` in the scenario or `--hosts per-robot` on the command line).
-        if let Some(i) = r.net.robot_index(name) {
-            ips.push(IpAddr::V4(crate::launch::hosts::address(i + 1)));
+        // The addresses of the participant's emulated host, should the run put each robot on its
+        // own (`--hosts per-robot`: on loopback; `--hosts netns`: on the run's LAN).
+        let h = r.net.robot_index(name).map_or(0, |i| i + 1);
+        for hosts in [Hosts::PerRobot, Hosts::Netns] {
+            ips.push(IpAddr::V4(crate::launch::hosts::address(hosts, h)));
         }
         ips.extend(given.iter().filter(|(n, _)| n == name).map(|(_, ip)| *ip));
         ips.dedup();

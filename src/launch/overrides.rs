@@ -37,9 +37,10 @@ pub struct LinkOverrides {
     /// What carries the robot-to-robot links: iceoryx2 (shared memory, one host) or zenoh.
     #[arg(long, value_parser = ["iceoryx2", "zenoh"])]
     pub transport: Option<String>,
-    /// Where the processes run: single (one host) or per-robot (each robot in its own emulated
-    /// host: private mount namespaces, so only Zenoh joins them; needs root).
-    #[arg(long, value_parser = ["single", "per-robot"])]
+    /// Where the processes run: single (one host), per-robot (each robot in its own emulated
+    /// host: private mount namespaces, so only Zenoh joins them) or netns (as per-robot, each host
+    /// also with a network stack of its own, the radio's loss and rate the kernel's). Both need root.
+    #[arg(long, value_parser = ["single", "per-robot", "netns"])]
     pub hosts: Option<String>,
     /// How grids travel on the links: raw f32 cells, or quantised (8-bit log, LZ4).
     #[arg(long, value_parser = ["raw", "quantised"])]
@@ -91,6 +92,7 @@ impl LinkOverrides {
         }
         match self.hosts.as_deref() {
             Some("per-robot") => n.hosts = Hosts::PerRobot,
+            Some("netns") => n.hosts = Hosts::Netns,
             Some(_) => n.hosts = Hosts::Single,
             None => {}
         }

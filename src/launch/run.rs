@@ -410,7 +410,7 @@ fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
         }
     }
     for name in names {
-        let listens_on = crate::launch::hosts::address(asn_wire::hosts::host_of(&r, name));
+        let listens_on = crate::launch::hosts::address(s.network.hosts, asn_wire::hosts::host_of(&r, name));
         crate::launch::keys::check_certificate(&dir.join(format!("{name}.pem")), name, listens_on)?;
     }
     Ok(Some(dir))
@@ -457,7 +457,7 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         out.display()
     );
     let t0 = Instant::now();
-    let launch = launch(&s, &prepared, &out, &a.rt, true, false, &a.ros2)?;
+    let Launched { report: launch, radio } = launch(&s, &prepared, &out, &a.rt, true, false, &a.ros2)?;
     let wall_s = t0.elapsed().as_secs_f64();
     if launch.stale_nodes_removed > 0 {
         tracing::info!(
@@ -472,7 +472,7 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
             tracing::warn!("ground truth not added to the recording: {e}");
         }
     }
-    let summary = crate::launch::summary::assemble(&s, &out, wall_s, &launch)?;
+    let summary = crate::launch::summary::assemble(&s, &out, wall_s, &launch, radio)?;
     crate::launch::summary::print_table(&summary, &out);
     if let Some(e) = failed_child(&launch) {
         return Err(e);
@@ -543,7 +543,7 @@ pub fn launch(
     monitor: bool,
     stagger: bool,
     ros2: &crate::launch::roles::Ros2SimArgs,
-) -> Result<asn_runtime::launcher::LaunchReport, Failure> {
+) -> Result<Launched, Failure> {
     let exe = std::env::current_exe().map_err(|e| crate::fail(format!("cannot find the asn executable: {e}")))?;
     let run = format!(
         "asn/{}-{}",
@@ -555,9 +555,19 @@ pub fn launch(
         participants.push("monitor".into());
     }
     let resolved = asn_world::scenario::Resolved::new(s.clone()).map_err(crate::fail)?;
+    // What a killed run left (its network namespaces) goes first.
+    asn_runtime::netns::sweep();
+    let lan = match s.network.hosts {
+        asn_world::scenario::Hosts::Netns => {
+            let tag = run.rsplit('-').next().unwrap_or_default();
+            let spec = crate::launch::hosts::lan_spec(&resolved);
+            Some(asn_runtime::netns::Lan::create(tag, &spec).map_err(|e| crate::fail(format!("--hosts netns: {e}")))?)
+        }
+        _ => None,
+    };
     let endpoints = crate::launch::hosts::endpoints(&resolved, monitor, prepared.tls.is_some())?;
     let zenoh_args = |name: &str| endpoints.get(name).map(|e| e.to_args()).unwrap_or_default();
-    let host = |name: &str| crate::launch::hosts::emulated(&resolved, name, &prepared.domain);
+    let host = |name: &str| crate::launch::hosts::emulated(&resolved, name, &prepared.domain, lan.as_ref());
     let role = asn_runtime::role::Role {
         config: asn_runtime::launcher::BLOB_PATH.into(),
         run_prefix: run.clone(),
@@ -662,11 +672,28 @@ pub fn launch(
         log_dir: Some(&out.join("logs")),
         quiet: crate::quiet(),
     };
-    asn_runtime::launcher::run(&specs, &opts, || {}).map_err(|e| {
+    let report = asn_runtime::launcher::run(&specs, &opts, || {}).map_err(|e| {
         if stop_requested() {
             interrupted()
         } else {
             crate::fail(e)
         }
-    })
+    })?;
+    let radio = match &lan {
+        Some(l) => match l.counters() {
+            Ok(c) => Some(c),
+            Err(e) => {
+                tracing::warn!("the kernel's radio counters could not be read: {e}");
+                None
+            }
+        },
+        None => None,
+    };
+    Ok(Launched { report, radio })
+}
+
+/// How a launch ended, and on real network stacks what the kernel counted on the radio.
+pub struct Launched {
+    pub report: asn_runtime::launcher::LaunchReport,
+    pub radio: Option<asn_runtime::netns::RadioCounters>,
 }

@@ -3,7 +3,9 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use asn_report::summary::{FaultTotals, LatencyReport, LinkTotals, Ms, NodeLatency, StageLatency, Summary};
+use asn_report::summary::{
+    FaultTotals, LatencyReport, LinkTotals, Ms, NodeLatency, RadioEmulation, StageLatency, Summary,
+};
 use asn_runtime::LatencyHistogram;
 use asn_runtime::launcher::LaunchReport;
 use asn_sim::process::SimReport;
@@ -29,7 +31,13 @@ fn ms(h: &LatencyHistogram) -> Ms {
     }
 }
 
-pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) -> Result<Summary, Failure> {
+pub fn assemble(
+    s: &Scenario,
+    out: &Path,
+    wall_s: f64,
+    launch: &LaunchReport,
+    kernel: Option<asn_runtime::netns::RadioCounters>,
+) -> Result<Summary, Failure> {
     let mut missing = Vec::new();
     let sim: Option<SimReport> = read(&out.join("sim.json"))?;
     if sim.is_none() {
@@ -136,6 +144,17 @@ pub fn assemble(s: &Scenario, out: &Path, wall_s: f64, launch: &LaunchReport) ->
         collisions: sim.as_ref().map(|r| r.collisions),
         bad_messages: bad,
         security,
+        radio: RadioEmulation {
+            emulation: if s.network.hosts == asn_world::scenario::Hosts::Netns {
+                "kernel".into()
+            } else {
+                "sender".into()
+            },
+            kernel_dropped_packets: kernel.map(|k| k.dropped_packets),
+            kernel_packets: kernel.map(|k| k.packets),
+            kernel_bytes: kernel.map(|k| k.bytes),
+            kernel_resent_segments: kernel.map(|k| k.tcp_resent_segments),
+        },
         messages_sent: msgs,
         bytes_sent: bytes,
         team_messages_sent: team_msgs,
@@ -253,6 +272,14 @@ pub fn print_table(s: &Summary, out: &Path) {
             r.delayed,
             r.refused,
             r.offered
+        );
+    }
+    if let (Some(d), Some(p)) = (s.radio.kernel_dropped_packets, s.radio.kernel_packets) {
+        asn_runtime::outln!(
+            "  {:<28} {d} of {p} packets dropped, {} TCP segments resent ({:.1} MB on the air)",
+            "radio (the kernel's)",
+            s.radio.kernel_resent_segments.unwrap_or(0),
+            s.radio.kernel_bytes.unwrap_or(0) as f64 / 1e6
         );
     }
     if s.team_messages_sent > 0 {

@@ -6,25 +6,25 @@ use asn_runtime::lockstep::Control;
 use asn_runtime::transport::Placement;
 
 use crate::topics;
-use asn_world::scenario::{Hosts, Resolved};
+use asn_world::scenario::Resolved;
 
 /// The simulator's participant name (it plays the robots, and drives lockstep).
 pub const SIM: &str = "sim";
 /// The monitor's participant name.
 pub const MONITOR: &str = "monitor";
 
-/// The host of a participant: 0 for the simulator and the monitor; with `Hosts::PerRobot`, robot i
+/// The host of a participant: 0 for the simulator and the monitor; with hosts of their own, robot i
 /// on host i + 1.
 pub fn host_of(r: &Resolved, participant: &str) -> usize {
     match (r.s.network.hosts, r.net.robot_index(participant)) {
-        (Hosts::PerRobot, Some(i)) => i + 1,
+        (h, Some(i)) if h.separate() => i + 1,
         _ => 0,
     }
 }
 
 /// Whether any participant runs on another host than the simulator.
 pub fn spans_hosts(r: &Resolved) -> bool {
-    r.s.network.hosts == Hosts::PerRobot && !r.s.robots.is_empty()
+    r.s.network.hosts.separate() && !r.s.robots.is_empty()
 }
 
 /// The names of the topics and events of `participant` that go over Zenoh.

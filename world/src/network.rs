@@ -117,7 +117,51 @@ impl NetworkConfig {
 
     /// Whether the robot-to-robot links go over Zenoh.
     pub fn links_remote(&self) -> bool {
-        self.transport == LinkTransport::Zenoh || self.hosts == Hosts::PerRobot
+        self.transport == LinkTransport::Zenoh || self.hosts.separate()
+    }
+
+    /// On real network stacks the kernel applies the radio from start to end, and one token bucket
+    /// per robot limits all it sends to the others: no time windows, one bandwidth for all links.
+    pub fn check_kernel_radio(&self) -> Result<(), Invalid> {
+        let all = std::iter::once(("network.radio".to_string(), self.radio)).chain(
+            self.radio_links
+                .iter()
+                .enumerate()
+                .map(|(k, rl)| (format!("network.radio_links[{k}]"), rl.radio())),
+        );
+        for (field, r) in all {
+            if r.from_s > 0.0 || r.until_s < forever() {
+                return Err(invalid(
+                    format!("{field}.from_s"),
+                    "with hosts = \"netns\" the kernel applies the radio for the whole run; time windows need hosts \"single\" or \"per-robot\"",
+                ));
+            }
+            if r.bandwidth_kbps != self.radio.bandwidth_kbps {
+                return Err(invalid(
+                    format!("{field}.bandwidth_kbps"),
+                    format!(
+                        "with hosts = \"netns\" every robot sends at network.radio's {} kbps (one token bucket each); per-link bandwidths need hosts \"single\" or \"per-robot\"",
+                        self.radio.bandwidth_kbps
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The radio a robot's sender applies on the link to a peer: all of `radio` on one machine's
+    /// network; on real network stacks (`hosts = "netns"`) the kernel loses and limits instead, and
+    /// only the latency stays at the sender.
+    pub fn sender_radio(&self, radio: RadioConfig) -> RadioConfig {
+        if self.hosts == Hosts::Netns {
+            RadioConfig {
+                loss: 0.0,
+                bandwidth_kbps: 0.0,
+                ..radio
+            }
+        } else {
+            radio
+        }
     }
 }
 
@@ -143,6 +187,17 @@ pub enum Hosts {
     /// is emulated by private mount namespaces (its own /dev/shm and iceoryx2 folder).
     #[serde(alias = "per_robot")]
     PerRobot,
+    /// As `PerRobot`, and each host also has a network namespace of its own, joined to the others
+    /// by a Linux bridge: links cross real network stacks, whose kernel applies the radio's loss
+    /// (nftables) and bandwidth (a token bucket).
+    Netns,
+}
+
+impl Hosts {
+    /// Whether each robot runs on a host of its own.
+    pub fn separate(self) -> bool {
+        matches!(self, Hosts::PerRobot | Hosts::Netns)
+    }
 }
 
 /// How a grid travels on a link.

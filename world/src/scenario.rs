@@ -667,7 +667,7 @@ impl Scenario {
                         ),
                     ));
                 }
-                if self.network.hosts == Hosts::PerRobot {
+                if self.network.hosts.separate() {
                     return Err(invalid(
                         field,
                         "a real robot's services stay on its own machine; emulated hosts (network.hosts = \"per_robot\") are not for teams with one",
@@ -800,6 +800,9 @@ impl Scenario {
         radio("network.radio", &self.network.radio)?;
         for (k, rl) in self.network.radio_links.iter().enumerate() {
             radio(&format!("network.radio_links[{k}]"), &rl.radio())?;
+        }
+        if self.network.hosts == Hosts::Netns {
+            self.network.check_kernel_radio()?;
         }
         let names: Vec<&str> = self.robots.iter().map(|r| r.name.as_str()).collect();
         crate::failures::check(&self.faults, &self.failures, &names)?;

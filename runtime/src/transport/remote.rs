@@ -82,6 +82,9 @@ pub struct RemoteConfig {
     pub allow_plaintext: bool,
 }
 
+/// How long a peer may stay silent before its session is closed.
+const LEASE_MS: u64 = 30_000;
+
 pub(super) fn config_err(e: impl std::fmt::Display) -> OpenError {
     OpenError::Remote(format!("configuration: {e}"))
 }
@@ -146,6 +149,13 @@ impl Remote {
         c.insert_json5("scouting/multicast/enabled", multicast)
             .map_err(config_err)?;
         c.insert_json5("scouting/gossip/enabled", "false").map_err(config_err)?;
+        // A lossy radio under TCP delays rather than loses: six resends in a row wait 12.6 s
+        // (RTO 0.2 s doubling), so the lease is longer than Zenoh's 10 s, lest a slow link be
+        // declared dead. A crashed peer's socket closes at once whatever the lease.
+        c.insert_json5("transport/link/tx/lease", &LEASE_MS.to_string())
+            .map_err(config_err)?;
+        c.insert_json5("transport/link/tx/keep_alive", "8")
+            .map_err(config_err)?;
         let key_prefix = run_prefix.trim_matches('/').to_string();
         if let Some(sec) = &cfg.security {
             super::secure::configure(&mut c, sec, &key_prefix)?;

@@ -9,28 +9,43 @@ use super::remote::{RemoteConfig, config_err};
 
 impl RemoteConfig {
     /// The first endpoint that would carry plaintext beyond loopback, unless that was asked for.
+    /// An emulated LAN's address counts as loopback from a network whose routes all stay on the
+    /// LAN (a host of `netns::Lan`): nothing sent there can leave the machine.
     pub fn plaintext_beyond_loopback(&self) -> Option<&str> {
         if self.security.is_some() || self.allow_plaintext {
             return None;
         }
+        let inside_lan = crate::netns::routes_stay_on_lan();
         self.listen
             .iter()
             .chain(&self.connect)
             .map(String::as_str)
-            .find(|e| !is_loopback_endpoint(e))
+            .find(|e| !(is_loopback_endpoint(e) || inside_lan && is_lan_endpoint(e)))
     }
 }
 
-/// Whether an endpoint (`proto/host:port`) names this machine's loopback: 127.0.0.0/8, ::1 or
-/// `localhost`. Anything else, an unspecified address (0.0.0.0) included, may reach other hosts.
-pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+/// The host part of an endpoint (`proto/host:port#…`), brackets removed.
+fn endpoint_host(endpoint: &str) -> &str {
     let addr = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
     let addr = addr.split(['#', '?']).next().unwrap_or(addr);
     let host = match addr.rsplit_once(':') {
         Some((h, p)) if p.parse::<u16>().is_ok() => h,
         _ => addr,
     };
-    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host.trim_start_matches('[').trim_end_matches(']')
+}
+
+/// Whether an endpoint names an address of an emulated LAN's range (`netns`).
+pub fn is_lan_endpoint(endpoint: &str) -> bool {
+    endpoint_host(endpoint)
+        .parse::<std::net::Ipv4Addr>()
+        .is_ok_and(crate::netns::in_lan_range)
+}
+
+/// Whether an endpoint (`proto/host:port`) names this machine's loopback: 127.0.0.0/8, ::1 or
+/// `localhost`. Anything else, an unspecified address (0.0.0.0) included, may reach other hosts.
+pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let host = endpoint_host(endpoint);
     host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
