@@ -80,6 +80,10 @@ enum Command {
     /// code as `asn run`, and nothing started or written.
     #[command(after_help = SCENARIO_HELP)]
     Check(run::RunArgs),
+    /// One computer of a team on computers of its own: starts the participants that the scenario's
+    /// `[computers]` table puts at NAME's address and joins the others over Zenoh.
+    #[command(after_help = SCENARIO_HELP)]
+    Robot(launch::computer::RobotArgs),
     /// Stress test: N node processes at a fixed rate on the wall clock; writes stress.json.
     #[command(after_help = SCENARIO_HELP)]
     Stress(stress::StressArgs),
@@ -232,6 +236,7 @@ fn main() -> ExitCode {
         Command::Stress(a) => stress::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Keys(a) => launch::keys::run(a),
+        Command::Robot(a) => launch::computer::run(a),
         Command::Sim(a) => roles::sim(a),
         Command::Node(a) => roles::node(a),
         Command::Monitor(a) => roles::monitor(a),

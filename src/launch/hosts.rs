@@ -70,21 +70,18 @@ pub fn endpoints(r: &Resolved, monitor: bool, tls: bool) -> Result<HashMap<Strin
         if hosts::remote_peers(r, name, monitor).is_empty() {
             continue;
         }
-        let ip = address(r.s.network.hosts, hosts::host_of(r, name));
-        // In a host's own network namespace the ports are its own to take.
-        let port = if r.s.network.hosts == Hosts::Netns {
-            LAN_PORT + k as u16
+        let robots: Vec<String> = r.s.robots.iter().map(|x| x.name.clone()).collect();
+        let listen = if let Some(e) = r.s.computers.endpoint(name, &robots) {
+            // A computer's own address and the port the table gives it.
+            format!("{protocol}/{e}")
         } else {
-            let l = TcpListener::bind((ip, 0))
-                .map_err(|e| crate::fail(format!("cannot find a free port on {ip} for {name}: {e}")))?;
-            let port = l.local_addr().map_err(crate::fail)?.port();
-            held.push(l);
-            port
+            let ip = address(r.s.network.hosts, hosts::host_of(r, name));
+            format!("{protocol}/{ip}:{}", free_port(r, k, ip, name, &mut held)?)
         };
         plan.insert(
             name.clone(),
             Endpoints {
-                listen: Some(format!("{protocol}/{ip}:{port}")),
+                listen: Some(listen),
                 connect: Vec::new(),
             },
         );
@@ -101,6 +98,19 @@ pub fn endpoints(r: &Resolved, monitor: bool, tls: bool) -> Result<HashMap<Strin
         }
     }
     Ok(plan)
+}
+
+/// The port `name` (the `k`-th participant) listens on at `ip`: on a LAN its own to take, on
+/// loopback a free one, held until every port is chosen so that no two are the same.
+fn free_port(r: &Resolved, k: usize, ip: Ipv4Addr, name: &str, held: &mut Vec<TcpListener>) -> Result<u16, Failure> {
+    if r.s.network.hosts == Hosts::Netns {
+        return Ok(LAN_PORT + k as u16);
+    }
+    let l = TcpListener::bind((ip, 0))
+        .map_err(|e| crate::fail(format!("cannot find a free port on {ip} for {name}: {e}")))?;
+    let port = l.local_addr().map_err(crate::fail)?.port();
+    held.push(l);
+    Ok(port)
 }
 
 /// Zenoh's own port: the first participant's on a LAN, the next one's one above, and so on.

@@ -151,7 +151,7 @@ fn participant(
 
 /// A participant's certificate as a run will use it: valid now, and naming the address the
 /// participant listens on (Zenoh checks it when a peer connects; without it the link never opens).
-pub fn check_certificate(path: &Path, name: &str, listens_on: std::net::Ipv4Addr) -> Result<(), UserError> {
+pub fn check_certificate(path: &Path, name: &str, listens_on: IpAddr) -> Result<(), UserError> {
     let bad = |why: String| UserError(format!("--tls: {}: {why}", path.display()));
     let pem = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
     // rcgen reads any certificate's fields this way, not only an authority's.
@@ -162,10 +162,7 @@ pub fn check_certificate(path: &Path, name: &str, listens_on: std::net::Ipv4Addr
             p.not_after.date()
         )));
     }
-    if !p
-        .subject_alt_names
-        .contains(&SanType::IpAddress(IpAddr::V4(listens_on)))
-    {
+    if !p.subject_alt_names.contains(&SanType::IpAddress(listens_on)) {
         return Err(bad(format!(
             "does not name {listens_on}, where {name} listens in this run; make the keys again with asn keys"
         )));
@@ -209,6 +206,7 @@ pub fn run(a: KeysArgs) -> Result<u8, Failure> {
         .into());
     }
     let ca = authority(&a.out, a.days, a.add.is_some())?;
+    let robots: Vec<String> = r.s.robots.iter().map(|x| x.name.clone()).collect();
     for name in todo {
         let mut ips: Vec<IpAddr> = vec![IpAddr::V4(std::net::Ipv4Addr::LOCALHOST)];
         // The addresses of the participant's emulated host, should the run put each robot on its
@@ -217,7 +215,10 @@ pub fn run(a: KeysArgs) -> Result<u8, Failure> {
         for hosts in [Hosts::PerRobot, Hosts::Netns] {
             ips.push(IpAddr::V4(crate::launch::hosts::address(hosts, h)));
         }
+        // Its computer's, when the scenario lists the team's computers.
+        ips.extend(r.s.computers.endpoint(name, &robots).map(|e| e.ip()));
         ips.extend(given.iter().filter(|(n, _)| n == name).map(|(_, ip)| *ip));
+        ips.sort();
         ips.dedup();
         participant(&a.out, name, &ips, a.days, &ca)?;
     }

@@ -2,6 +2,7 @@
 //! is (`roles`), and what they share: the scenario's overrides from flags, the checks of what a run
 //! needs, the hosts of a run, and the assembly of its summary.
 
+pub mod computer;
 pub mod hosts;
 pub mod keys;
 pub mod needs;

@@ -351,10 +351,16 @@ fn checked(a: &RunArgs) -> Result<(Scenario, RunFiles), Failure> {
         }
         crate::launch::needs::check(&probe, n, true)?;
     }
-    let (s, files) = match resolve(&scenario, &o) {
+    let (mut s, files) = match resolve(&scenario, &o) {
         Err(_) if stop_requested() => return Err(interrupted()),
         other => other?,
     };
+    if !s.computers.is_empty() {
+        tracing::info!(
+            "the scenario's [computers] are for `asn robot`: this run keeps every participant on this machine"
+        );
+        s.computers = Default::default();
+    }
     crate::launch::needs::check(&s, s.robots.len(), true)?;
     crate::launch::hosts::check(&s)?;
     if let Some(addr) = &s.output.live {
@@ -390,14 +396,25 @@ fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
             "--tls: this run has no Zenoh links to secure; add --transport zenoh or per-robot hosts".into(),
         ));
     }
-    let dir =
-        std::fs::canonicalize(dir).map_err(|e| UserError(format!("--tls ([network] tls) {}: {e}", dir.display())))?;
     let names: Vec<&str> = s
         .robots
         .iter()
         .map(|r| r.name.as_str())
         .chain([asn_wire::hosts::SIM, asn_wire::hosts::MONITOR])
         .collect();
+    check_keys(dir, s, &r, &names).map(Some)
+}
+
+/// The keys folder made absolute, once the keys and certificates of `names` are there, each valid
+/// and naming the address its participant listens on.
+pub fn check_keys(
+    dir: &Path,
+    s: &Scenario,
+    r: &asn_world::scenario::Resolved,
+    names: &[&str],
+) -> Result<PathBuf, UserError> {
+    let dir =
+        std::fs::canonicalize(dir).map_err(|e| UserError(format!("--tls ([network] tls) {}: {e}", dir.display())))?;
     for file in
         std::iter::once("ca.pem".to_string()).chain(names.iter().flat_map(|n| [format!("{n}.pem"), format!("{n}.key")]))
     {
@@ -409,11 +426,15 @@ fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
             )));
         }
     }
-    for name in names {
-        let listens_on = crate::launch::hosts::address(s.network.hosts, asn_wire::hosts::host_of(&r, name));
+    let robots: Vec<String> = s.robots.iter().map(|x| x.name.clone()).collect();
+    for &name in names {
+        let listens_on = match s.computers.endpoint(name, &robots) {
+            Some(e) => e.ip(),
+            None => crate::launch::hosts::address(s.network.hosts, asn_wire::hosts::host_of(r, name)).into(),
+        };
         crate::launch::keys::check_certificate(&dir.join(format!("{name}.pem")), name, listens_on)?;
     }
-    Ok(Some(dir))
+    Ok(dir)
 }
 
 /// `asn check`: the checks of `asn run`, and nothing started or written.
@@ -457,7 +478,7 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         out.display()
     );
     let t0 = Instant::now();
-    let Launched { report: launch, radio } = launch(&s, &prepared, &out, &a.rt, true, false, &a.ros2)?;
+    let Launched { report: launch, radio } = launch(&s, &prepared, &out, &a.rt, true, false, &a.ros2, None)?;
     let wall_s = t0.elapsed().as_secs_f64();
     if launch.stale_nodes_removed > 0 {
         tracing::info!(
@@ -472,7 +493,7 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
             tracing::warn!("ground truth not added to the recording: {e}");
         }
     }
-    let summary = crate::launch::summary::assemble(&s, &out, wall_s, &launch, radio)?;
+    let summary = crate::launch::summary::assemble(&s, &out, wall_s, &launch, radio, &[])?;
     crate::launch::summary::print_table(&summary, &out);
     if let Some(e) = failed_child(&launch) {
         return Err(e);
@@ -543,13 +564,18 @@ pub fn launch(
     monitor: bool,
     stagger: bool,
     ros2: &crate::launch::roles::Ros2SimArgs,
+    team: Option<&Team>,
 ) -> Result<Launched, Failure> {
     let exe = std::env::current_exe().map_err(|e| crate::fail(format!("cannot find the asn executable: {e}")))?;
-    let run = format!(
-        "asn/{}-{}",
-        std::process::id(),
-        asn_runtime::clock::monotonic_ns() % 1_000_000_000
-    );
+    let run = match team {
+        Some(t) => t.prefix.clone(),
+        None => format!(
+            "asn/{}-{}",
+            std::process::id(),
+            asn_runtime::clock::monotonic_ns() % 1_000_000_000
+        ),
+    };
+    let here = |name: &str| team.is_none_or(|t| t.here.iter().any(|h| h == name));
     let mut participants: Vec<String> = s.robots.iter().map(|r| r.name.clone()).collect();
     if monitor {
         participants.push("monitor".into());
@@ -573,7 +599,10 @@ pub fn launch(
         run_prefix: run.clone(),
         out: out.to_path_buf(),
         participants: Some(participants.clone()),
-        remote: Default::default(),
+        remote: asn_runtime::transport::RemoteConfig {
+            allow_plaintext: team.is_some_and(|t| t.allow_plaintext),
+            ..Default::default()
+        },
         domain: prepared.domain.clone(),
         tls: prepared.tls.clone(),
     };
@@ -603,8 +632,9 @@ pub fn launch(
         restartable: false,
         host: host("sim"),
     }];
+    specs.retain(|c| here(&c.name));
     let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    for (i, r) in s.robots.iter().enumerate() {
+    for (i, r) in s.robots.iter().enumerate().filter(|(_, r)| here(&r.name)) {
         let mut args = common("node");
         args.extend(["--name".into(), r.name.clone().into()]);
         if monitor {
@@ -630,7 +660,7 @@ pub fn launch(
         });
     }
     // A real robot's driver runs on its node's host, beside it.
-    for r in s.robots.iter().filter(|r| r.driver.is_some()) {
+    for r in s.robots.iter().filter(|r| r.driver.is_some() && here(&r.name)) {
         let mut args = common("driver");
         args.insert(1, "ros2".into());
         args.extend(["--name".into(), r.name.clone().into()]);
@@ -644,7 +674,7 @@ pub fn launch(
             host: host(&r.name),
         });
     }
-    if monitor {
+    if monitor && here("monitor") {
         let mut args = common("monitor");
         args.extend(zenoh_args("monitor"));
         specs.push(ChildSpec {
@@ -690,6 +720,15 @@ pub fn launch(
         None => None,
     };
     Ok(Launched { report, radio })
+}
+
+/// A team on computers of its own (`asn robot`): the run prefix every computer shares, and the
+/// participants that run on this one.
+pub struct Team {
+    pub prefix: String,
+    pub here: Vec<String>,
+    /// Plain TCP between computers, asked for by name (`--insecure-plaintext`).
+    pub allow_plaintext: bool,
 }
 
 /// How a launch ended, and on real network stacks what the kernel counted on the radio.

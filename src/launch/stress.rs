@@ -180,8 +180,17 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
     );
     let t0_ns = monotonic_ns();
     let t0 = std::time::Instant::now();
-    let launch =
-        crate::launch::run::launch(&s, &prepared, &out, &a.rt, false, !a.no_stagger, &Default::default())?.report;
+    let launch = crate::launch::run::launch(
+        &s,
+        &prepared,
+        &out,
+        &a.rt,
+        false,
+        !a.no_stagger,
+        &Default::default(),
+        None,
+    )?
+    .report;
     let wall_s = t0.elapsed().as_secs_f64();
     let mut missing = Vec::new();
     let sim: Option<SimReport> = read(&out.join("sim.json"))?;

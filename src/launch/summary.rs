@@ -37,7 +37,14 @@ pub fn assemble(
     wall_s: f64,
     launch: &LaunchReport,
     kernel: Option<asn_runtime::netns::RadioCounters>,
+    elsewhere: &[String],
 ) -> Result<Summary, Failure> {
+    // Robots on other computers report there; the monitor's pk.csv has their P_k.
+    let last_pk = if elsewhere.is_empty() {
+        BTreeMap::new()
+    } else {
+        last_pk_rows(&out.join("pk.csv"))
+    };
     let mut missing = Vec::new();
     let sim: Option<SimReport> = read(&out.join("sim.json"))?;
     if sim.is_none() {
@@ -68,7 +75,12 @@ pub fn assemble(
     };
     for r in &s.robots {
         let Some(n) = read::<NodeReport>(&out.join("nodes").join(format!("{}.json", r.name)))? else {
-            missing.push(r.name.clone());
+            match last_pk.get(&r.name) {
+                Some(&pk) if elsewhere.contains(&r.name) => {
+                    pk_nodes.insert(r.name.clone(), pk);
+                }
+                _ => missing.push(r.name.clone()),
+            }
             continue;
         };
         let ex = &n.participant.executor;
@@ -185,6 +197,19 @@ pub fn assemble(
     cycle.write_hgrm(&mut hgrm)?;
     asn_runtime::output::write_atomic(&out.join("latency.hgrm"), &hgrm)?;
     Ok(summary)
+}
+
+/// Each node's P_k in the last row of pk.csv that names it.
+fn last_pk_rows(path: &Path) -> BTreeMap<String, f64> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let mut last = BTreeMap::new();
+    for l in text.lines().skip(1) {
+        let mut f = l.split(',');
+        if let (Some(_), Some(node), Some(Ok(pk))) = (f.next(), f.next(), f.next().map(str::parse::<f64>)) {
+            last.insert(node.to_string(), pk);
+        }
+    }
+    last
 }
 
 fn add_traffic(sum: &mut asn_onboard::Traffic, t: &asn_onboard::Traffic) {

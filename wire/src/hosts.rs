@@ -13,9 +13,12 @@ pub const SIM: &str = "sim";
 /// The monitor's participant name.
 pub const MONITOR: &str = "monitor";
 
-/// The host of a participant: 0 for the simulator and the monitor; with hosts of their own, robot i
-/// on host i + 1.
+/// The host of a participant: its computer's when the scenario lists them (`[computers]`); else 0
+/// for the simulator and the monitor, and with hosts of their own robot i on host i + 1.
 pub fn host_of(r: &Resolved, participant: &str) -> usize {
+    if !r.s.computers.is_empty() {
+        return r.s.computers.host_of(participant, &robot_names(r));
+    }
     match (r.s.network.hosts, r.net.robot_index(participant)) {
         (h, Some(i)) if h.separate() => i + 1,
         _ => 0,
@@ -24,7 +27,14 @@ pub fn host_of(r: &Resolved, participant: &str) -> usize {
 
 /// Whether any participant runs on another host than the simulator.
 pub fn spans_hosts(r: &Resolved) -> bool {
+    if !r.s.computers.is_empty() {
+        return r.s.robots.iter().any(|x| host_of(r, &x.name) != 0);
+    }
     r.s.network.hosts.separate() && !r.s.robots.is_empty()
+}
+
+fn robot_names(r: &Resolved) -> Vec<String> {
+    r.s.robots.iter().map(|x| x.name.clone()).collect()
 }
 
 /// The names of the topics and events of `participant` that go over Zenoh.

@@ -2,6 +2,7 @@
 //! the office map we search in, and the layouts of the messages that travel between processes.
 
 pub mod acfr;
+pub mod computers;
 pub mod drawing;
 pub mod driver;
 pub mod failures;

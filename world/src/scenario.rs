@@ -42,6 +42,9 @@ pub struct Scenario {
     pub robots: Vec<RobotConfig>,
     #[serde(default)]
     pub network: NetworkConfig,
+    /// Each participant's computer, for a team on computers of its own (`asn robot`).
+    #[serde(default, skip_serializing_if = "crate::computers::Computers::is_empty")]
+    pub computers: crate::computers::Computers,
     #[serde(default)]
     pub laser: LaserConfig,
     #[serde(default)]
@@ -804,6 +807,8 @@ impl Scenario {
         if self.network.hosts == Hosts::Netns {
             self.network.check_kernel_radio()?;
         }
+        let robots: Vec<String> = self.robots.iter().map(|r| r.name.clone()).collect();
+        self.computers.check(&robots)?;
         let names: Vec<&str> = self.robots.iter().map(|r| r.name.as_str()).collect();
         crate::failures::check(&self.faults, &self.failures, &names)?;
         crate::failures::check_restart(&self.restart)?;
