@@ -33,7 +33,7 @@ impl Computers {
     }
 
     /// The participants in the order whose place gives their port: simulator, monitor, robots.
-    fn order<'a>(robots: &'a [String]) -> impl Iterator<Item = &'a str> {
+    fn order(robots: &[String]) -> impl Iterator<Item = &str> {
         ["sim", "monitor"].into_iter().chain(robots.iter().map(String::as_str))
     }
 
