@@ -126,16 +126,12 @@ pub fn run(a: RobotArgs) -> Result<u8, Failure> {
         allow_plaintext: a.insecure_plaintext,
     };
     let t0 = Instant::now();
-    let Launched { report, radio } = run::launch(
-        &s,
-        &prepared,
-        &out,
-        &a.rt,
-        true,
-        false,
-        &Default::default(),
-        Some(&team),
-    )?;
+    let plan = run::Plan {
+        monitor: true,
+        team: Some(&team),
+        ..Default::default()
+    };
+    let Launched { report, radio } = run::launch(&s, &prepared, &out, &a.rt, &plan)?;
     let wall_s = t0.elapsed().as_secs_f64();
     if here.iter().any(|p| p == SIM) {
         let elsewhere: Vec<String> = robots.iter().filter(|r| !here.contains(r)).cloned().collect();

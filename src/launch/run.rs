@@ -478,7 +478,17 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         out.display()
     );
     let t0 = Instant::now();
-    let Launched { report: launch, radio } = launch(&s, &prepared, &out, &a.rt, true, false, &a.ros2, None)?;
+    let Launched { report: launch, radio } = launch(
+        &s,
+        &prepared,
+        &out,
+        &a.rt,
+        &Plan {
+            monitor: true,
+            ros2: a.ros2.clone(),
+            ..Default::default()
+        },
+    )?;
     let wall_s = t0.elapsed().as_secs_f64();
     if launch.stale_nodes_removed > 0 {
         tracing::info!(
@@ -561,11 +571,14 @@ pub fn launch(
     prepared: &Prepared,
     out: &Path,
     rt: &crate::launch::roles::RtArgs,
-    monitor: bool,
-    stagger: bool,
-    ros2: &crate::launch::roles::Ros2SimArgs,
-    team: Option<&Team>,
+    plan: &Plan,
 ) -> Result<Launched, Failure> {
+    let Plan {
+        monitor,
+        stagger,
+        ref ros2,
+        team,
+    } = *plan;
     let exe = std::env::current_exe().map_err(|e| crate::fail(format!("cannot find the asn executable: {e}")))?;
     let run = match team {
         Some(t) => t.prefix.clone(),
@@ -720,6 +733,19 @@ pub fn launch(
         None => None,
     };
     Ok(Launched { report, radio })
+}
+
+/// What a launch starts beside the simulator and the nodes, and how.
+#[derive(Default)]
+pub struct Plan<'a> {
+    /// The monitor (its reference filter and the run's outputs).
+    pub monitor: bool,
+    /// Nodes' phases spread over the period (a stress test on the wall clock).
+    pub stagger: bool,
+    /// The simulated robots as ROS 2 robots.
+    pub ros2: crate::launch::roles::Ros2SimArgs,
+    /// Only this computer's part of a team on computers of its own.
+    pub team: Option<&'a Team>,
 }
 
 /// A team on computers of its own (`asn robot`): the run prefix every computer shares, and the

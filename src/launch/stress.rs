@@ -185,10 +185,10 @@ pub fn run(a: StressArgs) -> Result<u8, Failure> {
         &prepared,
         &out,
         &a.rt,
-        false,
-        !a.no_stagger,
-        &Default::default(),
-        None,
+        &crate::launch::run::Plan {
+            stagger: !a.no_stagger,
+            ..Default::default()
+        },
     )?
     .report;
     let wall_s = t0.elapsed().as_secs_f64();
