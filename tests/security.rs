@@ -373,3 +373,63 @@ fn a_certificate_that_does_not_name_its_hosts_address_is_refused_before_the_run(
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("does not name 127.1.0.1"), "{err}");
 }
+
+/// A stranger's subscriber on the hub's link to mozzy: how many samples it heard.
+fn eavesdrop(endpoint: String, how: Stranger, run: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        let s = session(&endpoint, &how);
+        let key = format!("{}/t/link/hornet/mozzy", run.trim_matches('/'));
+        let heard = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let count = heard.clone();
+        let sub = s
+            .declare_subscriber(key)
+            .callback(move |_| {
+                count.fetch_add(1, Ordering::Relaxed);
+            })
+            .wait();
+        while !stop.load(Ordering::Relaxed) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        drop(sub);
+        let _ = s.close().wait();
+        heard.load(Ordering::Relaxed)
+    })
+}
+
+/// A run of `RUN` with `extra` flags and a stranger listening in at the hub: what it heard.
+fn overheard_run(dir: &Path, extra: &[&str], how: Stranger) -> u64 {
+    let mut child = asn()
+        .arg("run")
+        .args(RUN)
+        .args(extra)
+        .arg("--out")
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let stop = Arc::new(AtomicBool::new(false));
+    let (run, endpoint) = target(dir, "hornet");
+    let listener = eavesdrop(endpoint, how, run, stop.clone());
+    let status = wait_or_kill(&mut child, LIMIT);
+    stop.store(true, Ordering::Relaxed);
+    let heard = listener.join().unwrap_or(0);
+    assert_eq!(status.code(), Some(0), "the run in {} failed", dir.display());
+    heard
+}
+
+#[test]
+fn a_team_member_hears_no_link_that_is_not_sent_to_it() {
+    let dir = out_dir("sec-overheard");
+    // Without the access control anyone connected hears the hub's grids to mozzy: the test can fail.
+    let plain = overheard_run(&dir.join("plain"), &[], Stranger::Plain);
+    assert!(plain > 0, "a plain subscriber heard nothing, so the check below proves nothing");
+    let keys = keys(&dir);
+    // Over TLS, dragonfly's own valid certificate may subscribe to the links to dragonfly only.
+    let tls = overheard_run(
+        &dir.join("tls"),
+        &["--tls", &keys.to_string_lossy()],
+        Stranger::Tls(keys.join("ca.pem"), keys.join("dragonfly.pem"), keys.join("dragonfly.key")),
+    );
+    assert_eq!(tls, 0, "dragonfly's certificate heard the hub's link to mozzy");
+}

@@ -62,6 +62,13 @@ pub struct TransportReport {
     /// asn's typed topics over Zenoh (TCP on loopback), as the links between robots' hosts.
     pub zenoh: Option<TransportRow>,
     pub tcp: Option<TransportRow>,
+    /// asn over Zenoh between two network namespaces (veths and a bridge): TCP, TLS, UDP.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_netns_tcp: Option<TransportRow>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_netns_tls: Option<TransportRow>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_netns_udp: Option<TransportRow>,
     pub wakeup_lateness: WakeupLateness,
     /// One entry per `--payload` size; absent without it.
     #[serde(default, skip_serializing_if = "Option::is_none")]

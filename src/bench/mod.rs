@@ -4,6 +4,7 @@
 pub mod all;
 pub mod common;
 pub mod load;
+pub mod netns;
 pub mod sweep;
 pub mod transport;
 
@@ -41,6 +42,18 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
         .filter(|k| a.only.as_deref().is_none_or(|o| o == *k))
         .collect();
     let [asn, iceoryx2, zenoh, tcp] = rows(&exe, &kinds, CELLS, a.messages as usize)?;
+    let wanted: Vec<&str> = netns::KINDS
+        .iter()
+        .map(|(k, _)| *k)
+        .filter(|k| a.only.as_deref().is_none_or(|o| o == *k))
+        .collect();
+    let [zenoh_netns_tcp, zenoh_netns_tls, zenoh_netns_udp] = match netns::unavailable() {
+        Some(why) if !wanted.is_empty() => {
+            asn_runtime::errln!("the rows between network namespaces are left out: {why}");
+            [None, None, None]
+        }
+        _ => netns::rows(&exe, &wanted, CELLS, a.messages as usize)?,
+    };
     let payload_sweep = match a.payload.is_empty() {
         true => None,
         false => Some(sweep::sweep(&exe, &kinds, &a.payload, a.messages as usize)?),
@@ -52,6 +65,9 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
         iceoryx2,
         zenoh,
         tcp,
+        zenoh_netns_tcp,
+        zenoh_netns_tls,
+        zenoh_netns_udp,
         wakeup_lateness: lateness(a.lateness_s),
         payload_sweep,
     };

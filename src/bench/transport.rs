@@ -72,8 +72,8 @@ pub struct TransportArgs {
     /// Seconds of the idle-loop wake-up measurement, each loop run side by side (0 to 3600).
     #[arg(long, default_value_t = 60.0, value_parser = super::common::seconds)]
     pub lateness_s: f64,
-    /// Measure only this transport.
-    #[arg(long, value_parser = KINDS)]
+    /// Measure only this transport (the zenoh_netns_* rows need root, iproute2 and nftables).
+    #[arg(long, value_parser = ["asn", "iceoryx2", "zenoh", "tcp", "zenoh_netns_tcp", "zenoh_netns_tls", "zenoh_netns_udp"])]
     pub only: Option<String>,
     /// Also sweep these payload sizes, comma-separated bytes with k or m for KiB or MiB
     /// (e.g. 1k,64k,1m,4m); each a multiple of 4 bytes, from 4 B to 64 MiB.
@@ -106,13 +106,13 @@ fn cpu_ns() -> u64 {
 /// What the receiving process reports.
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct PeerResult {
-    transport: Latency,
-    end_to_end: Latency,
-    cpu_ns: u64,
-    received: u64,
+pub struct PeerResult {
+    pub transport: Latency,
+    pub end_to_end: Latency,
+    pub cpu_ns: u64,
+    pub received: u64,
     /// Grids whose cells were not what the sender wrote.
-    corrupt: u64,
+    pub corrupt: u64,
 }
 
 /// Every transport of `kinds` with grids of `cells`: its row, in `KINDS`' order.
@@ -208,23 +208,7 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, cells: usize, messages
                 s.write_all(bytemuck::cast_slice(&buf))?;
             }
         }
-        "asn" | "zenoh" => {
-            let t = bench_transport(kind, &arg, "sender")?;
-            let p = t.writer(&grid_topic(cells))?;
-            let n = t.notifier(&grid_event())?;
-            wait_for_peer(|| {
-                p.update_connections() && p.matched() && n.matched() && n.notify().map(|c| c > 0).unwrap_or(false)
-            });
-            for _ in 0..messages {
-                std::thread::sleep(Duration::from_micros(500));
-                let written_ns = monotonic_ns();
-                p.publish_stamped(&grid, || Stamps {
-                    written_ns,
-                    published_ns: monotonic_ns(),
-                })?;
-                n.notify()?;
-            }
-        }
+        "asn" | "zenoh" => send_over(kind, &arg, &grid, messages)?,
         _ => {
             let node = NodeBuilder::new()
                 .config(&raw_config()?)
@@ -266,6 +250,24 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, cells: usize, messages
 
 use iceoryx2::port::update_connections::UpdateConnections;
 
+/// Sends `messages` grids over asn's transport (`kind` asn or zenoh) once the receiver is there.
+pub fn send_over(kind: &str, arg: &str, grid: &[f32], messages: usize) -> Result<(), Failure> {
+    let t = bench_transport(kind, arg, "sender")?;
+    let p = t.writer(&grid_topic(grid.len()))?;
+    let n = t.notifier(&grid_event())?;
+    wait_for_peer(|| p.update_connections() && p.matched() && n.matched() && n.notify().map(|c| c > 0).unwrap_or(false));
+    for _ in 0..messages {
+        std::thread::sleep(Duration::from_micros(500));
+        let written_ns = monotonic_ns();
+        p.publish_stamped(grid, || Stamps {
+            written_ns,
+            published_ns: monotonic_ns(),
+        })?;
+        n.notify()?;
+    }
+    Ok(())
+}
+
 /// asn's transport for the bench: on iceoryx2 (`asn`), or over Zenoh with `arg` as
 /// `<prefix>|<endpoint>` (the sender listens, the receiver connects).
 fn bench_transport(kind: &str, arg: &str, who: &str) -> Result<Transport, Failure> {
@@ -273,9 +275,26 @@ fn bench_transport(kind: &str, arg: &str, who: &str) -> Result<Transport, Failur
     if kind != "zenoh" {
         return Ok(Transport::new(&domain, arg, who)?);
     }
-    let (prefix, endpoint) = arg
-        .split_once('|')
-        .ok_or_else(|| crate::fail("bench peer: no endpoint"))?;
+    // `<prefix>|<endpoint>`, and `|<keys folder>` when the link is TLS.
+    let mut parts = arg.split('|');
+    let (prefix, endpoint) = match (parts.next(), parts.next()) {
+        (Some(p), Some(e)) => (p, e),
+        _ => return Err(crate::fail("bench peer: no endpoint")),
+    };
+    let security = parts.next().map(|dir| {
+        let dir = std::path::Path::new(dir);
+        let grant = |name: &str| asn_runtime::transport::Grant {
+            name: name.into(),
+            puts: vec!["**".into()],
+            reads: vec!["**".into()],
+        };
+        asn_runtime::transport::LinkSecurity {
+            ca: dir.join("ca.pem"),
+            certificate: dir.join(format!("{who}.pem")),
+            key: dir.join(format!("{who}.key")),
+            grants: vec![grant("sender"), grant("receiver")],
+        }
+    });
     let (listen, connect) = if who == "sender" {
         (vec![endpoint.to_string()], Vec::new())
     } else {
@@ -286,6 +305,7 @@ fn bench_transport(kind: &str, arg: &str, who: &str) -> Result<Transport, Failur
         connect,
         multicast_scouting: false,
         placement: asn_runtime::transport::Placement::all_remote(),
+        security,
         ..Default::default()
     };
     Ok(Transport::with_remote(&domain, prefix, who, &remote)?)
@@ -411,6 +431,14 @@ pub fn peer(a: PeerArgs) -> Result<u8, Failure> {
     let polled = a.mode == "polled";
     let mut tally = Tally::new(a.cells);
     match a.kind.as_str() {
+        "zenoh-send" => {
+            // The sending end in a namespace of its own (`netns.rs`): it reports its CPU only.
+            let grid: Vec<f32> = (0..a.cells).map(cell).collect();
+            let cpu0 = cpu_ns();
+            send_over("zenoh", &a.arg, &grid, a.messages)?;
+            asn_runtime::outln!("{}", serde_json::json!({ "cpu_ns": cpu_ns() - cpu0 }));
+            return Ok(0);
+        }
         "tcp" => {
             let mut s = TcpStream::connect(&a.arg)?;
             s.set_nodelay(true)?;

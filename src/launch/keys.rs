@@ -233,3 +233,14 @@ pub fn run(a: KeysArgs) -> Result<u8, Failure> {
     );
     Ok(0)
 }
+
+/// A fresh authority in `dir` and a pair for each `(name, addresses)`, valid `days` days: the keys a
+/// measurement between namespaces uses (`asn bench transport`'s TLS row).
+pub fn make_team(dir: &Path, team: &[(&str, Vec<IpAddr>)], days: u32) -> Result<(), Failure> {
+    std::fs::create_dir_all(dir).map_err(|e| fail(format!("{}: {e}", dir.display())))?;
+    let ca = authority(dir, days, false)?;
+    for (name, ips) in team {
+        participant(dir, name, ips, days, &ca)?;
+    }
+    Ok(())
+}

@@ -134,24 +134,27 @@ pub fn remote_peers(r: &Resolved, participant: &str, monitor: bool) -> Vec<Strin
     peers
 }
 
-/// What each participant may put over Zenoh, as keys below the run's prefix (`t/` for topics, `e/`
-/// for events): the access control gives every participant its own keys only, so that a peer with a
-/// robot's certificate cannot speak for another robot. The simulator drives the lockstep and plays
-/// the robots' sensors; every follower reports its done; a robot owns its outgoing links, its team
-/// tables, its estimates for the monitor and its robot's commands.
+/// What each participant may put and read over Zenoh, as keys below the run's prefix (`t/` for
+/// topics, `e/` for events): the access control gives every participant its own keys only, so that a
+/// peer with a robot's certificate can neither speak for another robot nor hear what is not sent to
+/// it. The simulator drives the lockstep, plays the robots' sensors and reads their commands; the
+/// monitor reads the robots and the nodes; every follower reports its done; a robot owns its outgoing
+/// links, its team tables, its estimates for the monitor and its robot's commands, and reads the
+/// links to it and its robot's sensors.
 pub fn grants(r: &Resolved) -> Vec<asn_runtime::transport::Grant> {
     use asn_runtime::transport::Grant;
-    let done = "e/ctl/done".to_string();
+    let owned = |v: &[&str]| v.iter().map(|k| k.to_string()).collect::<Vec<_>>();
+    let control = ["t/ctl/**", "e/ctl/**"];
     let mut g = vec![
         Grant {
             name: SIM.into(),
-            puts: ["t/robot/*/scan", "t/robot/*/pose", "t/ctl/**", "e/ctl/**"]
-                .map(String::from)
-                .to_vec(),
+            puts: owned(&["t/robot/*/scan", "t/robot/*/pose", "t/ctl/**", "e/ctl/**"]),
+            reads: [owned(&["t/robot/*/cmd"]), owned(&control)].concat(),
         },
         Grant {
             name: MONITOR.into(),
-            puts: vec![done.clone()],
+            puts: owned(&["e/ctl/done"]),
+            reads: [owned(&["t/robot/**", "t/node/**"]), owned(&control)].concat(),
         },
     ];
     for robot in &r.s.robots {
@@ -163,8 +166,18 @@ pub fn grants(r: &Resolved) -> Vec<asn_runtime::transport::Grant> {
                 format!("t/team/{n}/**"),
                 format!("t/node/{n}/**"),
                 format!("t/robot/{n}/cmd"),
-                done.clone(),
+                "e/ctl/done".into(),
             ],
+            reads: [
+                vec![
+                    format!("t/link/*/{n}/**"),
+                    format!("t/team/*/{n}/**"),
+                    format!("t/robot/{n}/scan"),
+                    format!("t/robot/{n}/pose"),
+                ],
+                owned(&control),
+            ]
+            .concat(),
         });
     }
     g

@@ -60,23 +60,26 @@ pub struct LinkSecurity {
     /// Its private key (PEM).
     pub key: PathBuf,
     /// Per common name, the keys (below the run's prefix, e.g. `t/link/hornet/**`) it may put on
-    /// and the liveliness tokens it may hold; everyone in the list may subscribe to the run's keys.
-    /// A message from anyone else, or on another key, is denied by Zenoh before asn sees it.
+    /// and subscribe to; each holds its own liveliness token only. A message from anyone else, or
+    /// on another key, is denied by Zenoh before asn sees it.
     pub grants: Vec<Grant>,
 }
 
-/// What one participant may put.
+/// What one participant may put and read.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Grant {
     /// The certificate's common name.
     pub name: String,
-    /// Key expressions below the run's prefix.
+    /// Key expressions below the run's prefix it may put on.
     pub puts: Vec<String>,
+    /// Key expressions below the run's prefix it may subscribe to: a subscription elsewhere is
+    /// denied, so nothing of another's keys is ever sent to it.
+    pub reads: Vec<String>,
 }
 
 /// Mutual TLS on every link (TLS only: a plain TCP peer cannot connect) and Zenoh's access control:
-/// deny by default; each participant may put only on its own keys and hold only its own liveliness
-/// token; every participant of the team may subscribe to the run's keys.
+/// deny by default; each participant may put only on its own keys, subscribe only to what it reads,
+/// and hold only its own liveliness token; every participant of the team may watch who is alive.
 pub(super) fn configure(c: &mut zenoh::Config, sec: &LinkSecurity, prefix: &str) -> Result<(), OpenError> {
     use serde_json::json;
     let path = |p: &PathBuf| -> Result<String, OpenError> {
@@ -103,24 +106,30 @@ pub(super) fn configure(c: &mut zenoh::Config, sec: &LinkSecurity, prefix: &str)
     let mut rules = vec![
         json!({ "id": "out", "flows": ["egress"], "permission": "allow", "key_exprs": all,
             "messages": ["put", "declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"] }),
-        json!({ "id": "read", "flows": ["ingress"], "permission": "allow", "key_exprs": all,
-            "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"] }),
+        // Who is alive is the whole team's to know.
+        json!({ "id": "read", "flows": ["ingress"], "permission": "allow", "key_exprs": [format!("{prefix}/alive/**")],
+            "messages": ["declare_liveliness_subscriber", "liveliness_query"] }),
     ];
     let team: Vec<&str> = sec.grants.iter().map(|g| g.name.as_str()).collect();
     let mut subjects = vec![json!({ "id": "team", "cert_common_names": team })];
     let mut policies = vec![json!({ "rules": ["out", "read"], "subjects": ["team"] })];
     for (i, g) in sec.grants.iter().enumerate() {
         let puts: Vec<String> = g.puts.iter().map(|k| format!("{prefix}/{k}")).collect();
+        let reads: Vec<String> = g.reads.iter().map(|k| format!("{prefix}/{k}")).collect();
         let (put, alive, who) = (format!("put{i}"), format!("alive{i}"), format!("p{i}"));
+        let sub = format!("sub{i}");
         rules.push(
             json!({ "id": put, "messages": ["put"], "flows": ["ingress"], "permission": "allow", "key_exprs": puts }),
+        );
+        rules.push(
+            json!({ "id": sub, "messages": ["declare_subscriber"], "flows": ["ingress"], "permission": "allow", "key_exprs": reads }),
         );
         rules.push(
             json!({ "id": alive, "messages": ["liveliness_token"], "flows": ["ingress"], "permission": "allow",
             "key_exprs": [format!("{prefix}/alive/{}", g.name)] }),
         );
         subjects.push(json!({ "id": who, "cert_common_names": [g.name] }));
-        policies.push(json!({ "rules": [put, alive], "subjects": [who] }));
+        policies.push(json!({ "rules": [put, sub, alive], "subjects": [who] }));
     }
     let acl = json!({ "enabled": true, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies });
     set(c, "access_control", acl)
