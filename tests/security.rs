@@ -423,13 +423,20 @@ fn a_team_member_hears_no_link_that_is_not_sent_to_it() {
     let dir = out_dir("sec-overheard");
     // Without the access control anyone connected hears the hub's grids to mozzy: the test can fail.
     let plain = overheard_run(&dir.join("plain"), &[], Stranger::Plain);
-    assert!(plain > 0, "a plain subscriber heard nothing, so the check below proves nothing");
+    assert!(
+        plain > 0,
+        "a plain subscriber heard nothing, so the check below proves nothing"
+    );
     let keys = keys(&dir);
     // Over TLS, dragonfly's own valid certificate may subscribe to the links to dragonfly only.
     let tls = overheard_run(
         &dir.join("tls"),
         &["--tls", &keys.to_string_lossy()],
-        Stranger::Tls(keys.join("ca.pem"), keys.join("dragonfly.pem"), keys.join("dragonfly.key")),
+        Stranger::Tls(
+            keys.join("ca.pem"),
+            keys.join("dragonfly.pem"),
+            keys.join("dragonfly.key"),
+        ),
     );
     assert_eq!(tls, 0, "dragonfly's certificate heard the hub's link to mozzy");
 }

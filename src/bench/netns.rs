@@ -13,7 +13,11 @@ use super::transport::PeerResult;
 use crate::Failure;
 
 /// The rows, in the report's order, and the Zenoh protocol each uses.
-pub const KINDS: [(&str, &str); 3] = [("zenoh_netns_tcp", "tcp"), ("zenoh_netns_tls", "tls"), ("zenoh_netns_udp", "udp")];
+pub const KINDS: [(&str, &str); 3] = [
+    ("zenoh_netns_tcp", "tcp"),
+    ("zenoh_netns_tls", "tls"),
+    ("zenoh_netns_udp", "udp"),
+];
 
 /// Why the rows cannot be measured here, if they cannot.
 pub fn unavailable() -> Option<String> {
@@ -57,7 +61,13 @@ pub fn rows(
 }
 
 /// One protocol in one mode: what the receiver measured, and CPU µs per grid of both ends.
-fn measure(exe: &std::path::Path, proto: &str, mode: &str, cells: usize, messages: usize) -> Result<(PeerResult, f64), Failure> {
+fn measure(
+    exe: &std::path::Path,
+    proto: &str,
+    mode: &str,
+    cells: usize,
+    messages: usize,
+) -> Result<(PeerResult, f64), Failure> {
     let tag = format!("b{}{mode}", proto);
     let wired = LanHost { radio: false };
     let lan = Lan::create(
@@ -75,7 +85,10 @@ fn measure(exe: &std::path::Path, proto: &str, mode: &str, cells: usize, message
     if proto == "tls" {
         crate::launch::keys::make_team(
             &keys,
-            &[("sender", vec![IpAddr::V4(sender_ip)]), ("receiver", vec![IpAddr::V4(receiver_ip)])],
+            &[
+                ("sender", vec![IpAddr::V4(sender_ip)]),
+                ("receiver", vec![IpAddr::V4(receiver_ip)]),
+            ],
             1,
         )?;
         arg = format!("{arg}|{}", keys.display());
@@ -84,7 +97,14 @@ fn measure(exe: &std::path::Path, proto: &str, mode: &str, cells: usize, message
         Command::new("ip")
             .args(["netns", "exec", &ns])
             .arg(exe)
-            .args(["bench-peer", kind, mode, &arg, &messages.to_string(), &cells.to_string()])
+            .args([
+                "bench-peer",
+                kind,
+                mode,
+                &arg,
+                &messages.to_string(),
+                &cells.to_string(),
+            ])
             .stdout(Stdio::piped())
             .spawn()
     };
@@ -100,7 +120,8 @@ fn measure(exe: &std::path::Path, proto: &str, mode: &str, cells: usize, message
         )));
     }
     let v: PeerResult = serde_json::from_slice(&got.stdout).map_err(|e| crate::fail(format!("bench peer: {e}")))?;
-    let s: serde_json::Value = serde_json::from_slice(&sent.stdout).map_err(|e| crate::fail(format!("bench sender: {e}")))?;
+    let s: serde_json::Value =
+        serde_json::from_slice(&sent.stdout).map_err(|e| crate::fail(format!("bench sender: {e}")))?;
     if v.corrupt > 0 || v.received < messages as u64 {
         return Err(crate::fail(format!(
             "bench transport over {proto} between namespaces: {} of {messages} grids arrived, {} with other cells than were sent",
