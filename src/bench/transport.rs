@@ -255,7 +255,9 @@ pub fn send_over(kind: &str, arg: &str, grid: &[f32], messages: usize) -> Result
     let t = bench_transport(kind, arg, "sender")?;
     let p = t.writer(&grid_topic(grid.len()))?;
     let n = t.notifier(&grid_event())?;
-    wait_for_peer(|| p.update_connections() && p.matched() && n.matched() && n.notify().map(|c| c > 0).unwrap_or(false));
+    wait_for_peer(|| {
+        p.update_connections() && p.matched() && n.matched() && n.notify().map(|c| c > 0).unwrap_or(false)
+    });
     for _ in 0..messages {
         std::thread::sleep(Duration::from_micros(500));
         let written_ns = monotonic_ns();
