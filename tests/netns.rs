@@ -211,9 +211,19 @@ fn what_the_kernel_cannot_emulate_is_refused_in_one_line() {
         )
     });
     let live = ["configs/acfr.toml", "--hosts", "netns", "--live"];
-    let cases: [(Vec<&str>, &str); 2] = [
+    let udp_tls = [
+        "configs/acfr.toml",
+        "--transport",
+        "zenoh",
+        "--zenoh-protocol",
+        "udp",
+        "--tls",
+        "keys",
+    ];
+    let cases: [(Vec<&str>, &str); 3] = [
         (vec![windowed.to_str().unwrap_or_default()], "network.radio.from_s"),
         (live.to_vec(), "--live"),
+        (udp_tls.to_vec(), "UDP carries no TLS"),
     ];
     for (args, field) in cases {
         let out = asn()

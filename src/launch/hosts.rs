@@ -57,7 +57,11 @@ impl Endpoints {
 /// host's address, and connects to those before it (simulator, monitor, robots in order), so that
 /// every pair that talks has one connection.
 pub fn endpoints(r: &Resolved, monitor: bool, tls: bool) -> Result<HashMap<String, Endpoints>, Failure> {
-    let protocol = if tls { "tls" } else { "tcp" };
+    let protocol = match (tls, r.s.network.zenoh_protocol) {
+        (true, _) => "tls",
+        (false, asn_world::network::ZenohProtocol::Udp) => "udp",
+        (false, asn_world::network::ZenohProtocol::Tcp) => "tcp",
+    };
     let mut order = vec![SIM.to_string()];
     if monitor {
         order.push(MONITOR.to_string());

@@ -49,6 +49,9 @@ pub struct LinkOverrides {
     /// commit-on-send (for comparison).
     #[arg(long, value_parser = ["acknowledged", "commit-on-send"])]
     pub channel_rule: Option<String>,
+    /// What Zenoh's links run on: tcp (reliable; TLS with --tls) or udp (best effort, plaintext).
+    #[arg(long, value_parser = ["tcp", "udp"])]
+    pub zenoh_protocol: Option<String>,
     /// Share of robot-to-robot messages the radio loses, in [0, 1).
     #[arg(long)]
     pub radio_loss: Option<f64>,
@@ -99,6 +102,11 @@ impl LinkOverrides {
         match self.radio_encoding.as_deref() {
             Some("raw") => n.radio_encoding = Some(Encoding::Raw),
             Some(_) => n.radio_encoding = Some(Encoding::Quantised),
+            None => {}
+        }
+        match self.zenoh_protocol.as_deref() {
+            Some("udp") => n.zenoh_protocol = asn_world::network::ZenohProtocol::Udp,
+            Some(_) => n.zenoh_protocol = asn_world::network::ZenohProtocol::Tcp,
             None => {}
         }
         match self.channel_rule.as_deref() {

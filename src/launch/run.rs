@@ -390,6 +390,11 @@ fn keys_for(a: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>, UserError> {
     let Some(dir) = a.tls.as_ref().or(s.network.tls.as_ref()) else {
         return Ok(None);
     };
+    if s.network.zenoh_protocol == asn_world::network::ZenohProtocol::Udp {
+        return Err(UserError(
+            "--tls with --zenoh-protocol udp (network.zenoh_protocol): UDP carries no TLS; leave one out".into(),
+        ));
+    }
     let r = asn_world::scenario::Resolved::new(s.clone()).map_err(input)?;
     if !asn_wire::hosts::spans_hosts(&r) && !s.network.links_remote() {
         return Err(UserError(

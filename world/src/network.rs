@@ -102,6 +102,20 @@ pub struct NetworkConfig {
     /// with access control (as `--tls`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tls: Option<std::path::PathBuf>,
+    /// What Zenoh's links run on: TCP (reliable, and TLS with `tls`), or UDP (best effort,
+    /// plaintext: for emulated hosts and loopback).
+    #[serde(default)]
+    pub zenoh_protocol: ZenohProtocol,
+}
+
+/// What a Zenoh link runs on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ZenohProtocol {
+    #[default]
+    Tcp,
+    /// Best effort: a lost datagram loses its message. No TLS.
+    Udp,
 }
 
 impl NetworkConfig {
@@ -122,6 +136,17 @@ impl NetworkConfig {
 
     /// On real network stacks the kernel applies the radio from start to end, and one token bucket
     /// per robot limits all it sends to the others: no time windows, one bandwidth for all links.
+    /// UDP has no TLS: the two are not asked for together.
+    pub fn check_protocol(&self) -> Result<(), Invalid> {
+        if self.zenoh_protocol == ZenohProtocol::Udp && self.tls.is_some() {
+            return Err(invalid(
+                "network.zenoh_protocol",
+                "\"udp\" carries no TLS; with `tls` the links are \"tcp\"",
+            ));
+        }
+        Ok(())
+    }
+
     pub fn check_kernel_radio(&self) -> Result<(), Invalid> {
         let all = std::iter::once(("network.radio".to_string(), self.radio)).chain(
             self.radio_links

@@ -807,6 +807,7 @@ impl Scenario {
         if self.network.hosts == Hosts::Netns {
             self.network.check_kernel_radio()?;
         }
+        self.network.check_protocol()?;
         let robots: Vec<String> = self.robots.iter().map(|r| r.name.clone()).collect();
         self.computers.check(&robots)?;
         let names: Vec<&str> = self.robots.iter().map(|r| r.name.as_str()).collect();
