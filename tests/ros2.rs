@@ -267,6 +267,51 @@ fn the_driver_stops_the_robot_when_its_sensors_or_its_node_fail() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The driver's peak memory while a peer floods it: its own, about 20 MB, and what RustDDS may hold
+/// for the flooding writer's incomplete samples (`asn_ros2::dds::MAX_PENDING_BYTES_PER_WRITER`,
+/// 8 MiB) with room to spare. Unbounded, the flood below took it over 300 MB, the forged fragment to
+/// 4 GB.
+const FLOOD_PEAK_RSS_MB: f64 = 80.0;
+
+#[test]
+fn a_flood_of_oversized_samples_leaves_the_driver_s_memory_bounded() {
+    let dir = out_dir("ros2-flood");
+    let scenario = mixed_team(&dir, 15, "stop_all");
+    let out = dir.join("run");
+    let (s, o) = (scenario.display().to_string(), out.display().to_string());
+    // 16 MB scans at 5 Hz from a second writer on /scan beside the robot's own, and at 5 s one forged
+    // DATAFRAG that announces a sample of 4 GiB.
+    let role: Vec<&str> = ROBOT
+        .iter()
+        .copied()
+        .chain(["--out", &o, "--flood-mb", "16", "--flood-hz", "5"])
+        .chain(["--forge-datafrag-at", "5"])
+        .collect();
+    let Some(seen) = peer(&role, &["run", &s, "--out", &o]) else {
+        return;
+    };
+    assert_eq!(seen["asn_exit"], 0, "{seen}");
+    let sent = seen["flood"]["sent"].as_u64().unwrap_or(0);
+    assert!(sent >= 50, "{sent} oversized scans sent");
+    assert!(seen["events"]["forge"].is_array(), "no forged DATAFRAG sent");
+    let peak = seen["driver"]["hwm_mb"].as_f64().unwrap_or(0.0);
+    eprintln!("the driver's peak RSS under the flood: {peak:.1} MB");
+    assert!(peak > 0.0, "the driver's memory was not seen: {}", seen["driver"]);
+    assert!(peak < FLOOD_PEAK_RSS_MB, "the driver's peak RSS {peak:.1} MB");
+    let d = driver(&out, "mozzy");
+    let reported = d.participant.metrics.max_rss_mb;
+    assert!(
+        reported < FLOOD_PEAK_RSS_MB,
+        "the driver reports a peak RSS {reported:.1} MB"
+    );
+    // The robot's own scans still came through, and not one oversized scan reached the driver.
+    assert!(d.scans.forwarded >= 100, "{d:?}");
+    assert_eq!(d.scans.bad, 0, "{d:?}");
+    assert!(d.poses.forwarded >= 100, "{d:?}");
+    assert_no_children_left(&out);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
     let dir = out_dir("ros2-sim");

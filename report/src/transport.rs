@@ -61,6 +61,9 @@ pub struct TransportReport {
     pub iceoryx2: Option<TransportRow>,
     /// asn's typed topics over Zenoh (TCP on loopback), as the links between robots' hosts.
     pub zenoh: Option<TransportRow>,
+    /// The zenoh crate alone, the same payload, peers and settings: Zenoh's own share of `zenoh`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_raw: Option<TransportRow>,
     pub tcp: Option<TransportRow>,
     /// asn over Zenoh between two network namespaces (veths and a bridge): TCP, TLS, UDP.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -94,6 +97,8 @@ pub struct SweepEntry {
     pub asn: Option<TransportRow>,
     pub iceoryx2: Option<TransportRow>,
     pub zenoh: Option<TransportRow>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh_raw: Option<TransportRow>,
     pub tcp: Option<TransportRow>,
     pub memory: MemoryCost,
 }

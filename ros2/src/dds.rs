@@ -26,6 +26,18 @@ pub mod types {
     pub const TWIST_STAMPED: (&str, &str) = ("geometry_msgs", "TwistStamped");
 }
 
+/// The largest DDS sample (a whole message, reassembled from its fragments) asn takes. The largest
+/// message it reads is a real robot's LaserScan of `resample::MAX_RAYS` ranges and as many
+/// intensities, 128 KiB; discovery's samples are smaller. Without a limit RustDDS zero-fills a buffer
+/// of whatever size the first fragment of a sample announces (up to 4 GiB, so one forged packet can
+/// ask for that) and keeps up to 128 of them a writer for 10 s: a peer publishing 16 MB messages at
+/// 5 Hz on a topic asn reads grew the driver from 20 to 324 MB.
+pub const MAX_SAMPLE_BYTES: usize = 1 << 20;
+/// What one remote writer's incomplete samples may hold at once: eight of the largest.
+pub const MAX_PENDING_BYTES_PER_WRITER: usize = 8 * MAX_SAMPLE_BYTES;
+// The largest scan, with 4 KiB for its header, fits.
+const _: () = assert!(2 * crate::resample::MAX_RAYS * 4 + 4096 <= MAX_SAMPLE_BYTES);
+
 /// One ROS 2 node on DDS domain `domain_id`.
 pub struct RosNode {
     node: Node,
@@ -34,6 +46,8 @@ pub struct RosNode {
 impl RosNode {
     /// `name` is made a valid ROS node name (letters, digits and `_`).
     pub fn new(domain_id: u16, name: &str) -> Result<Self, DdsError> {
+        // Before the participant: RustDDS reads the limits at a writer's first fragment.
+        ros2_client::dds::rustdds::set_reassembly_limits(MAX_SAMPLE_BYTES, MAX_PENDING_BYTES_PER_WRITER);
         let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(create)?;
         let base: String = name
             .chars()

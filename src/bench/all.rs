@@ -166,7 +166,11 @@ pub fn run(a: AllArgs) -> Result<u8, Failure> {
                 ("asn", &t.asn),
                 ("iceoryx2", &t.iceoryx2),
                 ("zenoh", &t.zenoh),
+                ("zenoh_raw", &t.zenoh_raw),
                 ("tcp", &t.tcp),
+                ("zenoh_netns_tcp", &t.zenoh_netns_tcp),
+                ("zenoh_netns_tls", &t.zenoh_netns_tls),
+                ("zenoh_netns_udp", &t.zenoh_netns_udp),
             ] {
                 let Some(e) = row else { continue };
                 let trio =

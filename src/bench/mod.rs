@@ -5,6 +5,7 @@ pub mod all;
 pub mod common;
 pub mod load;
 pub mod netns;
+pub mod zenoh_raw;
 pub mod sweep;
 pub mod transport;
 
@@ -41,7 +42,7 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
         .into_iter()
         .filter(|k| a.only.as_deref().is_none_or(|o| o == *k))
         .collect();
-    let [asn, iceoryx2, zenoh, tcp] = rows(&exe, &kinds, CELLS, a.messages as usize)?;
+    let [asn, iceoryx2, zenoh, zenoh_raw, tcp] = rows(&exe, &kinds, CELLS, a.messages as usize)?;
     let wanted: Vec<&str> = netns::KINDS
         .iter()
         .map(|(k, _)| *k)
@@ -64,6 +65,7 @@ pub fn run(cmd: BenchCommand) -> Result<u8, Failure> {
         asn,
         iceoryx2,
         zenoh,
+        zenoh_raw,
         tcp,
         zenoh_netns_tcp,
         zenoh_netns_tls,

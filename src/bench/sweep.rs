@@ -24,7 +24,7 @@ pub fn sweep(exe: &Path, kinds: &[&str], sizes: &[usize], messages: usize) -> Re
     let mut out = Vec::with_capacity(sizes.len());
     for &bytes in sizes {
         let n = messages_for(bytes, messages);
-        let [asn, iceoryx2, zenoh, tcp] = super::transport::rows(exe, kinds, bytes / 4, n)?;
+        let [asn, iceoryx2, zenoh, zenoh_raw, tcp] = super::transport::rows(exe, kinds, bytes / 4, n)?;
         let memory = memory_cost(bytes / 4);
         asn_runtime::errln!(
             "  memory, {bytes:>8} B: write {:.1} µs ({:.1} GB/s), read {:.1} µs ({:.1} GB/s)",
@@ -39,6 +39,7 @@ pub fn sweep(exe: &Path, kinds: &[&str], sizes: &[usize], messages: usize) -> Re
             asn,
             iceoryx2,
             zenoh,
+            zenoh_raw,
             tcp,
             memory,
         });
@@ -122,6 +123,7 @@ pub fn picture(path: &Path, sweep: &[SweepEntry]) -> Result<(), Failure> {
         ("asn", (|e| e.asn) as fn(&SweepEntry) -> Option<TransportRow>),
         ("raw iceoryx2", |e| e.iceoryx2),
         ("Zenoh", |e| e.zenoh),
+        ("raw Zenoh", |e| e.zenoh_raw),
         ("TCP loopback", |e| e.tcp),
     ] {
         let t = curve(row, transport);
@@ -167,17 +169,18 @@ pub fn table(sweep: &[SweepEntry]) -> Vec<String> {
     let cpu = |r: &Option<TransportRow>| r.as_ref().map_or("–".into(), |r| f(r.cpu_us_per_grid));
     let mut md = vec![
         "Payload sweep (receiver polling; p50 / p99 in µs, transport only / end to end; CPU per message with the receiver woken):\n".into(),
-        "| payload | messages | asn | raw iceoryx2 | Zenoh | TCP loopback | one write + one read (GB/s) | CPU µs: asn / iceoryx2 / Zenoh / TCP |".into(),
-        "|---|---|---|---|---|---|---|---|".into(),
+        "| payload | messages | asn | raw iceoryx2 | Zenoh | raw Zenoh | TCP loopback | one write + one read (GB/s) | CPU µs: asn / iceoryx2 / Zenoh / raw Zenoh / TCP |".into(),
+        "|---|---|---|---|---|---|---|---|---|".into(),
     ];
     for e in sweep {
         md.push(format!(
-            "| {} | {} | {} | {} | {} | {} | {} + {} ({:.1} / {:.1}) | {} / {} / {} / {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} + {} ({:.1} / {:.1}) | {} / {} / {} / {} / {} |",
             size(e.payload_bytes),
             e.messages,
             both(&e.asn),
             both(&e.iceoryx2),
             both(&e.zenoh),
+            both(&e.zenoh_raw),
             both(&e.tcp),
             f(e.memory.write_us),
             f(e.memory.read_us),
@@ -186,6 +189,7 @@ pub fn table(sweep: &[SweepEntry]) -> Vec<String> {
             cpu(&e.asn),
             cpu(&e.iceoryx2),
             cpu(&e.zenoh),
+            cpu(&e.zenoh_raw),
             cpu(&e.tcp),
         ));
     }

@@ -1,6 +1,7 @@
 //! `asn bench transport`: an f32 grid from one process to another over (a) asn's transport, (b) raw
-//! iceoryx2 with the same payload and settings, (c) asn's transport over Zenoh, (d) a TCP loopback
-//! socket. For each: one-way latency with the receiver polling and with it asleep (event / blocking
+//! iceoryx2 with the same payload and settings, (c) asn's transport over Zenoh, (d) the zenoh crate
+//! alone with the same settings (`zenoh_raw.rs`), (e) a TCP loopback socket; between two network
+//! namespaces, asn over Zenoh on TCP, TLS and UDP (`netns.rs`). For each: one-way latency with the receiver polling and with it asleep (event / blocking
 //! read), transport only and end to end, and CPU per grid; with `--payload`, the same across sizes
 //! (`sweep.rs`). Also the wake-up lateness of idle 1 Hz and 100 Hz loops.
 
@@ -43,6 +44,15 @@ pub struct Stamps {
     published_ns: u64,
 }
 
+impl Stamps {
+    pub fn new(written_ns: u64, published_ns: u64) -> Self {
+        Self {
+            written_ns,
+            published_ns,
+        }
+    }
+}
+
 /// The cells' values, so the receiver can check what it read.
 pub fn cell(i: usize) -> f32 {
     (i % 97) as f32 * 0.01
@@ -73,7 +83,7 @@ pub struct TransportArgs {
     #[arg(long, default_value_t = 60.0, value_parser = super::common::seconds)]
     pub lateness_s: f64,
     /// Measure only this transport (the zenoh_netns_* rows need root, iproute2 and nftables).
-    #[arg(long, value_parser = ["asn", "iceoryx2", "zenoh", "tcp", "zenoh_netns_tcp", "zenoh_netns_tls", "zenoh_netns_udp"])]
+    #[arg(long, value_parser = ["asn", "iceoryx2", "zenoh", "zenoh_raw", "tcp", "zenoh_netns_tcp", "zenoh_netns_tls", "zenoh_netns_udp"])]
     pub only: Option<String>,
     /// Also sweep these payload sizes, comma-separated bytes with k or m for KiB or MiB
     /// (e.g. 1k,64k,1m,4m); each a multiple of 4 bytes, from 4 B to 64 MiB.
@@ -82,12 +92,12 @@ pub struct TransportArgs {
 }
 
 /// The transports measured, in the report's order.
-pub const KINDS: [&str; 4] = ["asn", "iceoryx2", "zenoh", "tcp"];
+pub const KINDS: [&str; 5] = ["asn", "iceoryx2", "zenoh", "zenoh_raw", "tcp"];
 
 /// The receiving side, run as `asn bench-peer KIND MODE ARG MESSAGES CELLS`.
 #[derive(Args)]
 pub struct PeerArgs {
-    /// The transport measured: asn, iceoryx2, tcp or zenoh.
+    /// The transport measured: asn, iceoryx2, tcp, zenoh, zenoh_raw (or zenoh-send, a sender).
     pub kind: String,
     /// polled or woken.
     pub mode: String,
@@ -121,8 +131,8 @@ pub fn rows(
     kinds: &[&str],
     cells: usize,
     messages: usize,
-) -> Result<[Option<TransportRow>; 4], Failure> {
-    let mut rows = [None, None, None, None];
+) -> Result<[Option<TransportRow>; 5], Failure> {
+    let mut rows = [None, None, None, None, None];
     for (k, kind) in KINDS.into_iter().enumerate() {
         if !kinds.contains(&kind) {
             continue;
@@ -160,19 +170,20 @@ struct Measured {
 fn measure(exe: &std::path::Path, kind: &str, mode: &str, cells: usize, messages: usize) -> Result<Measured, Failure> {
     let grid: Vec<f32> = (0..cells).map(cell).collect();
     let prefix = format!("asn-bench/{}-{kind}-{mode}-{cells}", std::process::id());
-    let listener = if kind == "tcp" || kind == "zenoh" {
+    let listener = if kind == "tcp" || kind == "zenoh" || kind == "zenoh_raw" {
         Some(TcpListener::bind("127.0.0.1:0")?)
     } else {
         None
     };
     let arg = match (&listener, kind) {
         (Some(l), "zenoh") => format!("{prefix}|tcp/{}", l.local_addr()?),
+        (Some(l), "zenoh_raw") => format!("tcp/{}", l.local_addr()?),
         (Some(l), _) => l.local_addr()?.to_string(),
         (None, _) => prefix.clone(),
     };
     // Zenoh listens on the port itself.
     let listener = match kind {
-        "zenoh" => {
+        "zenoh" | "zenoh_raw" => {
             drop(listener);
             None
         }
@@ -209,6 +220,7 @@ fn measure(exe: &std::path::Path, kind: &str, mode: &str, cells: usize, messages
             }
         }
         "asn" | "zenoh" => send_over(kind, &arg, &grid, messages)?,
+        "zenoh_raw" => super::zenoh_raw::send(&arg, &grid, messages)?,
         _ => {
             let node = NodeBuilder::new()
                 .config(&raw_config()?)
@@ -393,7 +405,7 @@ fn raw_services(node: &Node<ipc::Service>, prefix: &str) -> Result<RawServices, 
 }
 
 /// The receiver's tally: both latencies of each grid, and whether its cells were the sender's.
-struct Tally {
+pub struct Tally {
     transport: LatencyHistogram,
     end_to_end: LatencyHistogram,
     corrupt: u64,
@@ -414,7 +426,7 @@ impl Tally {
     }
 
     /// Called as soon as the reader holds a grid: it reads every cell, then stamps the end.
-    fn record(&mut self, stamps: &Stamps, cells: &[f32]) {
+    pub fn record(&mut self, stamps: &Stamps, cells: &[f32]) {
         let held = monotonic_ns();
         self.transport.record_ns(held.saturating_sub(stamps.published_ns));
         let sum = read_all(cells);
@@ -441,6 +453,7 @@ pub fn peer(a: PeerArgs) -> Result<u8, Failure> {
             asn_runtime::outln!("{}", serde_json::json!({ "cpu_ns": cpu_ns() - cpu0 }));
             return Ok(0);
         }
+        "zenoh_raw" => super::zenoh_raw::receive(&a.arg, polled, a.messages, a.cells, &mut tally)?,
         "tcp" => {
             let mut s = TcpStream::connect(&a.arg)?;
             s.set_nodelay(true)?;

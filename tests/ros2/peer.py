@@ -6,6 +6,9 @@ wire (`/scan` is `rt/scan`). Two roles:
   robot  plays a real robot in a rectangular room: publishes LaserScan on rt/scan and
          PoseWithCovarianceStamped on rt/amcl_pose at --rate Hz, integrates the Twists it reads on
          rt/cmd_vel into that pose (the loop is closed), and can stop or kill the robot's node.
+         It can also flood rt/scan with oversized scans from a second writer (--flood-mb,
+         --flood-hz), send a forged DATAFRAG that announces a 4 GiB sample (--forge-datafrag-at),
+         and watches the robot's driver's peak memory (VmHWM) meanwhile.
   watch  reads rt/<robot>/scan and rt/<robot>/amcl_pose of the robots named, as rviz would.
 
 Either starts the asn command after `--` itself (in this network namespace) and prints one JSON
@@ -17,11 +20,14 @@ import json
 import math
 import os
 import signal
+import socket
+import struct
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 
+from cyclonedds._clayer import ddspy_write
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
@@ -154,8 +160,66 @@ def pids_of(role_args):
     return found
 
 
+def vm_kb(pid, key):
+    """A `key:  N kB` line of /proc/<pid>/status, or None once the process is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def serialized(writer, sample):
+    """The bytes DataWriter.write would send for sample, made once: a 16 MB scan takes Python a
+    quarter of a second to serialize, too slow to send five a second."""
+    ser = sample.serialize(use_version_2=writer._use_version_2)
+    return ser.ljust((len(ser) + 3) & ~3, b"\0")
+
+
+def forged_datafrag():
+    """One RTPS message: a DATAFRAG to any reader (ENTITYID_UNKNOWN) from the SPDP writer, whose
+    sample size is 0xFFFFFFFF. Every participant's SPDP reader takes it from anyone, so a reader that
+    allocates what the first fragment announces asks for 4 GiB."""
+    frag = bytes(1024)
+    body = struct.pack("<HH4s4siIIHHI", 0, 28, bytes(4), bytes([0, 1, 0, 0xC2]), 0, 1, 1, 1, len(frag), 0xFFFFFFFF)
+    body += frag
+    header = b"RTPS" + bytes([2, 3, 0, 0]) + os.urandom(12)
+    return header + struct.pack("<BBH", 0x16, 0x01, len(body)) + body
+
+
+def send_forged(domain):
+    """The forged DATAFRAG to SPDP's multicast group and to the discovery unicast ports of the
+    first participants on this host (RTPS's port formula), each three times: UDP may drop one."""
+    msg = forged_datafrag()
+    base = 7400 + 250 * domain
+    dests = [("239.255.0.1", base)] + [("127.0.0.1", base + 10 + 2 * p) for p in range(6)]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+        for _ in range(3):
+            for d in dests:
+                s.sendto(msg, d)
+            time.sleep(0.05)
+    return len(dests)
+
+
 def robot(args, dp, asn):
-    scan_w = DataWriter(dp, Topic(dp, "rt/scan", LaserScan), qos=SENSOR)
+    scan_t = Topic(dp, "rt/scan", LaserScan)
+    scan_w = DataWriter(dp, scan_t, qos=SENSOR)
+    flood = None
+    if args.flood_mb > 0:
+        # Another writer on the scan topic (a second device, say), its scans far over any laser's.
+        flood_w = DataWriter(dp, scan_t, qos=SENSOR)
+        floats = int(args.flood_mb * 1024 * 1024) // 4
+        flood = (flood_w, serialized(flood_w, LaserScan(
+            header=Header(frame_id=args.laser_frame), angle_increment=1e-6, range_max=30.0,
+            ranges=[1.0] * floats)))
+    flooded = {"sent": 0, "bytes": len(flood[1]) if flood else 0}
+    next_flood = time.monotonic() + 1.0
+    driver_args = ["driver", "ros2", "--name", args.robot, "--out", args.out]
+    driver = {"pid": None, "hwm_kb": 0, "rss_kb": 0}
     pose_w = DataWriter(dp, Topic(dp, "rt/amcl_pose", PoseWithCovarianceStamped), qos=SENSOR)
     cmd_r = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist), qos=RELIABLE)
     x, y, th = args.start
@@ -169,6 +233,15 @@ def robot(args, dp, asn):
     node_args = ["node", "--name", args.robot, "--out", args.out]
     while asn.poll() is None:
         now = time.monotonic()
+        if driver["pid"] is None:
+            driver["pid"] = next(iter(pids_of(driver_args)), None)
+        if driver["pid"] is not None:
+            driver["hwm_kb"] = max(driver["hwm_kb"], vm_kb(driver["pid"], "VmHWM") or 0)
+            driver["rss_kb"] = max(driver["rss_kb"], vm_kb(driver["pid"], "VmRSS") or 0)
+        while flood and now >= next_flood:
+            if ddspy_write(flood[0]._ref, flood[1]) >= 0:
+                flooded["sent"] += 1
+            next_flood += 1.0 / args.flood_hz
         for s in valid(cmd_r.take(N=100)):
             v, w = s.linear.x, s.angular.z
             twists.append([now - t0, v, w])
@@ -197,6 +270,8 @@ def robot(args, dp, asn):
                 pose=PoseWithCovariance(pose=Pose(
                     position=Point(x=x, y=y),
                     orientation=Quaternion(z=math.sin(th / 2), w=math.cos(th / 2))))))
+        if args.forge_datafrag_at is not None and t >= args.forge_datafrag_at and "forge" not in events:
+            events["forge"] = [t, send_forged(args.domain)]
         for name, at, sig in (("stop", args.stop_node_at, signal.SIGSTOP),
                               ("cont", args.cont_node_at, signal.SIGCONT),
                               ("kill", args.kill_node_at, signal.SIGKILL)):
@@ -207,7 +282,12 @@ def robot(args, dp, asn):
                 events[name] = [t, len(pids)]
         next_t += period
         time.sleep(max(0.0, next_t - time.monotonic()))
-    return {"twists": twists, "events": events, "end_pose": [x, y, th]}
+    seen = {"twists": twists, "events": events, "end_pose": [x, y, th]}
+    if flood or args.forge_datafrag_at is not None:
+        seen["flood"] = flooded
+        seen["driver"] = {"pid": driver["pid"], "hwm_mb": driver["hwm_kb"] / 1024,
+                          "rss_mb": driver["rss_kb"] / 1024}
+    return seen
 
 
 def watch(args, dp, asn):
@@ -246,6 +326,11 @@ def main():
     p.add_argument("--kill-node-at", type=float)
     p.add_argument("--mute-sensors-at", type=float, help="robot: stop publishing scan and pose then")
     p.add_argument("--unmute-sensors-at", type=float, default=math.inf)
+    p.add_argument("--flood-mb", type=float, default=0.0,
+                   help="robot: also publish scans of this many MB on rt/scan, from a second writer")
+    p.add_argument("--flood-hz", type=float, default=5.0)
+    p.add_argument("--forge-datafrag-at", type=float,
+                   help="robot: send a forged DATAFRAG announcing a 4 GiB sample then")
     p.add_argument("--robots", nargs="*", default=[], help="watch: the robots' ROS names")
     p.add_argument("--domain", type=int, default=0)
     argv = sys.argv[1:]
