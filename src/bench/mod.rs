@@ -5,9 +5,9 @@ pub mod all;
 pub mod common;
 pub mod load;
 pub mod netns;
-pub mod zenoh_raw;
 pub mod sweep;
 pub mod transport;
+pub mod zenoh_raw;
 
 use clap::Subcommand;
 

@@ -26,7 +26,8 @@ fn session(listen: Option<&str>, connect: Option<&str>) -> Result<zenoh::Session
         ("scouting/multicast/enabled", "false".into()),
         ("scouting/gossip/enabled", "false".into()),
     ] {
-        c.insert_json5(k, &v).map_err(|e| crate::fail(format!("zenoh {k}: {e}")))?;
+        c.insert_json5(k, &v)
+            .map_err(|e| crate::fail(format!("zenoh {k}: {e}")))?;
     }
     zenoh::open(c).wait().map_err(|e| crate::fail(format!("zenoh: {e}")))
 }
@@ -57,7 +58,9 @@ pub fn send(endpoint: &str, grid: &[f32], messages: usize) -> Result<(), Failure
         buf[std::mem::size_of::<Stamps>()..].copy_from_slice(cells);
         let stamps = Stamps::new(written_ns, monotonic_ns());
         buf[..std::mem::size_of::<Stamps>()].copy_from_slice(bytemuck::bytes_of(&stamps));
-        p.put(buf.clone()).wait().map_err(|e| crate::fail(format!("zenoh: {e}")))?;
+        p.put(buf.clone())
+            .wait()
+            .map_err(|e| crate::fail(format!("zenoh: {e}")))?;
     }
     // Let the last puts leave before the session closes.
     std::thread::sleep(Duration::from_millis(200));
