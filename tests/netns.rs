@@ -237,3 +237,42 @@ fn what_the_kernel_cannot_emulate_is_refused_in_one_line() {
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
 }
+
+#[test]
+fn a_slow_radio_is_the_kernels_token_bucket() {
+    if !can_make_namespaces() {
+        return;
+    }
+    let dir = out_dir("netns-slow");
+    let cfg = common::scenario_in(&dir, "slow", |t| {
+        t.replace("[network]\n", "[network]\nradio = { bandwidth_kbps = 500 }\n")
+    });
+    let out = dir.join("run");
+    run(
+        &[
+            cfg.to_str().unwrap_or_default(),
+            "--hosts",
+            "netns",
+            "--radio-encoding",
+            "raw",
+            "--duration",
+            "30",
+        ],
+        &out,
+    );
+    let s = summary(&out);
+    assert_eq!(s.cycles, 30);
+    let bytes = s.radio.kernel_bytes.unwrap_or(0) as f64;
+    assert!(bytes >= s.bytes_sent as f64, "{:?}", s.radio);
+    // Three robots, each at most 500 kbit/s: the run cannot be quicker than a third of the bytes at
+    // that rate (without the bucket these 30 cycles take a fraction of a second).
+    let least_s = bytes * 8.0 / 500e3 / 3.0;
+    assert!(
+        s.wall_s >= least_s,
+        "{:.1} s for {bytes} bytes: faster than the radio",
+        s.wall_s
+    );
+    // asn's own model did not also limit it.
+    assert_eq!(s.links.traffic.radio.refused, 0);
+    assert_eq!(s.links.traffic.radio.delayed, 0);
+}
