@@ -122,7 +122,11 @@ fn measure(
     let v: PeerResult = serde_json::from_slice(&got.stdout).map_err(|e| crate::fail(format!("bench peer: {e}")))?;
     let s: serde_json::Value =
         serde_json::from_slice(&sent.stdout).map_err(|e| crate::fail(format!("bench sender: {e}")))?;
-    if v.corrupt > 0 || v.received < messages as u64 {
+    // UDP is best effort: what it loses is its figure, not a failure.
+    if proto == "udp" && v.received < messages as u64 {
+        asn_runtime::errln!("{:>16}: {} of {messages} grids arrived", "udp", v.received);
+    }
+    if v.corrupt > 0 || (proto != "udp" && v.received < messages as u64) {
         return Err(crate::fail(format!(
             "bench transport over {proto} between namespaces: {} of {messages} grids arrived, {} with other cells than were sent",
             v.received, v.corrupt
