@@ -257,3 +257,25 @@ fn the_readmes_three_computers_finish_a_search_and_agree() {
         assert_eq!(n.bad_messages, 0, "{name}");
     }
 }
+
+#[test]
+fn asn_robot_refuses_in_one_line_what_it_cannot_run() {
+    let dir = out_dir("computers-refused");
+    let table = "\n[computers]\nsim = \"192.168.50.1\"\nhornet = \"192.168.50.1\"\nmozzy = \"192.168.50.2\"\ndragonfly = \"192.168.50.3\"\n";
+    let real = common::config_in(&dir, "acfr-ros2.toml", "real", |t| t + table);
+    let cases = [
+        (real.to_string_lossy().into_owned(), "mozzy", "robots[1].driver"),
+        ("configs/acfr.toml".to_string(), "hornet", "no [computers] table"),
+        ("configs/three-computers.toml".to_string(), "wasp", "--name wasp"),
+    ];
+    for (scenario, name, expected) in cases {
+        let out = common::asn()
+            .args(["robot", &scenario, "--name", name])
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{scenario}: {err}");
+        assert!(err.contains(expected), "{scenario}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}

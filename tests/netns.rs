@@ -262,9 +262,15 @@ fn a_slow_radio_is_the_kernels_token_bucket() {
     );
     let s = summary(&out);
     assert_eq!(s.cycles, 30);
+    // What crossed the bridge (the frames of the last cycles may still have been queued at the end).
     let bytes = s.radio.kernel_bytes.unwrap_or(0) as f64;
-    assert!(bytes >= s.bytes_sent as f64, "{:?}", s.radio);
-    // Three robots, each at most 500 kbit/s: the run cannot be quicker than a third of the bytes at
+    assert!(
+        bytes > 0.5 * s.bytes_sent as f64,
+        "{:?} for {} bytes sent",
+        s.radio,
+        s.bytes_sent
+    );
+    // Three robots, each at most 500 kbit/s: the run cannot be quicker than a third of those bytes at
     // that rate (without the bucket these 30 cycles take a fraction of a second).
     let least_s = bytes * 8.0 / 500e3 / 3.0;
     assert!(
