@@ -193,18 +193,23 @@ fn the_readmes_three_computers_finish_a_search_and_agree() {
     let addresses: Vec<String> = robots.iter().filter_map(|s| s.on.clone()).collect();
     let lan = Lan::new(&addresses);
     // Which participants each computer runs, by the scenario's [computers] table.
-    let table = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/three-computers.toml"))
-        .unwrap_or_default();
+    let scenario = asn_world::scenario::Scenario::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/three-computers.toml"),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let names: Vec<String> = scenario.robots.iter().map(|r| r.name.clone()).collect();
     let at = |addr: &str| -> Vec<String> {
-        let mut names: Vec<String> = table
-            .lines()
-            .filter(|l| l.contains(&format!("\"{addr}\"")))
-            .filter_map(|l| l.split('=').next().map(|n| n.trim().to_string()))
-            .collect();
-        if names.iter().any(|n| n == "sim") {
-            names.push("monitor".into());
-        }
-        names
+        ["sim", "monitor"]
+            .into_iter()
+            .map(String::from)
+            .chain(names.iter().cloned())
+            .filter(|p| {
+                scenario
+                    .computers
+                    .endpoint(p, &names)
+                    .is_some_and(|e| e.ip().to_string() == addr)
+            })
+            .collect()
     };
     let mut children = Vec::new();
     for (k, step) in robots.iter().enumerate() {

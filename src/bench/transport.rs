@@ -83,7 +83,9 @@ pub struct TransportArgs {
     #[arg(long, default_value_t = 60.0, value_parser = super::common::seconds)]
     pub lateness_s: f64,
     /// Measure only this transport (the zenoh_netns_* rows need root, iproute2 and nftables).
-    #[arg(long, value_parser = ["asn", "iceoryx2", "zenoh", "zenoh_raw", "tcp", "zenoh_netns_tcp", "zenoh_netns_tls", "zenoh_netns_udp"])]
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(
+        KINDS.into_iter().chain(super::netns::KINDS.map(|(kind, _)| kind))
+    ))]
     pub only: Option<String>,
     /// Also sweep these payload sizes, comma-separated bytes with k or m for KiB or MiB
     /// (e.g. 1k,64k,1m,4m); each a multiple of 4 bytes, from 4 B to 64 MiB.

@@ -70,11 +70,11 @@ pub fn endpoints(r: &Resolved, monitor: bool, tls: bool) -> Result<HashMap<Strin
     let mut plan: HashMap<String, Endpoints> = HashMap::new();
     // Held until every port is chosen, so that no two are the same.
     let mut held = Vec::new();
+    let robots: Vec<String> = r.s.robots.iter().map(|x| x.name.clone()).collect();
     for (k, name) in order.iter().enumerate() {
         if hosts::remote_peers(r, name, monitor).is_empty() {
             continue;
         }
-        let robots: Vec<String> = r.s.robots.iter().map(|x| x.name.clone()).collect();
         let listen = if let Some(e) = r.s.computers.endpoint(name, &robots) {
             // A computer's own address and the port the table gives it.
             format!("{protocol}/{e}")
