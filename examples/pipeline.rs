@@ -144,6 +144,7 @@ fn launch() {
         program: exe.clone(),
         args: vec![role.into(), run.clone().into()],
         primary,
+        helper: false,
         restartable: false,
         host: None,
     };

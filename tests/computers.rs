@@ -46,7 +46,7 @@ fn readme_steps() -> Vec<Step> {
     steps
 }
 
-/// The test's namespaces: `asnt-<pid>-lan` holds the bridge, `asnt-<pid>-<k>` a computer each.
+/// The test's namespaces: `asnt-<pid>-<test>-lan` holds the bridge, `…-<k>` a computer each.
 struct Lan {
     names: Vec<String>,
 }
@@ -64,8 +64,9 @@ fn ip(args: &[&str]) {
 }
 
 impl Lan {
-    fn new(addresses: &[String]) -> Self {
-        let tag = format!("asnt-{}", std::process::id());
+    /// The test's namespaces, named `asnt-<pid>-<test>-…` (the tests of this file run at once).
+    fn new(test: &str, addresses: &[String]) -> Self {
+        let tag = format!("asnt-{}-{test}", std::process::id());
         let bridge = format!("{tag}-lan");
         let mut lan = Lan {
             names: vec![bridge.clone()],
@@ -118,6 +119,12 @@ fn computer_dir(root: &Path, name: &str, keys_from: &Path, own: &[&str]) -> Path
 
 /// Starts `asn ARGS` in namespace `ns`, in `dir`, with a /dev/shm and an iceoryx2 folder of its own.
 fn start(ns: &str, dir: &Path, args: &[String]) -> Child {
+    let asn = std::iter::once(env!("CARGO_BIN_EXE_asn").to_string()).chain(args.iter().cloned());
+    start_in(ns, dir, "", &asn.collect::<Vec<_>>())
+}
+
+/// Starts `argv` in namespace `ns` as `start` does, after the shell commands `setup`.
+fn start_in(ns: &str, dir: &Path, setup: &str, argv: &[String]) -> Child {
     Command::new("ip")
         .args([
             "netns",
@@ -130,10 +137,9 @@ fn start(ns: &str, dir: &Path, args: &[String]) -> Child {
             "sh",
             "-c",
         ])
-        .arg("mount -t tmpfs tmpfs /dev/shm && exec \"$@\"")
+        .arg(format!("mount -t tmpfs tmpfs /dev/shm && {setup} exec \"$@\""))
         .arg("sh")
-        .arg(env!("CARGO_BIN_EXE_asn"))
-        .args(args)
+        .args(argv)
         .current_dir(dir)
         .env("HOME", dir)
         .env_remove("XDG_RUNTIME_DIR")
@@ -191,7 +197,7 @@ fn the_readmes_three_computers_finish_a_search_and_agree() {
         .collect();
     assert_eq!(robots.len(), 3, "the README's block has three computers");
     let addresses: Vec<String> = robots.iter().filter_map(|s| s.on.clone()).collect();
-    let lan = Lan::new(&addresses);
+    let lan = Lan::new("readme", &addresses);
     // Which participants each computer runs, by the scenario's [computers] table.
     let scenario = asn_world::scenario::Scenario::load(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/three-computers.toml"),
@@ -266,10 +272,11 @@ fn the_readmes_three_computers_finish_a_search_and_agree() {
 #[test]
 fn asn_robot_refuses_in_one_line_what_it_cannot_run() {
     let dir = out_dir("computers-refused");
-    let table = "\n[computers]\nsim = \"192.168.50.1\"\nhornet = \"192.168.50.1\"\nmozzy = \"192.168.50.2\"\ndragonfly = \"192.168.50.3\"\n";
-    let real = common::config_in(&dir, "acfr-ros2.toml", "real", |t| t + table);
+    let emulated = common::config_in(&dir, "three-computers.toml", "emulated", |t| {
+        t.replace("[network]\n", "[network]\nhosts = \"per-robot\"\n")
+    });
     let cases = [
-        (real.to_string_lossy().into_owned(), "mozzy", "robots[1].driver"),
+        (emulated.to_string_lossy().into_owned(), "mozzy", "network.hosts"),
         ("configs/acfr.toml".to_string(), "hornet", "no [computers] table"),
         ("configs/three-computers.toml".to_string(), "wasp", "--name wasp"),
     ];
@@ -283,4 +290,120 @@ fn asn_robot_refuses_in_one_line_what_it_cannot_run() {
         assert!(err.contains(expected), "{scenario}: {err}");
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
+}
+
+/// The README's computers, as a `[computers]` table.
+const TABLE: &str = "\n[computers]\nsim = \"192.168.50.1\"\nhornet = \"192.168.50.1\"\nmozzy = \"192.168.50.2\"\ndragonfly = \"192.168.50.3\"\n";
+
+#[test]
+fn a_real_robot_on_a_computer_of_its_own_searches_with_the_team() {
+    if !common::needs(
+        "root and iproute2 for network namespaces",
+        is_root() && Command::new("ip").arg("-V").output().is_ok(),
+        "run the tests as root after `apt-get install iproute2`",
+    ) {
+        return;
+    }
+    let Some(python) = common::peer::python() else {
+        return;
+    };
+    let root = out_dir("computers-real");
+    // configs/acfr-ros2.toml (mozzy real) for 20 s, on the README's three computers.
+    let scenario = common::config_in(&root, "acfr-ros2.toml", "mixed", |t| {
+        t.replace("duration_s = 231", "duration_s = 20") + TABLE
+    });
+    let scenario = scenario.display().to_string();
+    let keeper = root.join("keeper");
+    let made = common::asn()
+        .args(["keys", &scenario, "--out"])
+        .arg(keeper.join("keys"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let computers = [
+        ("192.168.50.1", "sim", &["sim", "monitor", "hornet"][..]),
+        ("192.168.50.2", "mozzy", &["mozzy"][..]),
+        ("192.168.50.3", "dragonfly", &["dragonfly"][..]),
+    ];
+    let lan = Lan::new("real", &computers.map(|c| c.0.to_string()));
+    let mut children = Vec::new();
+    for (k, (_, name, own)) in computers.iter().enumerate() {
+        let dir = computer_dir(&root, &format!("computer-{k}"), &keeper.join("keys"), own);
+        let asn: Vec<String> = [env!("CARGO_BIN_EXE_asn"), "robot", &scenario, "--name", name]
+            .into_iter()
+            .chain(["--tls", "keys", "--out", "run"])
+            .map(String::from)
+            .collect();
+        let child = if *name == "mozzy" {
+            // The robot itself, on DDS inside its computer (multicast on loopback only), as
+            // tests/ros2.rs has it in the corridor.
+            let setup = "ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && \
+                 export CYCLONEDDS_URI='<CycloneDDS><Domain><General><Interfaces><NetworkInterface name=\"lo\" multicast=\"true\"/></Interfaces></General></Domain></CycloneDDS>' &&";
+            let peer = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2/peer.py");
+            let mut argv = vec![python.display().to_string(), peer.display().to_string()];
+            argv.extend(
+                [
+                    "robot", "--robot", "mozzy", "--start", "5", "7", "3.14159", "--room", "1", "6.05", "15", "7.9",
+                    "--rate", "10", "--out", "run", "--",
+                ]
+                .map(String::from),
+            );
+            argv.extend(asn);
+            start_in(&lan.names[k + 1], &dir, setup, &argv)
+        } else {
+            start_in(&lan.names[k + 1], &dir, "", &asn)
+        };
+        children.push((dir, child));
+    }
+    let mut dirs = Vec::new();
+    for (dir, mut child) in children {
+        let status = common::wait_or_kill(&mut child, Duration::from_secs(180));
+        let text = std::fs::read_to_string(dir.join("console.txt")).unwrap_or_default();
+        assert!(status.success(), "{}: {status}\n{text}", dir.display());
+        dirs.push(dir);
+    }
+    drop(lan);
+    // What the robot saw: the driver's commands moved it.
+    let console = std::fs::read_to_string(dirs[1].join("console.txt")).unwrap_or_default();
+    let line = console.lines().rev().find(|l| l.starts_with('{')).unwrap_or_default();
+    let seen: serde_json::Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {console}"));
+    assert_eq!(seen["asn_exit"], 0, "{seen}");
+    let end = &seen["end_pose"];
+    let moved = (end[0].as_f64().unwrap_or(5.0) - 5.0).hypot(end[1].as_f64().unwrap_or(7.0) - 7.0);
+    assert!(moved > 0.5, "the real robot moved {moved} m");
+    let run = |k: usize| dirs[k].join("run");
+    let d: asn_ros2::driver::DriverReport = common::report(&run(1).join("drivers/mozzy.json"));
+    assert!(d.scans.forwarded >= 150 && d.poses.forwarded >= 150, "{d:?}");
+    assert_eq!(
+        d.scans.bad + d.scans.wrong_frame + d.poses.bad + d.poses.wrong_frame,
+        0,
+        "{d:?}"
+    );
+    assert_eq!(d.safety_stops + d.twists_failed + d.commands_bad, 0, "{d:?}");
+    // The simulator's computer saw the whole team, and played only the simulated robots.
+    let s = common::summary(&run(0));
+    assert_eq!(s.pk_final_per_node.len(), 3, "{:?}", s.pk_final_per_node);
+    assert!(s.missing_reports.is_empty(), "{:?}", s.missing_reports);
+    assert!(s.pk_spread <= 0.02, "the team disagrees: {:?}", s.pk_final_per_node);
+    assert!(
+        s.pk_final_per_node.values().all(|p| *p > 0.0),
+        "{:?}",
+        s.pk_final_per_node
+    );
+    assert_eq!(s.bad_messages, 0);
+    let truth = std::fs::read_to_string(run(0).join("ground_truth.csv")).unwrap_or_default();
+    assert!(
+        truth.contains(",hornet,") && !truth.contains(",mozzy,"),
+        "{}",
+        &truth[..truth.len().min(300)]
+    );
+    let m = common::node(&run(1), "mozzy");
+    assert_eq!(m.bad_messages, 0, "{m:?}");
+    let seen_pk = s.pk_final_per_node.get("mozzy").copied().unwrap_or(f64::NAN);
+    assert!(
+        (m.pk_final - seen_pk).abs() < 1e-5,
+        "mozzy: {} reported, {seen_pk} seen",
+        m.pk_final
+    );
+    let _ = std::fs::remove_dir_all(&root);
 }

@@ -53,7 +53,8 @@ pub struct MonitorReport {
 struct Watched {
     observations: CycleReader<ObservationMsg>,
     estimates: CycleReader<f32, GridHeader>,
-    /// The robot's scans, read only when the run is recorded or watched live.
+    /// The robot's scans, read only when the run is recorded or watched live (and never a real
+    /// robot's on another computer: they stay between its driver and its node).
     scans: Option<CycleReader<f32, ScanHeader>>,
     last: Option<ObservationMsg>,
     estimate: DensityGrid,
@@ -548,7 +549,9 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         watched.push(Watched {
             observations: t.cycle_reader(&topics::observation(&rb.name))?,
             estimates: t.cycle_reader(&topics::estimate(&rb.name, cells))?,
-            scans: if s.output.record || s.output.live.is_some() {
+            scans: if (s.output.record || s.output.live.is_some())
+                && asn_wire::hosts::scans_reach(&r, asn_wire::hosts::MONITOR, &rb.name)
+            {
                 Some(t.cycle_reader(&topics::scan(&rb.name, s.laser.beams))?)
             } else {
                 None

@@ -91,6 +91,9 @@ pub struct ChildSpec {
     pub args: Vec<std::ffi::OsString>,
     /// When this child ends, the run ends (the simulator).
     pub primary: bool,
+    /// It serves the others and ends only when stopped (a robot's driver): the run does not wait
+    /// for it to end, and stops it last.
+    pub helper: bool,
     /// Under `CrashPolicy::Restart`, whether it is started again (a process that keeps a
     /// checkpoint); one that is not runs under `KeepRunning`.
     pub restartable: bool,
@@ -181,6 +184,7 @@ struct Running {
     name: String,
     child: Child,
     primary: bool,
+    helper: bool,
     restartable: bool,
     end: Option<ChildEnd>,
     pipes: Vec<JoinHandle<()>>,
@@ -312,6 +316,7 @@ fn spawn(spec: &ChildSpec, opts: &LaunchOptions, restarts: u32) -> std::io::Resu
         name: spec.name.clone(),
         child,
         primary: spec.primary,
+        helper: spec.helper,
         restartable: spec.restartable && !spec.primary,
         end: None,
         pipes,
@@ -384,7 +389,7 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
             interrupted = true;
             break;
         }
-        if primary_ended || must_stop || running.iter().all(|r| r.end.is_some()) {
+        if primary_ended || must_stop || running.iter().all(|r| r.end.is_some() || r.helper) {
             break;
         }
         if crate::signals::take_suspend_request() {
@@ -491,7 +496,7 @@ fn linger(running: &mut [Running], grace: Duration, crashed: &mut Vec<String>) {
                 r.end = Some(end);
             }
         }
-        if running.iter().all(|r| r.end.is_some()) {
+        if running.iter().all(|r| r.end.is_some() || r.helper) {
             return;
         }
         std::thread::sleep(Duration::from_millis(20));

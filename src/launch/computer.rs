@@ -1,7 +1,7 @@
 //! `asn robot SCENARIO --name NAME`: one computer of a team on computers of its own. The scenario's
 //! `[computers]` table gives each participant's address; this command starts, here, every
-//! participant the table puts at NAME's address (a robot's node; on the simulator's computer the
-//! simulator and the monitor too), on iceoryx2 inside the computer, and joins the
+//! participant the table puts at NAME's address (a robot's node and, for a real robot, its driver; on
+//! the simulator's computer the simulator and the monitor too), on iceoryx2 inside the computer, and joins the
 //! others over Zenoh at the table's addresses. Every computer derives the same endpoints and the
 //! same run prefix from the scenario, so the commands can start in any order.
 
@@ -75,14 +75,6 @@ pub fn run(a: RobotArgs) -> Result<u8, Failure> {
         return Err(at(
             "field `network.hosts`: emulated hosts are for one machine (`asn run`); on computers of their own leave it \"single\"".into(),
         )
-        .into());
-    }
-    // A driver serves its robot's topics on its node's host; across computers those topics would
-    // also have to reach the simulator's (the monitor's feeds), which is not placed yet.
-    if let Some((i, _)) = s.robots.iter().enumerate().find(|(_, r)| r.driver.is_some()) {
-        return Err(at(format!(
-            "field `robots[{i}].driver`: a real robot in a team on computers of its own is not supported yet; run a team with a real robot with `asn run` on one computer (docs/known-gaps.md)"
-        ))
         .into());
     }
     // Between computers the robots' links go over Zenoh, as every computer derives.

@@ -123,6 +123,10 @@ const LAN_PORT: u16 = 7447;
 /// The emulated host a participant runs in, if it is not the launcher's: with `netns` the
 /// simulator's host too has a network of its own (sharing the launcher's memory).
 pub fn emulated(r: &Resolved, participant: &str, domain: &Domain, lan: Option<&Lan>) -> Option<EmulatedHost> {
+    // On computers of their own (`asn robot`) the host is real: what runs here shares it.
+    if !r.s.computers.is_empty() {
+        return None;
+    }
     let h = hosts::host_of(r, participant);
     let network = lan.map(|l| l.netns_path(h));
     if h == 0 {

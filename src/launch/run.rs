@@ -647,6 +647,7 @@ pub fn launch(
         program: exe.clone(),
         args: sim_args,
         primary: true,
+        helper: false,
         restartable: false,
         host: host("sim"),
     }];
@@ -673,6 +674,7 @@ pub fn launch(
             program: exe.clone(),
             args,
             primary: false,
+            helper: false,
             restartable: true,
             host: host(&r.name),
         });
@@ -688,6 +690,8 @@ pub fn launch(
             program: exe.clone(),
             args,
             primary: false,
+            // It keeps the robot safe until the run is over; the nodes end the run.
+            helper: true,
             restartable: false,
             host: host(&r.name),
         });
@@ -700,6 +704,7 @@ pub fn launch(
             program: exe,
             args,
             primary: false,
+            helper: false,
             restartable: false,
             host: host("monitor"),
         });

@@ -2,6 +2,8 @@
 //! its own service prefix (the launcher derives it from its pid) and its own output folder.
 #![allow(dead_code)]
 
+pub mod peer;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::Duration;

@@ -52,10 +52,14 @@ pub fn remote_names(r: &Resolved, participant: &str) -> Vec<String> {
             names.push(n.to_string());
         }
     }
+    // A real robot's sensors and commands stay between its driver and its node, on its computer:
+    // only what its node reports to the monitor crosses.
     let robot_services = |names: &mut Vec<String>, robot: &str| {
-        names.push(topics::scan(robot, 1).name().to_string());
-        names.push(topics::pose(robot).name().to_string());
-        names.push(topics::cmd(robot).name().to_string());
+        if !is_real(r, robot) {
+            names.push(topics::scan(robot, 1).name().to_string());
+            names.push(topics::pose(robot).name().to_string());
+            names.push(topics::cmd(robot).name().to_string());
+        }
         names.push(topics::observation(robot).name().to_string());
         names.push(topics::estimate(robot, 1).name().to_string());
     };
@@ -84,6 +88,16 @@ pub fn remote_names(r: &Resolved, participant: &str) -> Vec<String> {
         }
     }
     names
+}
+
+/// Whether `robot` is real (a driver serves its services in place of the simulator).
+pub fn is_real(r: &Resolved, robot: &str) -> bool {
+    r.net.robot_index(robot).is_some_and(|i| r.s.robots[i].driver.is_some())
+}
+
+/// Whether `participant` can read `robot`'s scans: a real robot's stay on its own computer.
+pub fn scans_reach(r: &Resolved, participant: &str, robot: &str) -> bool {
+    !is_real(r, robot) || host_of(r, robot) == host_of(r, participant)
 }
 
 /// The placement of `participant`'s topics.
