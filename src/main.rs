@@ -173,6 +173,8 @@ pub mod exit {
     pub const BAD_INPUT: u8 = 2;
     /// The run failed on its own: a process, the disk, the shared memory.
     pub const FAILED: u8 = 4;
+    /// The run finished, but a real robot never moved.
+    pub const ROBOT_STILL: u8 = 5;
 }
 
 /// What ends a command early: one line on stderr and its exit code. Anything not marked as bad input

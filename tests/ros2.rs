@@ -14,8 +14,13 @@ use serde_json::Value;
 
 /// Runs the peer (`role`, its flags) in a new network namespace with only loopback up, and the asn
 /// command `asn` beside it; returns what the peer saw. Untyped: the Python peer's own JSON, no
-/// report of asn's.
+/// report of asn's, with what asn wrote on stderr as `stderr`.
 fn peer(role: &[&str], asn: &[&str]) -> Option<Value> {
+    peer_with(role, asn, &[])
+}
+
+/// `peer`, with `env` set for both.
+fn peer_with(role: &[&str], asn: &[&str], env: &[(&str, &str)]) -> Option<Value> {
     let python = common::peer::python()?;
     let setup = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
     let cyclone = "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name=\"lo\" multicast=\"true\"/></Interfaces></General></Domain></CycloneDDS>";
@@ -30,6 +35,7 @@ fn peer(role: &[&str], asn: &[&str]) -> Option<Value> {
         .args(asn)
         .current_dir(root)
         .env("CYCLONEDDS_URI", cyclone)
+        .envs(env.iter().copied())
         .output()
         .unwrap_or_else(|e| panic!("unshare: {e}"));
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -40,7 +46,9 @@ fn peer(role: &[&str], asn: &[&str]) -> Option<Value> {
             String::from_utf8_lossy(&out.stderr)
         )
     });
-    Some(serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}")))
+    let mut seen: Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}"));
+    seen["stderr"] = String::from_utf8_lossy(&out.stderr).into_owned().into();
+    Some(seen)
 }
 
 /// `drivers/<robot>.json` of the run in `dir`.
@@ -273,8 +281,9 @@ fn a_flood_of_oversized_samples_leaves_the_driver_s_memory_bounded() {
 fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
     let dir = out_dir("ros2-sim");
     let o = dir.join("run").display().to_string();
-    let Some(seen) = peer(
-        &["watch", "--robots", "hornet", "mozzy", "dragonfly"],
+    // The domain as ROS 2 nodes take it, from ROS_DOMAIN_ID.
+    let Some(seen) = peer_with(
+        &["watch", "--domain", "7", "--robots", "hornet", "mozzy", "dragonfly"],
         &[
             "run",
             "configs/acfr.toml",
@@ -285,6 +294,7 @@ fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
             "--out",
             &o,
         ],
+        &[("ROS_DOMAIN_ID", "7")],
     ) else {
         return;
     };
@@ -306,6 +316,46 @@ fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
         assert_eq!(v["scan_frame"], format!("{r}/base_scan"));
         assert_eq!(v["pose_frame"], "map");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_laser_in_another_frame_is_named_once_and_a_robot_that_never_moved_exits_5() {
+    let dir = out_dir("ros2-frame");
+    let scenario = mixed_team(&dir, 8, "stop_all");
+    let out = dir.join("run");
+    let (s, o) = (scenario.display().to_string(), out.display().to_string());
+    let role: Vec<&str> = ROBOT
+        .iter()
+        .copied()
+        .chain(["--laser-frame", "laser", "--out", &o])
+        .collect();
+    // The scenario's domain_id (0) wins over the environment's.
+    let Some(seen) = peer_with(&role, &["run", &s, "--out", &o], &[("ROS_DOMAIN_ID", "9")]) else {
+        return;
+    };
+    assert_eq!(seen["asn_exit"], 5, "{seen}");
+    let d = driver(&out, "mozzy");
+    assert!(d.scans.wrong_frame >= 40 && d.scans.forwarded == 0, "{d:?}");
+    assert!(d.poses.forwarded >= 40, "the poses came on domain 0: {d:?}");
+    assert!(d.never_moved(), "{d:?}");
+    let log = std::fs::read_to_string(out.join("logs/mozzy.driver.log")).unwrap_or_default();
+    let warned: Vec<&str> = log.lines().filter(|l| l.contains("in frame `laser`")).collect();
+    assert_eq!(warned.len(), 1, "{log}");
+    assert!(
+        warned[0].contains("robots[1].driver.laser_frame = \"laser\""),
+        "{}",
+        warned[0]
+    );
+    let stderr = seen["stderr"].as_str().unwrap_or_default();
+    let last: Vec<&str> = stderr.lines().filter(|l| l.contains("never moved")).collect();
+    assert_eq!(last.len(), 1, "{stderr}");
+    assert!(
+        last[0].contains("mozzy") && last[0].contains("another frame"),
+        "{}",
+        last[0]
+    );
+    assert_no_children_left(&out);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

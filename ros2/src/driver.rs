@@ -26,6 +26,8 @@ pub enum DriverError {
     NotARobot(String),
     #[error("robot `{0}` has no ROS 2 driver in the scenario (`driver = {{ kind = \"ros2\", … }}`)")]
     NotReal(String),
+    #[error("{0}")]
+    Domain(String),
     #[error(transparent)]
     Dds(#[from] DdsError),
     #[error(transparent)]
@@ -92,7 +94,36 @@ pub struct DriverReport {
     pub clearance_stops: u64,
     /// Times the node was seen dead (a restarted one commands again).
     pub node_deaths: u64,
+    /// How far the robot's pose ever got from its first forwarded one, and how far it turned
+    /// from its first heading: a robot that never moved is told at the run's end.
+    #[serde(default)]
+    pub moved_m: f64,
+    #[serde(default)]
+    pub turned_deg: f64,
     pub participant: ParticipantReport,
+}
+
+impl DriverReport {
+    /// Whether the robot never moved (under 5 cm and 5 degrees from where it was first seen).
+    pub fn never_moved(&self) -> bool {
+        self.moved_m < 0.05 && self.turned_deg < 5.0
+    }
+
+    /// Why, as far as the driver can tell: what it took of the robot's sensors and commands.
+    pub fn why_still(&self) -> String {
+        let s = &self.scans;
+        let p = &self.poses;
+        if s.forwarded == 0 || p.forwarded == 0 {
+            return format!(
+                "scans forwarded {} of {} received ({} in another frame, {} stale), poses forwarded {} of {} ({} in another frame, {} stale)",
+                s.forwarded, s.received, s.wrong_frame, s.stale, p.forwarded, p.received, p.wrong_frame, p.stale
+            );
+        }
+        format!(
+            "{} commands from its node, {} moving twists sent, {} safety stops, {} sensor stops",
+            self.commands_received, self.twists_moving, self.safety_stops, self.sensor_stops
+        )
+    }
 }
 
 enum CmdPublisher {
@@ -138,6 +169,10 @@ struct DriverCtx {
     max_rate: f64,
     scans_in: ros2_client::Subscription<LaserScan>,
     poses_in: ros2_client::Subscription<PoseWithCovarianceStamped>,
+    scan_frame: Expected,
+    pose_frame: Expected,
+    /// The first pose forwarded (x, y, heading), from which `moved_m` and `turned_deg` count.
+    first_pose: Option<(f64, f64, f64)>,
     cmd_out: CmdPublisher,
     scan: Writer<f32, ScanHeader>,
     pose: Writer<PoseMsg>,
@@ -182,24 +217,37 @@ struct Counts {
     sensor_stops: u64,
     clearance_stops: u64,
     node_deaths: u64,
+    moved_m: f64,
+    turned_deg: f64,
 }
 
-/// Takes what came on `sub` and keeps the newest message of `frame` stamped within one period of
-/// now; the others are counted in `inflow` by why they were refused.
+/// Takes what came on `sub` and keeps the newest message of the expected frame stamped within one
+/// period of now; the others are counted in `inflow` by why they were refused.
 fn take_newest<M: serde::de::DeserializeOwned + 'static>(
     sub: &ros2_client::Subscription<M>,
     inflow: &mut Inflow,
-    frame: &str,
+    expected: &Expected,
     period_ns: u64,
     header: impl Fn(&M) -> &Header,
 ) -> Option<M> {
+    let frame = &expected.frame;
     let (mut newest, mut errors) = (None, 0);
     for _ in 0..MAX_TAKEN {
         match sub.take() {
             Ok(Some((m, _))) => {
                 inflow.received += 1;
                 let h = header(&m);
-                if h.frame_id != frame {
+                if h.frame_id != *frame {
+                    if inflow.wrong_frame == 0 {
+                        // Said once: every later one is counted in the report.
+                        tracing::warn!(
+                            "{} in frame `{}`, not `{frame}`: dropped; if that is the robot's, set `{} = \"{}\"` in the scenario",
+                            expected.what,
+                            h.frame_id,
+                            expected.setting,
+                            h.frame_id
+                        );
+                    }
                     inflow.wrong_frame += 1;
                 } else if !fresh(&h.stamp, period_ns) {
                     inflow.stale += 1;
@@ -221,6 +269,15 @@ fn take_newest<M: serde::de::DeserializeOwned + 'static>(
     newest
 }
 
+/// The frame a topic's messages must carry, and what to tell the user of one that does not.
+struct Expected {
+    frame: String,
+    /// E.g. "a scan on /scan".
+    what: String,
+    /// The scenario field that names the frame, e.g. `robots[1].driver.laser_frame`.
+    setting: String,
+}
+
 /// A message stamped within one period of now (ROS stamps are system time).
 fn fresh(stamp: &Time, period_ns: u64) -> bool {
     let age = Time::now().unix_ns() - stamp.unix_ns();
@@ -233,7 +290,7 @@ impl DriverCtx {
         let newest = take_newest(
             &self.scans_in,
             &mut self.report.scans,
-            &self.cfg.laser_frame,
+            &self.scan_frame,
             self.period_ns,
             |m| &m.header,
         );
@@ -283,7 +340,7 @@ impl DriverCtx {
         let m = take_newest(
             &self.poses_in,
             &mut self.report.poses,
-            &self.cfg.map_frame,
+            &self.pose_frame,
             self.period_ns,
             |m| &m.header,
         );
@@ -300,6 +357,11 @@ impl DriverCtx {
             Some((p.position.x, p.position.y, yaw?))
         });
         if let Some((x, y, heading)) = newest {
+            let (x0, y0, h0) = *self.first_pose.get_or_insert((x, y, heading));
+            let r = &mut self.report;
+            r.moved_m = r.moved_m.max((x - x0).hypot(y - y0));
+            let turn = (heading - h0).sin().atan2((heading - h0).cos()).abs().to_degrees();
+            r.turned_deg = r.turned_deg.max(turn);
             let now = monotonic_ns();
             self.pose.send(PoseMsg {
                 robot: self.me,
@@ -466,7 +528,8 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         return Err(DriverError::NotReal(o.robot.clone()));
     };
     let mut p = Participant::start(domain, &o.run_prefix, &participant_name(&o.robot))?;
-    let mut ros = RosNode::new(cfg.domain_id, &format!("{}_driver", o.robot))?;
+    let domain = cfg.domain().map_err(DriverError::Domain)?;
+    let mut ros = RosNode::new(domain, &format!("{}_driver", o.robot))?;
     let cmd_out = match cfg.cmd_vel_type {
         CmdVelType::Twist => CmdPublisher::Twist(ros.publish(&cfg.cmd_vel, types::TWIST, cfg.qos.cmd_vel)?),
         CmdVelType::TwistStamped => CmdPublisher::Stamped(
@@ -499,6 +562,17 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         max_rate: s.max_rate_deg_s_of(me).to_radians(),
         scans_in,
         poses_in,
+        scan_frame: Expected {
+            frame: cfg.laser_frame.clone(),
+            what: format!("a scan on {}", cfg.scan),
+            setting: format!("robots[{me}].driver.laser_frame"),
+        },
+        pose_frame: Expected {
+            frame: cfg.map_frame.clone(),
+            what: format!("a pose on {}", cfg.pose),
+            setting: format!("robots[{me}].driver.map_frame"),
+        },
+        first_pose: None,
         cmd_out,
         scan: t.writer(&topics::scan(&o.robot, l.beams))?,
         pose: t.writer(&topics::pose(&o.robot))?,
@@ -541,6 +615,8 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         sensor_stops: c.sensor_stops,
         clearance_stops: c.clearance_stops,
         node_deaths: c.node_deaths,
+        moved_m: c.moved_m,
+        turned_deg: c.turned_deg,
         participant: p.report(&ex),
     };
     let written = asn_runtime::role::write_report(&o.out.join("drivers").join(format!("{}.json", o.robot)), &report);

@@ -154,5 +154,8 @@ pub fn run(a: RobotArgs) -> Result<u8, Failure> {
     if let Some(e) = run::failed_child(&report) {
         return Err(e);
     }
-    Ok(report.exit_code() as u8)
+    match report.exit_code() as u8 {
+        0 => run::still_robots(&s, &out, |name| here.iter().any(|h| h == name)),
+        code => Ok(code),
+    }
 }

@@ -135,18 +135,29 @@ pub struct Ros2SimArgs {
     /// ROS 2, and let a Twist on /<robot>/cmd_vel drive it while fresh.
     #[arg(long)]
     pub ros2: bool,
-    /// The DDS domain (ROS_DOMAIN_ID) of --ros2.
-    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=asn_world::driver::MAX_DOMAIN_ID as i64))]
-    pub ros2_domain: u16,
+    /// The DDS domain of --ros2 [default: ROS_DOMAIN_ID, else 0].
+    #[arg(long, value_parser = clap::value_parser!(u16).range(0..=asn_world::driver::MAX_DOMAIN_ID as i64))]
+    pub ros2_domain: Option<u16>,
 }
 
 impl Ros2SimArgs {
-    pub fn to_args(&self) -> Vec<String> {
-        if self.ros2 {
-            vec!["--ros2".into(), "--ros2-domain".into(), self.ros2_domain.to_string()]
+    /// The domain: the flag's, else `ROS_DOMAIN_ID`'s, else 0.
+    pub fn domain(&self) -> Result<u16, crate::UserError> {
+        match self.ros2_domain {
+            Some(d) => Ok(d),
+            None => Ok(asn_world::driver::env_domain()
+                .map_err(|why| crate::UserError(format!("--ros2: {why}")))?
+                .unwrap_or(0)),
+        }
+    }
+
+    /// The flags of the simulator's command, the domain resolved here.
+    pub fn to_args(&self) -> Result<Vec<String>, crate::UserError> {
+        Ok(if self.ros2 {
+            vec!["--ros2".into(), "--ros2-domain".into(), self.domain()?.to_string()]
         } else {
             Vec::new()
-        }
+        })
     }
 }
 
@@ -181,7 +192,7 @@ pub fn sim(s: SimArgs) -> Result<u8, Failure> {
         let names: Vec<String> = asn_sim::world::simulated(sc)
             .map(|i| sc.robots[i].name.clone())
             .collect();
-        let bridge = asn_ros2::sim_bridge::SimBridge::new(s.ros2.ros2_domain, &names, &sc.laser, sc.period_s)?;
+        let bridge = asn_ros2::sim_bridge::SimBridge::new(s.ros2.domain()?, &names, &sc.laser, sc.period_s)?;
         Some(Box::new(bridge))
     } else {
         None

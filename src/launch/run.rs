@@ -380,6 +380,7 @@ fn checked(a: &RunArgs) -> Result<(Scenario, RunFiles), Failure> {
     if a.ros2.ros2 {
         asn_ros2::sim_bridge::check_names(s.robots.iter().map(|r| &r.name))
             .map_err(|why| UserError(format!("--ros2: {why}")))?;
+        a.ros2.domain()?;
     }
     Ok((s, files))
 }
@@ -554,7 +555,32 @@ pub fn run(a: RunArgs) -> Result<u8, Failure> {
         errln!("asn: interrupted; the figures cover the {} cycles run", summary.cycles);
     }
     let counted = asn_runtime::launcher::LaunchReport { crashed, ..launch };
-    Ok(counted.exit_code() as u8)
+    match counted.exit_code() as u8 {
+        0 => still_robots(&s, &out, |_| true),
+        code => Ok(code),
+    }
+}
+
+/// After a run that finished: every real robot run here whose driver saw it never move is named in
+/// one line, and the exit code is 5 (a search with a robot that stood still is not a search).
+pub fn still_robots(s: &Scenario, out: &Path, here: impl Fn(&str) -> bool) -> Result<u8, Failure> {
+    let mut code = 0;
+    for r in s.robots.iter().filter(|r| r.driver.is_some() && here(&r.name)) {
+        let path = out.join("drivers").join(format!("{}.json", r.name));
+        let Some(d) = crate::launch::summary::read::<asn_ros2::driver::DriverReport>(&path)? else {
+            continue;
+        };
+        if d.never_moved() {
+            errln!(
+                "asn: the real robot {} never moved ({}); see {}",
+                r.name,
+                d.why_still(),
+                path.display()
+            );
+            code = crate::exit::ROBOT_STILL;
+        }
+    }
+    Ok(code)
 }
 
 /// A child that ended with the failure code (its disk full, say): the run failed for the same reason,
@@ -641,7 +667,7 @@ pub fn launch(
         ..rt.clone()
     };
     sim_args.extend(sim_rt.to_args(0).into_iter().map(OsString::from));
-    sim_args.extend(ros2.to_args().into_iter().map(OsString::from));
+    sim_args.extend(ros2.to_args()?.into_iter().map(OsString::from));
     let mut specs = vec![ChildSpec {
         name: "sim".into(),
         program: exe.clone(),

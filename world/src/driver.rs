@@ -24,9 +24,10 @@ pub struct Ros2Driver {
     /// `geometry_msgs/msg/Twist` or `TwistStamped` (`cmd_vel_type`).
     #[serde(default = "cmd_vel_topic")]
     pub cmd_vel: String,
-    /// The DDS domain (ROS_DOMAIN_ID).
-    #[serde(default)]
-    pub domain_id: u16,
+    /// The DDS domain; when absent, the `ROS_DOMAIN_ID` of the driver's environment (else 0), as
+    /// ROS 2 nodes take it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub domain_id: Option<u16>,
     #[serde(default)]
     pub cmd_vel_type: CmdVelType,
     /// The frame the scans must carry.
@@ -118,6 +119,34 @@ fn reliable() -> Reliability {
 /// The largest DDS domain id whose ports the standard mapping gives (7400 + 250 · id < 65536).
 pub const MAX_DOMAIN_ID: u16 = 232;
 
+/// The DDS domain `ROS_DOMAIN_ID` gives, as ROS 2 reads it (unset or empty: none); an error names
+/// the variable and what was expected.
+pub fn env_domain() -> Result<Option<u16>, String> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Ok(v) if v.trim().is_empty() => Ok(None),
+        Ok(v) => match v.trim().parse::<u16>() {
+            Ok(id) if id <= MAX_DOMAIN_ID => Ok(Some(id)),
+            _ => Err(format!(
+                "ROS_DOMAIN_ID={v} (environment): expected a DDS domain from 0 to {MAX_DOMAIN_ID}"
+            )),
+        },
+        Err(std::env::VarError::NotUnicode(_)) => Err(format!(
+            "ROS_DOMAIN_ID (environment) is not text: expected a DDS domain from 0 to {MAX_DOMAIN_ID}"
+        )),
+    }
+}
+
+impl Ros2Driver {
+    /// The domain the driver joins: its own `domain_id`, else `ROS_DOMAIN_ID`, else 0.
+    pub fn domain(&self) -> Result<u16, String> {
+        match self.domain_id {
+            Some(id) => Ok(id),
+            None => Ok(env_domain()?.unwrap_or(0)),
+        }
+    }
+}
+
 impl Ros2Driver {
     /// Every field in its range; `field` is the driver's place in the scenario, e.g. `robots[0].driver`.
     pub fn check(&self, field: &str) -> Result<(), (String, String)> {
@@ -127,10 +156,10 @@ impl Ros2Driver {
                 return bad(f, format!("`{topic}`: {why}"));
             }
         }
-        if self.domain_id > MAX_DOMAIN_ID {
+        if let Some(id) = self.domain_id.filter(|&id| id > MAX_DOMAIN_ID) {
             return bad(
                 "domain_id",
-                format!("{} is out of range; expected 0 to {MAX_DOMAIN_ID}", self.domain_id),
+                format!("{id} is out of range; expected 0 to {MAX_DOMAIN_ID}"),
             );
         }
         for (f, frame) in [
@@ -222,9 +251,9 @@ mod tests {
             assert!(check_topic(bad).is_err(), "{bad}");
         }
         let mut d: Ros2Driver = toml::from_str("").expect("all defaults");
-        d.domain_id = 233;
+        d.domain_id = Some(233);
         assert_eq!(d.check("d").map_err(|e| e.0), Err("d.domain_id".to_string()));
-        d.domain_id = 0;
+        d.domain_id = Some(0);
         d.rate_hz = 0.5;
         assert_eq!(d.check("d").map_err(|e| e.0), Err("d.rate_hz".to_string()));
         d.rate_hz = 10.0;

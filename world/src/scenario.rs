@@ -677,9 +677,10 @@ impl Scenario {
                     ));
                 }
                 // Two drivers on one topic would each command the other's base.
+                let domain = d.domain().map_err(|why| invalid(format!("{field}.domain_id"), why))?;
                 for (j, other) in self.robots[..i].iter().enumerate() {
                     if let Some(crate::driver::DriverConfig::Ros2(o)) = &other.driver
-                        && o.domain_id == d.domain_id
+                        && o.domain() == Ok(domain)
                     {
                         for (name, a, b) in [
                             ("scan", &d.scan, &o.scan),
@@ -691,7 +692,7 @@ impl Scenario {
                                     format!("{field}.{name}"),
                                     format!(
                                         "`{a}` on DDS domain {} is robots[{j}]'s too; give each real robot its own topics (e.g. /{}/{name})",
-                                        d.domain_id,
+                                        domain,
                                         rb.name.replace('-', "_")
                                     ),
                                 ));
