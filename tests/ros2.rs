@@ -315,7 +315,64 @@ fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
         assert_eq!(v["beams"], 181, "{r}");
         assert_eq!(v["scan_frame"], format!("{r}/base_scan"));
         assert_eq!(v["pose_frame"], "map");
+        // REP-105: map -> odom -> base_link each cycle, the laser on base_link in /tf_static.
+        let tf = |pair: &str| seen["tf"][pair].as_array().cloned().unwrap_or_default();
+        let odom = tf(&format!("map {r}/odom"));
+        let base = tf(&format!("{r}/odom {r}/base_link"));
+        assert!(odom.len() >= 7 && base.len() >= 7, "{r}: {}", seen["tf"]);
+        assert!(
+            odom.iter().all(|t| t[1] == 0.0 && t[2] == 0.0),
+            "{r}: odom is the map's frame"
+        );
+        let xy = |t: &Value| (t[1].as_f64().unwrap_or(-1.0), t[2].as_f64().unwrap_or(-1.0));
+        assert!(
+            base.iter()
+                .map(xy)
+                .all(|(x, y)| (0.0..16.0).contains(&x) && (0.0..14.0).contains(&y)),
+            "{r}: {base:?}"
+        );
+        let (first, last) = (xy(&base[0]), xy(&base[base.len() - 1]));
+        assert!((last.0 - first.0).hypot(last.1 - first.1) > 0.1, "{r} moved in /tf");
+        assert_eq!(
+            seen["tf_static"][format!("{r}/base_link {r}/base_scan")],
+            serde_json::json!([0.0, 0.0, 0.0, 1.0]),
+            "{r}: {}",
+            seen["tf_static"]
+        );
     }
+    // /map as map_server has it, read by a reader that came after it was published.
+    let map = asn_world::map::OccupancyMap::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/maps/acfr.yaml"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let g = &seen["map"];
+    assert_eq!(g["frame"], "map", "{g}");
+    assert_eq!(g["width"], map.width as u64);
+    assert_eq!(g["height"], map.height as u64);
+    assert_eq!(g["len"], (map.width * map.height) as u64);
+    assert!(
+        (g["resolution"].as_f64().unwrap_or(0.0) - map.resolution_m).abs() < 1e-6,
+        "{g}"
+    );
+    assert_eq!(g["origin"], serde_json::json!(map.origin_m));
+    let count = |v: i8| {
+        (0..map.height)
+            .flat_map(|row| (0..map.width).map(move |col| (col, row)))
+            .filter(|&(c, r)| map.occupancy(c, r) == v)
+            .count() as u64
+    };
+    assert_eq!(
+        (g["unknown"].as_u64(), g["free"].as_u64(), g["occupied"].as_u64()),
+        (Some(count(-1)), Some(count(0)), Some(count(100))),
+        "{g}"
+    );
+    let row0: Vec<i64> = (0..map.width).map(|c| map.occupancy(c, 0) as i64).collect();
+    assert_eq!(g["first_row"], serde_json::json!(row0));
+    // /clock: the stamps' time, once a cycle.
+    let clock: Vec<f64> = seen["clock"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|t| t.as_f64()).collect())
+        .unwrap_or_default();
+    assert!(clock.len() >= 7, "{clock:?}");
+    assert!(clock.windows(2).all(|w| (w[1] - w[0] - 1.0).abs() < 0.3), "{clock:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

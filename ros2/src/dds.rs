@@ -24,6 +24,9 @@ pub mod types {
     pub const POSE_WITH_COVARIANCE_STAMPED: (&str, &str) = ("geometry_msgs", "PoseWithCovarianceStamped");
     pub const TWIST: (&str, &str) = ("geometry_msgs", "Twist");
     pub const TWIST_STAMPED: (&str, &str) = ("geometry_msgs", "TwistStamped");
+    pub const TF_MESSAGE: (&str, &str) = ("tf2_msgs", "TFMessage");
+    pub const CLOCK: (&str, &str) = ("rosgraph_msgs", "Clock");
+    pub const OCCUPANCY_GRID: (&str, &str) = ("nav_msgs", "OccupancyGrid");
 }
 
 /// The largest DDS sample (a whole message, reassembled from its fragments) asn takes. The largest
@@ -100,6 +103,21 @@ impl RosNode {
         reliability: Reliability,
     ) -> Result<ros2_client::Publisher<M>, DdsError> {
         let qos = qos(reliability);
+        let t = self.topic(name, ty, &qos)?;
+        self.node.create_publisher(&t, Some(qos)).map_err(create)
+    }
+
+    /// A publisher whose last message a reader that comes later still gets (reliable, transient
+    /// local, the newest one kept), as map_server publishes /map and robots /tf_static.
+    pub fn publish_latched<M: Serialize>(
+        &mut self,
+        name: &str,
+        ty: (&str, &str),
+    ) -> Result<ros2_client::Publisher<M>, DdsError> {
+        use ros2_client::qos::{Durability, History};
+        let qos = qos(Reliability::Reliable)
+            .durability(Durability::TransientLocal)
+            .history(History::KeepLast { depth: 1 });
         let t = self.topic(name, ty, &qos)?;
         self.node.create_publisher(&t, Some(qos)).map_err(create)
     }

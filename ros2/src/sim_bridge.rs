@@ -1,7 +1,11 @@
 //! `asn sim --ros2`: every simulated robot also a ROS 2 robot. Each cycle its scan goes out on
 //! `/<robot>/scan` and its pose on `/<robot>/amcl_pose`, and a `Twist` on `/<robot>/cmd_vel` drives it
 //! while fresh, ahead of its node's command (as a teleoperation input ranks first in a twist mux).
-//! ROS tools (rviz, ros2 bag, Nav2) can then watch or drive asn's world.
+//! ROS tools (rviz, ros2 bag, Nav2) can then watch or drive asn's world. As REP-105 has it, /tf
+//! carries `map` → `<robot>/odom` → `<robot>/base_link` each cycle (odom is the map's frame: a
+//! simulated robot's pose is exact), /tf_static `<robot>/base_link` → `<robot>/base_scan` (the laser
+//! at the robot's centre), /map the map at its own resolution as map_server publishes it (latched),
+//! and /clock the time the cycle's messages are stamped with.
 
 use asn_runtime::clock::monotonic_ns;
 use asn_sim::process::Mirror;
@@ -10,7 +14,8 @@ use asn_world::driver::Reliability;
 
 use crate::dds::{DdsError, RosNode, types};
 use crate::msgs::{
-    Covariance, Header, LaserScan, Point, Pose, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Time, Twist,
+    Clock, Covariance, Header, LaserScan, MapMetaData, OccupancyGrid, Point, Pose, PoseWithCovariance,
+    PoseWithCovarianceStamped, Quaternion, TfMessage, Time, Transform, TransformStamped, Twist, Vector3,
 };
 
 struct RobotTopics {
@@ -18,6 +23,8 @@ struct RobotTopics {
     pose: ros2_client::Publisher<PoseWithCovarianceStamped>,
     cmd: ros2_client::Subscription<Twist>,
     laser_frame: String,
+    odom_frame: String,
+    base_frame: String,
     /// The newest ROS command (speed, rate) and when it came (monotonic ns).
     command: Option<(f64, f64, u64)>,
 }
@@ -25,6 +32,11 @@ struct RobotTopics {
 /// The simulator's robots on ROS 2, in the order the simulator plays them.
 pub struct SimBridge {
     robots: Vec<RobotTopics>,
+    tf: ros2_client::Publisher<TfMessage>,
+    clock: ros2_client::Publisher<Clock>,
+    /// Kept so that readers that come later still get the map and the laser's mounting.
+    _map: ros2_client::Publisher<OccupancyGrid>,
+    _tf_static: ros2_client::Publisher<TfMessage>,
     period_ns: u64,
     angle_min_rad: f32,
     increment_rad: f32,
@@ -74,12 +86,21 @@ impl SimBridge {
         robots: &[String],
         laser: &asn_world::scenario::LaserConfig,
         period_s: f64,
+        map: &asn_world::map::OccupancyMap,
     ) -> Result<Self, DdsError> {
         let mut node = RosNode::new(domain_id, "sim")?;
         let mut topics = Vec::with_capacity(robots.len());
         check_names(robots).map_err(|why| DdsError::Name("--ros2".into(), why))?;
+        let now = Time::now();
+        let mut mounts = TfMessage::default();
         for r in robots {
             let n = ros_name(r);
+            mounts.transforms.push(transform(
+                now,
+                &format!("{n}/base_link"),
+                &format!("{n}/base_scan"),
+                Pose2::new(0.0, 0.0, 0.0),
+            ));
             topics.push(RobotTopics {
                 scan: node.publish(&format!("/{n}/scan"), types::LASER_SCAN, Reliability::BestEffort)?,
                 pose: node.publish(
@@ -89,12 +110,22 @@ impl SimBridge {
                 )?,
                 cmd: node.subscribe(&format!("/{n}/cmd_vel"), types::TWIST, Reliability::BestEffort)?,
                 laser_frame: format!("{n}/base_scan"),
+                odom_frame: format!("{n}/odom"),
+                base_frame: format!("{n}/base_link"),
                 command: None,
             });
         }
+        let tf_static = node.publish_latched("/tf_static", types::TF_MESSAGE)?;
+        publish_or_log(&tf_static, mounts, "/tf_static");
+        let map_pub = node.publish_latched("/map", types::OCCUPANCY_GRID)?;
+        publish_or_log(&map_pub, occupancy_grid(map, now), "/map");
         let fov = laser.fov_deg.to_radians();
         Ok(Self {
             robots: topics,
+            tf: node.publish("/tf", types::TF_MESSAGE, Reliability::Reliable)?,
+            clock: node.publish("/clock", types::CLOCK, Reliability::Reliable)?,
+            _map: map_pub,
+            _tf_static: tf_static,
             period_ns: (period_s * 1e9) as u64,
             angle_min_rad: (-0.5 * fov) as f32,
             increment_rad: (fov / (laser.beams - 1) as f64) as f32,
@@ -109,6 +140,7 @@ impl SimBridge {
 impl Mirror for SimBridge {
     fn publish(&mut self, robot: usize, ranges: &[f32], pose: Pose2) {
         let Some(t) = self.robots.get(robot) else { return };
+        let at = pose;
         let stamp = Time::now();
         let n = ranges.len().max(2);
         // No return is +inf (REP 117), not the maximum range.
@@ -148,12 +180,18 @@ impl Mirror for SimBridge {
                 covariance: Covariance::default(),
             },
         };
-        if let Err(e) = t.scan.publish(scan) {
-            tracing::debug!("ROS 2 scan not sent: {e:?}");
+        if robot == 0 {
+            publish_or_log(&self.clock, Clock { clock: stamp }, "/clock");
         }
-        if let Err(e) = t.pose.publish(pose) {
-            tracing::debug!("ROS 2 pose not sent: {e:?}");
-        }
+        let tf = TfMessage {
+            transforms: vec![
+                transform(stamp, "map", &t.odom_frame, Pose2::new(0.0, 0.0, 0.0)),
+                transform(stamp, &t.odom_frame, &t.base_frame, at),
+            ],
+        };
+        publish_or_log(&self.tf, tf, "/tf");
+        publish_or_log(&t.scan, scan, "scan");
+        publish_or_log(&t.pose, pose, "pose");
     }
 
     fn command(&mut self, robot: usize) -> Option<(f64, f64)> {
@@ -169,5 +207,60 @@ impl Mirror for SimBridge {
         }
         let (v, w, at) = t.command?;
         (monotonic_ns().saturating_sub(at) <= self.period_ns).then_some((w, v))
+    }
+}
+
+/// The transform `parent` → `child` that places `child` at `pose` in `parent`.
+fn transform(stamp: Time, parent: &str, child: &str, pose: Pose2) -> TransformStamped {
+    TransformStamped {
+        header: Header {
+            stamp,
+            frame_id: parent.into(),
+        },
+        child_frame_id: child.into(),
+        transform: Transform {
+            translation: Vector3 {
+                x: pose.x_m,
+                y: pose.y_m,
+                z: 0.0,
+            },
+            rotation: Quaternion::from_yaw(pose.heading_rad),
+        },
+    }
+}
+
+/// The map as map_server publishes it: its own cells and resolution, row 0 at its origin, its
+/// thresholds already applied (-1 unknown, 0 free, 100 occupied, or the graded values of scale mode).
+pub fn occupancy_grid(map: &asn_world::map::OccupancyMap, stamp: Time) -> OccupancyGrid {
+    let mut data = Vec::with_capacity(map.width * map.height);
+    for row in 0..map.height {
+        data.extend((0..map.width).map(|col| map.occupancy(col, row)));
+    }
+    OccupancyGrid {
+        header: Header {
+            stamp,
+            frame_id: "map".into(),
+        },
+        info: MapMetaData {
+            map_load_time: stamp,
+            resolution: map.resolution_m as f32,
+            width: map.width as u32,
+            height: map.height as u32,
+            origin: Pose {
+                position: Point {
+                    x: map.origin_m[0],
+                    y: map.origin_m[1],
+                    z: 0.0,
+                },
+                orientation: Quaternion::default(),
+            },
+        },
+        data,
+    }
+}
+
+fn publish_or_log<M: serde::Serialize + std::fmt::Debug>(p: &ros2_client::Publisher<M>, m: M, what: &str) {
+    if let Err(e) = p.publish(m) {
+        tracing::debug!("ROS 2 {what} not sent: {e:?}");
     }
 }

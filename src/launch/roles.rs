@@ -192,7 +192,7 @@ pub fn sim(s: SimArgs) -> Result<u8, Failure> {
         let names: Vec<String> = asn_sim::world::simulated(sc)
             .map(|i| sc.robots[i].name.clone())
             .collect();
-        let bridge = asn_ros2::sim_bridge::SimBridge::new(s.ros2.domain()?, &names, &sc.laser, sc.period_s)?;
+        let bridge = asn_ros2::sim_bridge::SimBridge::new(s.ros2.domain()?, &names, &sc.laser, sc.period_s, &maps.map)?;
         Some(Box::new(bridge))
     } else {
         None

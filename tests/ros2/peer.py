@@ -31,7 +31,7 @@ from cyclonedds._clayer import ddspy_write
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint32
+from cyclonedds.idl.types import array, float32, float64, int8, int32, sequence, uint32
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader, InvalidSample
 from cyclonedds.topic import Topic
@@ -110,10 +110,52 @@ class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
     angular: Vector3 = field(default_factory=Vector3)
 
 
+@dataclass
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3 = field(default_factory=Vector3)
+    rotation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    transform: Transform = field(default_factory=Transform)
+
+
+@dataclass
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped] = field(default_factory=list)
+
+
+@dataclass
+class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
+    clock: Time = field(default_factory=Time)
+
+
+@dataclass
+class MapMetaData(IdlStruct, typename="nav_msgs::msg::dds_::MapMetaData_"):
+    map_load_time: Time = field(default_factory=Time)
+    resolution: float32 = 0.0
+    width: uint32 = 0
+    height: uint32 = 0
+    origin: Pose = field(default_factory=Pose)
+
+
+@dataclass
+class OccupancyGrid(IdlStruct, typename="nav_msgs::msg::dds_::OccupancyGrid_"):
+    header: Header = field(default_factory=Header)
+    info: MapMetaData = field(default_factory=MapMetaData)
+    data: sequence[int8] = field(default_factory=list)
+
+
 # ROS 2 messages on the wire are XCDR1, as rmw_cyclonedds_cpp writes them.
 XCDR1 = Policy.DataRepresentation(use_cdrv0_representation=True)
 SENSOR = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), XCDR1)
 RELIABLE = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)), Policy.History.KeepLast(10), XCDR1)
+# As tf2 and RViz read /map and /tf_static: what was published before they came is still theirs.
+LATCHED = Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)), Policy.History.KeepLast(1),
+              Policy.Durability.TransientLocal, XCDR1)
 
 
 RADIUS = 0.25  # the robot's, as the scenario's platform has it
@@ -296,9 +338,35 @@ def watch(args, dp, asn):
         readers[r] = (DataReader(dp, Topic(dp, f"rt/{r}/scan", LaserScan), qos=SENSOR),
                       DataReader(dp, Topic(dp, f"rt/{r}/amcl_pose", PoseWithCovarianceStamped), qos=SENSOR))
     seen = {r: {"scans": [], "poses": [], "beams": 0, "scan_frame": "", "pose_frame": ""} for r in args.robots}
+    tf_r = DataReader(dp, Topic(dp, "rt/tf", TFMessage), qos=RELIABLE)
+    clock_r = DataReader(dp, Topic(dp, "rt/clock", Clock), qos=SENSOR)
+    # The latched topics are read by readers made late, after asn has published them.
+    latched = None
+    tf, tf_static, clocks, grid = {}, {}, [], None
     t0 = time.monotonic()
     while asn.poll() is None:
         t = time.monotonic() - t0
+        if latched is None and t >= args.late:
+            latched = (DataReader(dp, Topic(dp, "rt/tf_static", TFMessage), qos=LATCHED),
+                       DataReader(dp, Topic(dp, "rt/map", OccupancyGrid), qos=LATCHED))
+        for m in valid(tf_r.take(N=100)):
+            for x in m.transforms:
+                tr = x.transform.translation
+                tf.setdefault(f"{x.header.frame_id} {x.child_frame_id}", []).append([t, tr.x, tr.y])
+        for c in valid(clock_r.take(N=100)):
+            clocks.append(c.clock.sec + c.clock.nanosec * 1e-9)
+        if latched is not None:
+            for m in valid(latched[0].take(N=100)):
+                for x in m.transforms:
+                    tr = x.transform.translation
+                    tf_static[f"{x.header.frame_id} {x.child_frame_id}"] = [tr.x, tr.y, tr.z, x.transform.rotation.w]
+            for g in valid(latched[1].take(N=10)):
+                i = g.info
+                grid = {"frame": g.header.frame_id, "width": i.width, "height": i.height,
+                        "resolution": i.resolution, "origin": [i.origin.position.x, i.origin.position.y],
+                        "len": len(g.data), "unknown": sum(1 for v in g.data if v == -1),
+                        "free": sum(1 for v in g.data if v == 0), "occupied": sum(1 for v in g.data if v == 100),
+                        "first_row": list(g.data[:i.width])}
         for r, (sr, pr) in readers.items():
             for s in valid(sr.take(N=100)):
                 seen[r]["scans"].append(t)
@@ -308,7 +376,7 @@ def watch(args, dp, asn):
                 seen[r]["poses"].append(t)
                 seen[r]["pose_frame"] = p.header.frame_id
         time.sleep(0.01)
-    return {"robots": seen}
+    return {"robots": seen, "tf": tf, "tf_static": tf_static, "clock": clocks, "map": grid}
 
 
 def main():
@@ -333,6 +401,7 @@ def main():
                    help="robot: send a forged DATAFRAG announcing a 4 GiB sample then")
     p.add_argument("--robots", nargs="*", default=[], help="watch: the robots' ROS names")
     p.add_argument("--domain", type=int, default=0)
+    p.add_argument("--late", type=float, default=3.0, help="watch: when to start reading /map and /tf_static")
     argv = sys.argv[1:]
     cut = argv.index("--") if "--" in argv else len(argv)
     args, cmd = p.parse_args(argv[:cut]), argv[cut + 1:]
