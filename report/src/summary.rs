@@ -214,6 +214,12 @@ pub struct Summary {
     pub cycle_ms: Ms,
     pub stage_ms: BTreeMap<String, Ms>,
     pub wall_s: f64,
+    /// Wall time a cycle: `wall_s` over the cycles run, start-up included.
+    #[serde(default)]
+    pub wall_ms_per_cycle: f64,
+    /// CPU seconds of every process of the run (user and system): what one search costs.
+    #[serde(default)]
+    pub cpu_s: f64,
     pub crashed: Vec<String>,
     pub interrupted: bool,
     /// Processes that wrote no report (they died); the figures above come from the others.

@@ -165,6 +165,21 @@ pub struct LaunchReport {
     pub stale_nodes_removed: usize,
     /// Each child's name and how many times it was restarted, in the order they were started.
     pub restarts: Vec<(String, u32)>,
+    /// CPU seconds (user and system) of the launcher and every child it reaped, their own
+    /// children included: what the run cost the machine.
+    pub cpu_s: f64,
+}
+
+/// User and system CPU seconds of this process and of every child it has reaped.
+pub fn cpu_seconds() -> f64 {
+    use nix::sys::resource::{UsageWho, getrusage};
+    let secs = |who| {
+        getrusage(who).map_or(0.0, |u| {
+            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
+            t(u.user_time()) + t(u.system_time())
+        })
+    };
+    secs(UsageWho::RUSAGE_SELF) + secs(UsageWho::RUSAGE_CHILDREN)
 }
 
 impl LaunchReport {
@@ -431,6 +446,7 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
         interrupted,
         stale_nodes_removed,
         restarts,
+        cpu_s: cpu_seconds(),
     })
 }
 

@@ -217,6 +217,26 @@ pub fn write(
         curves.push(band(of(&runs, label).map(|r| r.pk.as_slice()).collect()));
         kms.push(km);
     }
+    // What the searches cost: every process of a run, start-up included.
+    let _ = writeln!(
+        md,
+        "\n| scenario | CPU-seconds per search (all processes): mean | 95% interval (t) | wall ms a cycle: mean |\n|---|---|---|---|"
+    );
+    for label in labels {
+        let cpu: Vec<f64> = of(&runs, label).map(|r| r.summary.cpu_s).filter(|c| *c > 0.0).collect();
+        let wall: Vec<f64> = of(&runs, label)
+            .map(|r| r.summary.wall_ms_per_cycle)
+            .filter(|w| *w > 0.0)
+            .collect();
+        let (m, h) = stats::mean_ci(&cpu);
+        let _ = writeln!(
+            md,
+            "| {label} | {} | ± {} | {} |",
+            fmt(m, 3),
+            fmt(h, 3),
+            fmt(stats::mean_ci(&wall).0, 2)
+        );
+    }
     let alike_cells: Vec<&String> = labels
         .iter()
         .filter(|l| alike(&of(&runs, l).collect::<Vec<_>>()))

@@ -181,6 +181,8 @@ pub fn assemble(
         cycle_ms: ms(&cycle),
         stage_ms: stages.iter().map(|(k, h)| (k.clone(), ms(h))).collect(),
         wall_s,
+        wall_ms_per_cycle: 1e3 * wall_s / sim.as_ref().map_or(most_cycles, |r| r.cycles).max(1) as f64,
+        cpu_s: launch.cpu_s,
         crashed: launch.crashed.clone(),
         interrupted: launch.interrupted,
         missing_reports: missing,
@@ -315,7 +317,14 @@ pub fn print_table(s: &Summary, out: &Path) {
             s.team_bytes_sent as f64 / 1e6
         );
     }
-    asn_runtime::outln!("  {:<28} {} cycles in {:.1} s wall", "run", s.cycles, s.wall_s);
+    asn_runtime::outln!(
+        "  {:<28} {} cycles in {:.1} s wall ({:.2} ms a cycle), {:.2} CPU-seconds",
+        "run",
+        s.cycles,
+        s.wall_s,
+        s.wall_ms_per_cycle,
+        s.cpu_s
+    );
     if !s.missing_reports.is_empty() {
         asn_runtime::outln!(
             "  {:<28} {} (they died; the figures come from the others)",
