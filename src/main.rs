@@ -102,7 +102,7 @@ enum Command {
     Node(roles::NodeArgs),
     /// The monitor: a centralized reference filter over every node's observations; writes the outputs.
     #[command(hide = true)]
-    Monitor(roles::RoleArgs),
+    Monitor(roles::MonitorArgs),
     /// A real robot's driver: `asn driver ros2` serves a node the robot's scan, pose and command over
     /// ROS 2 (started by `asn run` for every robot with a `driver`).
     Driver {

@@ -366,6 +366,17 @@ fn the_simulator_s_robots_are_ros2_robots_with_ros2() {
     );
     let row0: Vec<i64> = (0..map.width).map(|c| map.occupancy(c, 0) as i64).collect();
     assert_eq!(g["first_row"], serde_json::json!(row0));
+    // Every node's estimate as a map layer on the filter's grid (0.1 m over the office).
+    for r in ["hornet", "mozzy", "dragonfly"] {
+        let e = &seen["estimates"][r];
+        assert!(e["count"].as_u64().unwrap_or(0) >= 6, "{r}: {e}");
+        assert_eq!(e["frame"], "map", "{r}: {e}");
+        assert!((e["resolution"].as_f64().unwrap_or(0.0) - 0.1).abs() < 1e-6, "{r}: {e}");
+        let cells = e["width"].as_u64().unwrap_or(0) * e["height"].as_u64().unwrap_or(0);
+        assert!(cells > 20_000 && e["len"].as_u64() == Some(cells), "{r}: {e}");
+        assert_eq!((e["max"].as_i64(), e["min"].as_i64()), (Some(100), Some(0)), "{r}: {e}");
+        assert!(e["nonzero"].as_u64().unwrap_or(0) > 1000, "{r}: {e}");
+    }
     // /clock: the stamps' time, once a cycle.
     let clock: Vec<f64> = seen["clock"]
         .as_array()

@@ -9,7 +9,7 @@ pub mod pictures;
 pub mod record;
 pub mod view;
 
-pub use monitor::{MonitorOptions, MonitorReport, run};
+pub use monitor::{EstimateSink, MonitorOptions, MonitorReport, run};
 
 /// What stops the monitor.
 #[derive(Debug, thiserror::Error)]

@@ -157,6 +157,14 @@ struct Monitor {
     central_pk: Vec<(f64, f64)>,
     /// When a live node did not run its cycle (restarting, or hung and passed over), for the picture.
     missed: Vec<(f64, f64)>,
+    /// Where each node's estimate also goes as it comes (ROS 2, with --ros2).
+    estimates_out: Option<Box<dyn EstimateSink>>,
+}
+
+/// What takes every node's estimate as the monitor receives it: robot `robot` (the scenario's
+/// index), `cells` on the filter's grid `geom`.
+pub trait EstimateSink {
+    fn estimate(&mut self, robot: usize, geom: &asn_world::GridGeometry, cells: &[f32]);
 }
 
 impl Monitor {
@@ -214,6 +222,9 @@ impl Monitor {
                 self.incoming.copy_from_slice(e.payload(), h.volume);
                 if check_cells(self.incoming.cells()).is_ok() {
                     std::mem::swap(&mut w.estimate, &mut self.incoming);
+                    if let Some(sink) = &mut self.estimates_out {
+                        sink.estimate(i, &self.map.geom, w.estimate.cells());
+                    }
                 } else {
                     self.bad_messages += 1;
                 }
@@ -515,6 +526,8 @@ pub struct MonitorOptions {
     pub out: PathBuf,
     /// Zenoh endpoints, for the topics that leave this host (the placement is the scenario's).
     pub remote: asn_runtime::transport::RemoteConfig,
+    /// Where every node's estimate also goes (ROS 2); None: nowhere.
+    pub estimates: Option<Box<dyn EstimateSink>>,
 }
 
 /// How long the monitor waits for readers over Zenoh, and for a node's messages of a cycle.
@@ -624,6 +637,7 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         members: Membership::open(t, o.participants.len())?,
         central_pk: Vec::with_capacity(total as usize),
         missed: Vec::with_capacity(64),
+        estimates_out: o.estimates,
         follower_of: s
             .robots
             .iter()

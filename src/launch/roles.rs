@@ -239,10 +239,36 @@ pub fn node(a: NodeArgs) -> Result<u8, Failure> {
     }
 }
 
-pub fn monitor(a: RoleArgs) -> Result<u8, Failure> {
-    let (role, scenario, maps) = start(a, asn_wire::hosts::MONITOR)?;
+/// `asn monitor`: the role's flags, and with `--ros2` every node's estimate on ROS 2.
+#[derive(Args)]
+pub struct MonitorArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    #[command(flatten)]
+    pub ros2: Ros2SimArgs,
+}
+
+/// The nodes' estimates on ROS 2, as the monitor hands them over.
+struct RosEstimates(asn_ros2::estimates::EstimateBridge);
+
+impl asn_monitor::EstimateSink for RosEstimates {
+    fn estimate(&mut self, robot: usize, geom: &asn_world::GridGeometry, cells: &[f32]) {
+        self.0.publish(robot, geom, cells);
+    }
+}
+
+pub fn monitor(a: MonitorArgs) -> Result<u8, Failure> {
+    let (role, scenario, maps) = start(a.role, asn_wire::hosts::MONITOR)?;
     let participants = participants(&scenario.s, &role.participants);
+    let estimates: Option<Box<dyn asn_monitor::EstimateSink>> = if a.ros2.ros2 {
+        let names: Vec<String> = scenario.s.robots.iter().map(|r| r.name.clone()).collect();
+        let bridge = asn_ros2::estimates::EstimateBridge::new(a.ros2.domain()?, &names)?;
+        Some(Box::new(RosEstimates(bridge)))
+    } else {
+        None
+    };
     let o = asn_monitor::MonitorOptions {
+        estimates,
         scenario,
         maps,
         run_prefix: role.run_prefix,

@@ -725,6 +725,7 @@ pub fn launch(
     if monitor && here("monitor") {
         let mut args = common("monitor");
         args.extend(zenoh_args("monitor"));
+        args.extend(ros2.to_args()?.into_iter().map(OsString::from));
         specs.push(ChildSpec {
             name: "monitor".into(),
             program: exe,

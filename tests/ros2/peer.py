@@ -339,6 +339,8 @@ def watch(args, dp, asn):
                       DataReader(dp, Topic(dp, f"rt/{r}/amcl_pose", PoseWithCovarianceStamped), qos=SENSOR))
     seen = {r: {"scans": [], "poses": [], "beams": 0, "scan_frame": "", "pose_frame": ""} for r in args.robots}
     tf_r = DataReader(dp, Topic(dp, "rt/tf", TFMessage), qos=RELIABLE)
+    est_r = {r: DataReader(dp, Topic(dp, f"rt/{r}/estimate", OccupancyGrid), qos=LATCHED) for r in args.robots}
+    estimates = {r: {"count": 0} for r in args.robots}
     clock_r = DataReader(dp, Topic(dp, "rt/clock", Clock), qos=SENSOR)
     # The latched topics are read by readers made late, after asn has published them.
     latched = None
@@ -353,6 +355,12 @@ def watch(args, dp, asn):
             for x in m.transforms:
                 tr = x.transform.translation
                 tf.setdefault(f"{x.header.frame_id} {x.child_frame_id}", []).append([t, tr.x, tr.y])
+        for r, er in est_r.items():
+            for g in valid(er.take(N=10)):
+                i = g.info
+                estimates[r] = {"count": estimates[r]["count"] + 1, "frame": g.header.frame_id, "width": i.width,
+                                "height": i.height, "resolution": i.resolution, "len": len(g.data),
+                                "max": max(g.data), "min": min(g.data), "nonzero": sum(1 for v in g.data if v > 0)}
         for c in valid(clock_r.take(N=100)):
             clocks.append(c.clock.sec + c.clock.nanosec * 1e-9)
         if latched is not None:
@@ -376,7 +384,7 @@ def watch(args, dp, asn):
                 seen[r]["poses"].append(t)
                 seen[r]["pose_frame"] = p.header.frame_id
         time.sleep(0.01)
-    return {"robots": seen, "tf": tf, "tf_static": tf_static, "clock": clocks, "map": grid}
+    return {"robots": seen, "tf": tf, "tf_static": tf_static, "clock": clocks, "map": grid, "estimates": estimates}
 
 
 def main():
