@@ -130,12 +130,27 @@ fn a_recorded_run_is_an_indexed_protobuf_mcap_with_every_cycle_of_every_robot() 
     );
     // Scans in the robot's frame, which /tf places; beams without a return are +inf, not 10 m.
     let scan: LaserScan = decode(&last["/mozzy/scan"]);
-    assert_eq!((scan.ranges.len(), scan.frame_id.as_str()), (181, "mozzy/base_link"));
+    assert_eq!((scan.ranges.len(), scan.frame_id.as_str()), (181, "mozzy/base_scan"));
     assert!(scan.ranges.iter().all(|r| *r < 10.0 || r.is_infinite()));
     let tf: FrameTransforms = decode(&last["/tf"]);
-    let children: Vec<&str> = tf.transforms.iter().map(|t| t.child_frame_id.as_str()).collect();
-    assert_eq!(children, ["hornet/base_link", "mozzy/base_link", "dragonfly/base_link"]);
-    assert!(tf.transforms.iter().all(|t| t.parent_frame_id == "map"));
+    // REP-105, as over DDS: map -> <robot>/odom -> <robot>/base_link -> <robot>/base_scan.
+    let pairs: Vec<(&str, &str)> = tf
+        .transforms
+        .iter()
+        .map(|t| (t.parent_frame_id.as_str(), t.child_frame_id.as_str()))
+        .collect();
+    let expected: Vec<(String, String)> = ["hornet", "mozzy", "dragonfly"]
+        .iter()
+        .flat_map(|r| {
+            [
+                ("map".to_string(), format!("{r}/odom")),
+                (format!("{r}/odom"), format!("{r}/base_link")),
+                (format!("{r}/base_link"), format!("{r}/base_scan")),
+            ]
+        })
+        .collect();
+    let expected: Vec<(&str, &str)> = expected.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+    assert_eq!(pairs, expected);
     // Bodies and trails per robot, and the radio links of the tree (a chain of three: two links).
     let scene: SceneUpdate = decode(&last["/scene"]);
     let ids: Vec<&str> = scene.entities.iter().map(|e| e.id.as_str()).collect();

@@ -217,9 +217,22 @@ fn grid_msg(geom: &GridGeometry, t_s: f64, z_m: f64, field: &str, kind: NumericT
     }
 }
 
+/// A robot's frames as REP-105 names them, and as `--ros2` publishes them over DDS.
 fn base_link(robot: &str) -> String {
     format!("{robot}/base_link")
 }
+
+fn odom(robot: &str) -> String {
+    format!("{robot}/odom")
+}
+
+fn base_scan(robot: &str) -> String {
+    format!("{robot}/base_scan")
+}
+
+/// Transforms per robot in `/tf`: map → odom (the same frame: a simulated pose is exact), odom →
+/// base_link (the pose, filled every cycle), base_link → base_scan (the laser at the centre).
+const TF_PER_ROBOT: usize = 3;
 
 /// A robot's trail in the map frame, its points filled in every cycle.
 fn trail_entity(name: &str) -> SceneEntity {
@@ -334,20 +347,29 @@ impl View {
                     ..Default::default()
                 },
                 scan_msg: LaserScan {
-                    frame_id: base_link(n),
+                    frame_id: base_scan(n),
                     pose: Some(pose(0.0, 0.0, 0.0, 0.0)),
                     ..Default::default()
                 },
                 trail_points: std::collections::VecDeque::with_capacity(TRAIL_CYCLES),
             })
             .collect();
+        let still = |parent: String, child: String| FrameTransform {
+            parent_frame_id: parent,
+            child_frame_id: child,
+            translation: Some(v3(0.0, 0.0, 0.0)),
+            rotation: Some(yaw(0.0)),
+            ..Default::default()
+        };
         let tf_msg = FrameTransforms {
             transforms: names
                 .iter()
-                .map(|n| FrameTransform {
-                    parent_frame_id: "map".into(),
-                    child_frame_id: base_link(n),
-                    ..Default::default()
+                .flat_map(|n| {
+                    [
+                        still("map".into(), odom(n)),
+                        still(odom(n), base_link(n)),
+                        still(base_link(n), base_scan(n)),
+                    ]
                 })
                 .collect(),
         };
@@ -491,10 +513,12 @@ impl View {
     pub fn scene(&mut self, t_s: f64, robots: &[RobotState], links: &[((usize, usize), LinkState)]) {
         let t = nanos(t_s);
         let ts = Some(stamp(t_s));
-        for (tf, r) in self.tf_msg.transforms.iter_mut().zip(robots) {
-            tf.timestamp = ts;
-            tf.translation = Some(v3(r.pose.x_m, r.pose.y_m, 0.0));
-            tf.rotation = Some(yaw(r.pose.heading_rad));
+        for (tfs, r) in self.tf_msg.transforms.chunks_exact_mut(TF_PER_ROBOT).zip(robots) {
+            for tf in tfs.iter_mut() {
+                tf.timestamp = ts;
+            }
+            tfs[1].translation = Some(v3(r.pose.x_m, r.pose.y_m, 0.0));
+            tfs[1].rotation = Some(yaw(r.pose.heading_rad));
         }
         self.tf.log_with_time(&self.tf_msg, t);
         if !self.scene.has_sinks() {
