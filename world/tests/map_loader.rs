@@ -4,11 +4,27 @@ use std::path::{Path, PathBuf};
 
 use asn_world::{Cell, OccupancyMap};
 
-fn scratch(name: &str) -> PathBuf {
+/// A folder of the test's own, removed when the test ends.
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn scratch(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("asn-map-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap_or_else(|e| panic!("{e}"));
-    d
+    Scratch(d)
 }
 
 const YAML: &str =
