@@ -830,7 +830,7 @@ fn a_run_past_the_process_limit_is_refused_in_one_line() {
     let dir = out_dir("nproc");
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
     let _ = nix::unistd::chown(
-        &dir,
+        dir.as_path(),
         Some(nix::unistd::Uid::from_raw(54321)),
         Some(nix::unistd::Gid::from_raw(54321)),
     );

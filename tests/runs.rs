@@ -1,7 +1,7 @@
 //! Whole runs of `asn run`: real processes over iceoryx2. Each run gets its own service prefix (the
 //! launcher derives it from its pid) and its own output folder, so these tests run in parallel.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -186,7 +186,7 @@ fn the_person_flag_puts_a_person_in_a_scenario_without_one() {
     assert_eq!(bad.status.code(), Some(2));
 }
 
-fn run_and_interrupt(name: &str, kill_node: bool) -> (i32, PathBuf) {
+fn run_and_interrupt(name: &str, kill_node: bool) -> (i32, common::TestDir) {
     let dir = out_dir(name);
     let mut child = asn()
         .args(["run", "configs/acfr.toml", "--duration", "100000", "--out"])

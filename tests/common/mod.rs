@@ -22,10 +22,41 @@ pub fn asn() -> Command {
     c
 }
 
-pub fn out_dir(name: &str) -> PathBuf {
+/// A test's folder under the temporary directory: removed when the test passes, kept for a look
+/// when it fails.
+pub struct TestDir(PathBuf);
+
+impl std::ops::Deref for TestDir {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TestDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TestDir {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.0.as_os_str()
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+pub fn out_dir(name: &str) -> TestDir {
     let d = std::env::temp_dir().join(format!("asn-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    d
+    TestDir(d)
 }
 
 /// A report asn wrote, read as asn reads it (`asn_report::read`): panics naming the file when it was
