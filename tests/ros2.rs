@@ -428,6 +428,29 @@ fn a_laser_in_another_frame_is_named_once_and_a_robot_that_never_moved_exits_5()
 }
 
 #[test]
+fn the_driver_places_the_laser_where_the_robot_s_tf_static_says() {
+    let dir = out_dir("ros2-tf-static");
+    let scenario = mixed_team(&dir, 12, "stop_all");
+    let out = dir.join("run");
+    let (s, o) = (scenario.display().to_string(), out.display().to_string());
+    // A laser named `laser` (not the scenario's `base_scan`), 0.12 m ahead of the base.
+    let role: Vec<&str> = ROBOT
+        .iter()
+        .copied()
+        .chain(["--laser-frame", "laser", "--tf-static", "0.12", "0", "0", "--out", &o])
+        .collect();
+    let Some(seen) = peer(&role, &["run", &s, "--out", &o]) else {
+        return;
+    };
+    assert_eq!(seen["asn_exit"], 0, "{seen}");
+    let d = driver(&out, "mozzy");
+    assert_eq!(d.laser_from_tf.as_deref(), Some("laser"), "{d:?}");
+    assert!(d.scans.forwarded >= 90 && d.scans.wrong_frame == 0, "{d:?}");
+    assert!(!d.never_moved(), "{d:?}");
+    assert_no_children_left(&out);
+}
+
+#[test]
 fn a_real_robot_in_a_lockstep_run_is_refused_in_one_line() {
     let dir = out_dir("ros2-lockstep");
     let scenario = config_in(&dir, "acfr-ros2.toml", "lockstep", |t| {

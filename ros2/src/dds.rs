@@ -107,6 +107,19 @@ impl RosNode {
         self.node.create_publisher(&t, Some(qos)).map_err(create)
     }
 
+    /// A reader of a latched topic (reliable, transient local): it also gets what was published
+    /// before it came, as tf2 reads /tf_static.
+    pub fn subscribe_latched<M: DeserializeOwned + 'static>(
+        &mut self,
+        name: &str,
+        ty: (&str, &str),
+    ) -> Result<ros2_client::Subscription<M>, DdsError> {
+        use ros2_client::qos::Durability;
+        let qos = qos(Reliability::Reliable).durability(Durability::TransientLocal);
+        let t = self.topic(name, ty, &qos)?;
+        self.node.create_subscription(&t, Some(qos)).map_err(create)
+    }
+
     /// A publisher whose last message a reader that comes later still gets (reliable, transient
     /// local, the newest one kept), as map_server publishes /map and robots /tf_static.
     pub fn publish_latched<M: Serialize>(

@@ -17,7 +17,7 @@ use asn_world::scenario::Resolved;
 use serde::{Deserialize, Serialize};
 
 use crate::dds::{DdsError, RosNode, types};
-use crate::msgs::{Header, LaserScan, PoseWithCovarianceStamped, Time, Twist, TwistStamped};
+use crate::msgs::{Header, LaserScan, PoseWithCovarianceStamped, TfMessage, Time, Twist, TwistStamped};
 use crate::resample::{BeamLayout, Mounting, RawScan, resample};
 
 #[derive(Debug, thiserror::Error)]
@@ -100,6 +100,10 @@ pub struct DriverReport {
     pub moved_m: f64,
     #[serde(default)]
     pub turned_deg: f64,
+    /// The laser's frame, when the robot's /tf_static placed it (then its mounting, not
+    /// `laser_offset`, moved the scans to the robot's centre).
+    #[serde(default)]
+    pub laser_from_tf: Option<String>,
     pub participant: ParticipantReport,
 }
 
@@ -171,6 +175,9 @@ struct DriverCtx {
     poses_in: ros2_client::Subscription<PoseWithCovarianceStamped>,
     scan_frame: Expected,
     pose_frame: Expected,
+    /// The robot's /tf_static, and the frames it places on the robot's base.
+    tf_static_in: ros2_client::Subscription<TfMessage>,
+    placed: Vec<(String, Mounting)>,
     /// The first pose forwarded (x, y, heading), from which `moved_m` and `turned_deg` count.
     first_pose: Option<(f64, f64, f64)>,
     cmd_out: CmdPublisher,
@@ -200,6 +207,10 @@ pub const STOP_DISTANCE_M: f64 = 0.2;
 /// Most messages of a kind taken in one cycle (a flood cannot hold the cycle), and most that fail
 /// to read before the rest wait for the next cycle.
 const MAX_TAKEN: usize = 1000;
+/// A mounting /tf_static gives is on the robot: within this of its base on every axis.
+const MAX_MOUNT_M: f64 = 2.0;
+/// Frames the robot's /tf_static may place on its base: enough for its sensors, not a flood.
+const MAX_PLACED: usize = 64;
 const MAX_ERRORS: usize = 10;
 
 #[derive(Default)]
@@ -219,6 +230,7 @@ struct Counts {
     node_deaths: u64,
     moved_m: f64,
     turned_deg: f64,
+    laser_from_tf: Option<String>,
 }
 
 /// Takes what came on `sub` and keeps the newest message of the expected frame stamped within one
@@ -229,6 +241,7 @@ fn take_newest<M: serde::de::DeserializeOwned + 'static>(
     expected: &Expected,
     period_ns: u64,
     header: impl Fn(&M) -> &Header,
+    also: impl Fn(&str) -> bool,
 ) -> Option<M> {
     let frame = &expected.frame;
     let (mut newest, mut errors) = (None, 0);
@@ -237,7 +250,7 @@ fn take_newest<M: serde::de::DeserializeOwned + 'static>(
             Ok(Some((m, _))) => {
                 inflow.received += 1;
                 let h = header(&m);
-                if h.frame_id != *frame {
+                if h.frame_id != *frame && !also(&h.frame_id) {
                     if inflow.wrong_frame == 0 {
                         // Said once: every later one is counted in the report.
                         tracing::warn!(
@@ -285,16 +298,68 @@ fn fresh(stamp: &Time, period_ns: u64) -> bool {
 }
 
 impl DriverCtx {
+    /// What the robot's /tf_static says is mounted on its base: kept by frame, the newest winning.
+    fn take_tf_static(&mut self) {
+        for _ in 0..MAX_TAKEN {
+            let Ok(Some((m, _))) = self.tf_static_in.take() else {
+                break;
+            };
+            for t in m.transforms.iter().filter(|t| t.header.frame_id == self.cfg.base_frame) {
+                let v = t.transform.translation;
+                let yaw = t.transform.rotation.yaw();
+                let near = |c: f64| c.is_finite() && c.abs() <= MAX_MOUNT_M;
+                let Some(yaw) = yaw.filter(|_| near(v.x) && near(v.y) && near(v.z)) else {
+                    tracing::warn!(
+                        "/tf_static: `{}` → `{}` is not a mounting on the robot (not finite, or over {MAX_MOUNT_M} m): ignored",
+                        t.header.frame_id,
+                        t.child_frame_id
+                    );
+                    continue;
+                };
+                let mount = Mounting {
+                    x_m: v.x,
+                    y_m: v.y,
+                    yaw_rad: yaw,
+                };
+                let full = self.placed.len() >= MAX_PLACED;
+                match self.placed.iter_mut().find(|(n, _)| *n == t.child_frame_id) {
+                    Some(p) => p.1 = mount,
+                    None if !full => self.placed.push((t.child_frame_id.clone(), mount)),
+                    None => {}
+                }
+            }
+        }
+    }
+
     /// The newest fresh scan of the right frame, resampled straight into the node's sample.
     fn forward_scans(&mut self) -> Result<(), StageError> {
+        self.take_tf_static();
+        let placed = &self.placed;
         let newest = take_newest(
             &self.scans_in,
             &mut self.report.scans,
             &self.scan_frame,
             self.period_ns,
             |m| &m.header,
+            |f| placed.iter().any(|(n, _)| n == f),
         );
         let Some(m) = newest else { return Ok(()) };
+        // The robot's own /tf_static places its laser before `laser_offset` does.
+        let mount = match self.placed.iter().find(|(n, _)| *n == m.header.frame_id) {
+            Some((n, mount)) => {
+                if self.report.laser_from_tf.as_deref() != Some(n.as_str()) {
+                    tracing::info!(
+                        "the laser's frame `{n}` placed by the robot's /tf_static at ({:.3}, {:.3}) m, {:.1}°",
+                        mount.x_m,
+                        mount.y_m,
+                        mount.yaw_rad.to_degrees()
+                    );
+                    self.report.laser_from_tf = Some(n.clone());
+                }
+                *mount
+            }
+            None => self.mount,
+        };
         let raw = RawScan {
             angle_min_rad: m.angle_min as f64,
             increment_rad: m.angle_increment as f64,
@@ -318,7 +383,7 @@ impl DriverCtx {
             range_max_m: l.range_max_m as f32,
             _pad: 0,
         };
-        let (mount, radius) = (self.mount, self.radius_m);
+        let radius = self.radius_m;
         let mut front = f64::INFINITY;
         self.scan.publish_with(l.beams, header, |out| {
             resample(&raw, mount, &l, out);
@@ -343,6 +408,7 @@ impl DriverCtx {
             &self.pose_frame,
             self.period_ns,
             |m| &m.header,
+            |_| false,
         );
         let coord = |v: f64| v.abs() <= asn_world::scenario::limits::MAX_COORD_M;
         let newest = m.and_then(|m| {
@@ -539,6 +605,7 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
     };
     let scans_in = ros.subscribe(&cfg.scan, types::LASER_SCAN, cfg.qos.scan)?;
     let poses_in = ros.subscribe(&cfg.pose, types::POSE_WITH_COVARIANCE_STAMPED, cfg.qos.pose)?;
+    let tf_static_in = ros.subscribe_latched("/tf_static", types::TF_MESSAGE)?;
     p.lap("ros2");
     let t = p.transport();
     let l = &s.laser;
@@ -573,6 +640,8 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
             setting: format!("robots[{me}].driver.map_frame"),
         },
         first_pose: None,
+        tf_static_in,
+        placed: Vec::new(),
         cmd_out,
         scan: t.writer(&topics::scan(&o.robot, l.beams))?,
         pose: t.writer(&topics::pose(&o.robot))?,
@@ -617,6 +686,7 @@ pub fn run(o: DriverOptions, domain: &Domain) -> Result<DriverReport, DriverErro
         node_deaths: c.node_deaths,
         moved_m: c.moved_m,
         turned_deg: c.turned_deg,
+        laser_from_tf: c.laser_from_tf.clone(),
         participant: p.report(&ex),
     };
     let written = asn_runtime::role::write_report(&o.out.join("drivers").join(format!("{}.json", o.robot)), &report);

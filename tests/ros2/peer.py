@@ -263,6 +263,14 @@ def robot(args, dp, asn):
     driver_args = ["driver", "ros2", "--name", args.robot, "--out", args.out]
     driver = {"pid": None, "hwm_kb": 0, "rss_kb": 0}
     pose_w = DataWriter(dp, Topic(dp, "rt/amcl_pose", PoseWithCovarianceStamped), qos=SENSOR)
+    # The laser's mounting on the base, as a robot's robot_state_publisher gives it on /tf_static.
+    mx, my, myaw = args.tf_static if args.tf_static else (0.0, 0.0, 0.0)
+    if args.tf_static:
+        tf_static_w = DataWriter(dp, Topic(dp, "rt/tf_static", TFMessage), qos=LATCHED)
+        tf_static_w.write(TFMessage(transforms=[TransformStamped(
+            header=Header(stamp=stamp(time.time()), frame_id="base_link"), child_frame_id=args.laser_frame,
+            transform=Transform(translation=Vector3(x=mx, y=my),
+                                rotation=Quaternion(z=math.sin(myaw / 2), w=math.cos(myaw / 2))))]))
     cmd_r = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist), qos=RELIABLE)
     x, y, th = args.start
     room = tuple(args.room)
@@ -306,7 +314,8 @@ def robot(args, dp, asn):
                 header=Header(stamp=stamp(wall), frame_id=args.laser_frame),
                 angle_min=-fov / 2, angle_max=fov / 2, angle_increment=fov / (beams - 1),
                 scan_time=period, range_min=0.05, range_max=30.0,
-                ranges=room_scan(x, y, th, room, beams, fov, 30.0)))
+                ranges=room_scan(x + mx * math.cos(th) - my * math.sin(th), y + mx * math.sin(th) + my * math.cos(th),
+                                 th + myaw, room, beams, fov, 30.0)))
             pose_w.write(PoseWithCovarianceStamped(
                 header=Header(stamp=stamp(wall), frame_id="map"),
                 pose=PoseWithCovariance(pose=Pose(
@@ -397,6 +406,8 @@ def main():
     p.add_argument("--beams", type=int, default=241)
     p.add_argument("--rate", type=float, default=10.0)
     p.add_argument("--laser-frame", default="base_scan")
+    p.add_argument("--tf-static", type=float, nargs=3, metavar=("X", "Y", "YAW"),
+                   help="robot: publish the laser's mounting (base_link -> laser frame) on /tf_static")
     p.add_argument("--stop-node-at", type=float)
     p.add_argument("--cont-node-at", type=float)
     p.add_argument("--kill-node-at", type=float)
