@@ -216,6 +216,8 @@ pub fn input(e: impl std::fmt::Display) -> UserError {
 }
 
 fn main() -> ExitCode {
+    // What the run costs counts from here, not from what an exec'ing parent (`cargo run`) reaped.
+    asn_runtime::launcher::mark_process_start();
     // SIGPIPE stays ignored (Rust's default) and every line goes out through outln!/errln!, so a
     // closed pipe (`asn run | head`) drops lines instead of panicking.
     let cli = Cli::parse();

@@ -170,7 +170,24 @@ pub struct LaunchReport {
     pub cpu_s: f64,
 }
 
-/// User and system CPU seconds of this process and of every child it has reaped.
+/// The CPU seconds counted before this process's own work began: an exec keeps the counts of the
+/// image before it (`cargo run` execs asn after reaping its compilers).
+static CPU_AT_START: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+
+/// Marks where this process's CPU count starts; call it first thing in `main`. Without it the
+/// count starts at the first `run`.
+pub fn mark_process_start() {
+    CPU_AT_START.get_or_init(cpu_seconds);
+}
+
+/// User and system CPU seconds of this process and of every child it has reaped, since the start
+/// (`mark_process_start`).
+fn cpu_since_start() -> f64 {
+    cpu_seconds() - CPU_AT_START.get().copied().unwrap_or(0.0)
+}
+
+/// User and system CPU seconds of this process and of every child it has reaped, as the kernel
+/// counts them (across an exec too).
 pub fn cpu_seconds() -> f64 {
     use nix::sys::resource::{UsageWho, getrusage};
     let secs = |who| {
@@ -352,6 +369,7 @@ fn end_of(status: std::process::ExitStatus) -> ChildEnd {
 /// Runs the children until the primary ends, Ctrl-C, or a crash under `StopAll`. `on_poll` is called
 /// about every 50 ms on the launcher thread (progress display).
 pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut()) -> std::io::Result<LaunchReport> {
+    mark_process_start();
     let (policy, grace) = (opts.policy, opts.grace);
     crate::signals::install_suspend_handler();
     let mut running: Vec<Running> = Vec::new();
@@ -446,7 +464,7 @@ pub fn run(specs: &[ChildSpec], opts: &LaunchOptions, mut on_poll: impl FnMut())
         interrupted,
         stale_nodes_removed,
         restarts,
-        cpu_s: cpu_seconds(),
+        cpu_s: cpu_since_start(),
     })
 }
 
