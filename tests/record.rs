@@ -102,8 +102,17 @@ fn a_recorded_run_is_an_indexed_protobuf_mcap_with_every_cycle_of_every_robot() 
     let log: Log = decode(&last["/log"]);
     assert!(log.message.contains("detected the person"), "{}", log.message);
     assert!(!dir.join("run.mcap.part").exists());
-    // Stamped with simulated time, one period apart.
-    assert_eq!(times, (0..12).map(|k| k * 1_000_000_000).collect::<Vec<u64>>());
+    // Stamped with the run's time from its wall-clock start, one period apart.
+    let start = times.first().copied().unwrap_or(0);
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    assert!(
+        start <= now && now - start < 600_000_000_000,
+        "the run began {start} ns after 1970"
+    );
+    assert_eq!(times, (0..12).map(|k| start + k * 1_000_000_000).collect::<Vec<u64>>());
+    assert_eq!(all_times.iter().min(), Some(&start), "nothing before the run's start");
     // The estimate is the 160 x 140 filter grid in f32, and sums to one; the scaled one peaks at 255.
     let grid: Grid = decode(&last["/hornet/estimate"]);
     assert_eq!(
@@ -266,9 +275,12 @@ fn a_recording_cut_off_by_a_killed_monitor_stays_readable_message_by_message() {
         }
     }
     assert!(poses.len() >= 5, "only {} cycles readable", poses.len());
+    let start = poses.first().copied().unwrap_or(0);
     assert_eq!(
         poses,
-        (0..poses.len() as u64).map(|k| k * 1_000_000_000).collect::<Vec<_>>()
+        (0..poses.len() as u64)
+            .map(|k| start + k * 1_000_000_000)
+            .collect::<Vec<_>>()
     );
     assert_no_children_left(&dir);
 }

@@ -586,6 +586,8 @@ pub fn run(o: MonitorOptions, domain: &Domain) -> Result<MonitorReport, MonitorE
         live: s.output.live.as_deref(),
     };
     let view = if sinks.record.is_some() || sinks.live.is_some() {
+        // Recorded and live times are the wall clock's, from the run's start.
+        crate::view::start_clock_now();
         let mut v = View::open(&sinks, &names, &names[r.net.hub], s.platform.radius_m)?;
         v.map(&map);
         Some(v)

@@ -9,7 +9,7 @@ use foxglove::Encode;
 use foxglove::messages::PoseInFrame;
 
 use crate::MonitorError;
-use crate::view::{nanos, pose, stamp};
+use crate::view::{nanos_at, pose, stamp_of};
 
 /// A recording that does not read to its end (its writer was killed).
 #[derive(Debug, thiserror::Error)]
@@ -68,6 +68,8 @@ pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, Mon
         return Ok(0);
     };
     let encoding = PoseInFrame::get_message_encoding();
+    // The run's t = 0 on the wall clock: its first cycle's messages are the earliest.
+    let epoch = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
     let text = std::fs::read_to_string(truth_csv).map_err(|e| MonitorError::recording(truth_csv, e))?;
     let mut next_id = messages.iter().map(|m| m.channel.id).max().unwrap_or(0) + 1;
     let mut channels: BTreeMap<String, std::sync::Arc<mcap::Channel>> = BTreeMap::new();
@@ -87,14 +89,14 @@ pub fn add_ground_truth(recording: &Path, truth_csv: &Path) -> Result<usize, Mon
             })
         });
         let msg = PoseInFrame {
-            timestamp: Some(stamp(t_s)),
+            timestamp: Some(stamp_of(nanos_at(epoch, t_s))),
             frame_id: "map".into(),
             pose: Some(pose(x, y, 0.0, h)),
         };
         let mut data = Vec::with_capacity(msg.encoded_len().unwrap_or(64));
         msg.encode(&mut data)
             .map_err(|e| MonitorError::Recording(Box::new(e)))?;
-        let time = nanos(t_s);
+        let time = nanos_at(epoch, t_s);
         messages.push(mcap::Message {
             channel: channel.clone(),
             sequence: 0,

@@ -132,12 +132,35 @@ struct LiveView {
     source: foxglove::FoxgloveError,
 }
 
+/// The wall-clock time (Unix ns) of the run's t = 0, where the recording's and the live view's
+/// times start; unset, they start at the Unix epoch.
+static EPOCH_NS: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+
+/// Sets the run's t = 0 to now on the wall clock (the first call wins).
+pub fn start_clock_now() {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    // Whole milliseconds: a reader's time t_s is then exact to the millisecond.
+    let _ = EPOCH_NS.set(now / 1_000_000 * 1_000_000);
+}
+
+/// The run's time `t_s` on the wall clock, in Unix ns.
 pub fn nanos(t_s: f64) -> u64 {
-    (t_s.max(0.0) * 1e9).round() as u64
+    nanos_at(EPOCH_NS.get().copied().unwrap_or(0), t_s)
+}
+
+/// `t_s` after `epoch_ns`.
+pub fn nanos_at(epoch_ns: u64, t_s: f64) -> u64 {
+    epoch_ns + (t_s.max(0.0) * 1e9).round() as u64
 }
 
 pub fn stamp(t_s: f64) -> Timestamp {
-    let ns = nanos(t_s);
+    stamp_of(nanos(t_s))
+}
+
+/// A protobuf timestamp of Unix ns.
+pub fn stamp_of(ns: u64) -> Timestamp {
     let sec = u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX);
     Timestamp::new_checked(sec, (ns % 1_000_000_000) as u32).unwrap_or(Timestamp::MAX)
 }
@@ -413,7 +436,7 @@ impl View {
     pub fn map(&mut self, map: &FilterMap) {
         let cells: Vec<u8> = map.blocked().iter().map(|&b| if b { 100 } else { 0 }).collect();
         let msg = grid_msg(&map.geom, 0.0, MAP_Z_M, "occupied", NumericType::Uint8, cells.into());
-        self.map.log_with_time(&msg, 0u64);
+        self.map.log_with_time(&msg, nanos(0.0));
         self.map_msg = Some(msg);
     }
 
