@@ -445,7 +445,8 @@ fn the_driver_places_the_laser_where_the_robot_s_tf_static_says() {
     assert_eq!(seen["asn_exit"], 0, "{seen}");
     let d = driver(&out, "mozzy");
     assert_eq!(d.laser_from_tf.as_deref(), Some("laser"), "{d:?}");
-    assert!(d.scans.forwarded >= 90 && d.scans.wrong_frame == 0, "{d:?}");
+    // Scans that came before the latched /tf_static did cannot be placed yet: a few at most.
+    assert!(d.scans.forwarded >= 90 && d.scans.wrong_frame <= 10, "{d:?}");
     assert!(!d.never_moved(), "{d:?}");
     assert_no_children_left(&out);
 }
