@@ -217,20 +217,22 @@ fn the_readmes_three_computers_finish_a_search_and_agree() {
             })
             .collect()
     };
-    let mut children = Vec::new();
+    let mut children = common::Children(Vec::new());
     for (k, step) in robots.iter().enumerate() {
         let addr = &addresses[k];
         let own = at(addr);
         let own: Vec<&str> = own.iter().map(String::as_str).collect();
         let dir = computer_dir(&root, &format!("computer-{k}"), &keeper.join("keys"), &own);
-        children.push((dir.clone(), start(&lan.names[k + 1], &dir, &step.args)));
+        children
+            .0
+            .push((dir.clone(), start(&lan.names[k + 1], &dir, &step.args)));
     }
     let mut outs = Vec::new();
-    for (dir, mut child) in children {
-        let status = common::wait_or_kill(&mut child, Duration::from_secs(300));
+    for (dir, child) in &mut children.0 {
+        let status = common::wait_or_kill(child, Duration::from_secs(300));
         let text = std::fs::read_to_string(dir.join("console.txt")).unwrap_or_default();
         assert!(status.success(), "{}: {status}\n{text}", dir.display());
-        outs.push(dir);
+        outs.push(dir.clone());
     }
     drop(lan);
     // The out folder each command named.
@@ -326,7 +328,7 @@ fn a_real_robot_on_a_computer_of_its_own_searches_with_the_team() {
         ("192.168.50.3", "dragonfly", &["dragonfly"][..]),
     ];
     let lan = Lan::new("real", &computers.map(|c| c.0.to_string()));
-    let mut children = Vec::new();
+    let mut children = common::Children(Vec::new());
     for (k, (_, name, own)) in computers.iter().enumerate() {
         let dir = computer_dir(&root, &format!("computer-{k}"), &keeper.join("keys"), own);
         let asn: Vec<String> = [env!("CARGO_BIN_EXE_asn"), "robot", &scenario, "--name", name]
@@ -353,14 +355,14 @@ fn a_real_robot_on_a_computer_of_its_own_searches_with_the_team() {
         } else {
             start_in(&lan.names[k + 1], &dir, "", &asn)
         };
-        children.push((dir, child));
+        children.0.push((dir, child));
     }
     let mut dirs = Vec::new();
-    for (dir, mut child) in children {
-        let status = common::wait_or_kill(&mut child, Duration::from_secs(180));
+    for (dir, child) in &mut children.0 {
+        let status = common::wait_or_kill(child, Duration::from_secs(180));
         let text = std::fs::read_to_string(dir.join("console.txt")).unwrap_or_default();
         assert!(status.success(), "{}: {status}\n{text}", dir.display());
-        dirs.push(dir);
+        dirs.push(dir.clone());
     }
     drop(lan);
     // What the robot saw: the driver's commands moved it.

@@ -114,8 +114,8 @@ impl RosNode {
         name: &str,
         ty: (&str, &str),
     ) -> Result<ros2_client::Subscription<M>, DdsError> {
-        use ros2_client::qos::Durability;
-        let qos = qos(Reliability::Reliable).durability(Durability::TransientLocal);
+        // Deep as tf2's static listener: every robot part's publisher latches its own message.
+        let qos = latched().history(ros2_client::qos::History::KeepLast { depth: 100 });
         let t = self.topic(name, ty, &qos)?;
         self.node.create_subscription(&t, Some(qos)).map_err(create)
     }
@@ -127,13 +127,19 @@ impl RosNode {
         name: &str,
         ty: (&str, &str),
     ) -> Result<ros2_client::Publisher<M>, DdsError> {
-        use ros2_client::qos::{Durability, History};
-        let qos = qos(Reliability::Reliable)
-            .durability(Durability::TransientLocal)
-            .history(History::KeepLast { depth: 1 });
+        let qos = latched();
         let t = self.topic(name, ty, &qos)?;
         self.node.create_publisher(&t, Some(qos)).map_err(create)
     }
+}
+
+/// Reliable and transient local, the newest one kept: what map_server and tf2 use for /map and
+/// /tf_static.
+fn latched() -> QosProfile {
+    use ros2_client::qos::{Durability, History};
+    qos(Reliability::Reliable)
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 })
 }
 
 /// Keep the newest five; a reliable writer waits at most 5 ms for room (a reader that does not

@@ -5,7 +5,7 @@
 use asn_world::raycast::GridGeometry;
 
 use crate::dds::{DdsError, RosNode, types};
-use crate::msgs::{Header, MapMetaData, OccupancyGrid, Point, Pose, Quaternion, Time};
+use crate::msgs::{OccupancyGrid, Time};
 use crate::sim_bridge::{check_names, ros_name};
 
 pub struct EstimateBridge {
@@ -39,36 +39,17 @@ impl EstimateBridge {
 pub fn estimate_grid(geom: &GridGeometry, cells: &[f32], stamp: Time) -> OccupancyGrid {
     let peak = cells.iter().copied().filter(|v| v.is_finite()).fold(0.0f32, f32::max);
     let scale = if peak > 0.0 { 100.0 / peak } else { 0.0 };
-    OccupancyGrid {
-        header: Header {
-            stamp,
-            frame_id: "map".into(),
-        },
-        info: MapMetaData {
-            map_load_time: stamp,
-            resolution: geom.resolution_m as f32,
-            width: geom.width as u32,
-            height: geom.height as u32,
-            origin: Pose {
-                position: Point {
-                    x: geom.origin_m[0],
-                    y: geom.origin_m[1],
-                    z: 0.0,
-                },
-                orientation: Quaternion::default(),
-            },
-        },
-        data: cells
-            .iter()
-            .map(|&v| {
-                if v.is_finite() {
-                    (v * scale).round().clamp(0.0, 100.0) as i8
-                } else {
-                    0
-                }
-            })
-            .collect(),
-    }
+    let data = cells
+        .iter()
+        .map(|&v| {
+            if v.is_finite() {
+                (v * scale).round().clamp(0.0, 100.0) as i8
+            } else {
+                0
+            }
+        })
+        .collect();
+    OccupancyGrid::in_map(geom, stamp, data)
 }
 
 #[cfg(test)]

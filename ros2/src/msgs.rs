@@ -287,3 +287,30 @@ pub struct OccupancyGrid {
     pub info: MapMetaData,
     pub data: Vec<i8>,
 }
+
+impl OccupancyGrid {
+    /// `data` on the grid `geom` in the `map` frame, row 0 at its origin.
+    pub fn in_map(geom: &asn_world::GridGeometry, stamp: Time, data: Vec<i8>) -> Self {
+        Self {
+            header: Header {
+                stamp,
+                frame_id: "map".into(),
+            },
+            info: MapMetaData {
+                map_load_time: stamp,
+                resolution: geom.resolution_m as f32,
+                width: geom.width as u32,
+                height: geom.height as u32,
+                origin: Pose {
+                    position: Point {
+                        x: geom.origin_m[0],
+                        y: geom.origin_m[1],
+                        z: 0.0,
+                    },
+                    orientation: Quaternion::default(),
+                },
+            },
+            data,
+        }
+    }
+}

@@ -14,8 +14,8 @@ use asn_world::driver::Reliability;
 
 use crate::dds::{DdsError, RosNode, types};
 use crate::msgs::{
-    Clock, Covariance, Header, LaserScan, MapMetaData, OccupancyGrid, Point, Pose, PoseWithCovariance,
-    PoseWithCovarianceStamped, Quaternion, TfMessage, Time, Transform, TransformStamped, Twist, Vector3,
+    Clock, Covariance, Header, LaserScan, OccupancyGrid, Point, Pose, PoseWithCovariance, PoseWithCovarianceStamped,
+    Quaternion, TfMessage, Time, Transform, TransformStamped, Twist, Vector3,
 };
 
 struct RobotTopics {
@@ -236,27 +236,7 @@ pub fn occupancy_grid(map: &asn_world::map::OccupancyMap, stamp: Time) -> Occupa
     for row in 0..map.height {
         data.extend((0..map.width).map(|col| map.occupancy(col, row)));
     }
-    OccupancyGrid {
-        header: Header {
-            stamp,
-            frame_id: "map".into(),
-        },
-        info: MapMetaData {
-            map_load_time: stamp,
-            resolution: map.resolution_m as f32,
-            width: map.width as u32,
-            height: map.height as u32,
-            origin: Pose {
-                position: Point {
-                    x: map.origin_m[0],
-                    y: map.origin_m[1],
-                    z: 0.0,
-                },
-                orientation: Quaternion::default(),
-            },
-        },
-        data,
-    }
+    OccupancyGrid::in_map(&map.geometry(), stamp, data)
 }
 
 fn publish_or_log<M: serde::Serialize + std::fmt::Debug>(p: &ros2_client::Publisher<M>, m: M, what: &str) {

@@ -226,11 +226,40 @@ pub fn wait_or_kill(child: &mut std::process::Child, limit: Duration) -> std::pr
             return status;
         }
         if t0.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
+            terminate(child);
             panic!("the process did not end within {limit:?}");
         }
         std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Ends `child` as a user would: SIGTERM, so that an asn launcher stops and reaps its own children
+/// (a SIGKILL would leave them running), then SIGKILL if it is still there after 10 s.
+pub fn terminate(child: &mut std::process::Child) {
+    if child.try_wait().ok().flatten().is_some() {
+        return;
+    }
+    signal(child.id() as i32, "TERM");
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < Duration::from_secs(10) {
+        if child.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Children that are ended (`terminate`) if the test fails before it waited for them: a panic
+/// must not leave a team of launchers waiting for peers that will never come.
+pub struct Children(pub Vec<(PathBuf, std::process::Child)>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            terminate(c);
+        }
     }
 }
 

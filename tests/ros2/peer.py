@@ -427,6 +427,8 @@ def main():
     if not cmd:
         p.error("give the asn command to run after --")
     dp = DomainParticipant(args.domain)
+    # A SIGTERM (a test giving up) ends the asn command too, through the `finally` below.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     asn = subprocess.Popen(cmd)
     try:
         seen = robot(args, dp, asn) if args.role == "robot" else watch(args, dp, asn)
